@@ -315,7 +315,7 @@ class Character:
             "dofs": self.n_dofs,
             "dof_kinds": self.count_dofs(),
             "total_mass_kg": round(self.total_mass, 6),
-            "height_m": round(standing_height(self), 6),
+            "zero_pose_height_m": round(standing_height(self), 6),
             "body_names": list(self.body_names),
         }
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -389,6 +390,8 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
                                        trans[root][0] * scale, weight, sex, report)
     q = _to_q(bvh, character, keep, trans[root] * scale, rots)
     fps = 1.0 / bvh.frame_time
+    if abs(fps - round(fps)) < 1e-4 * fps:   # 0.0333333 s is 30 fps, printed with few digits
+        fps = float(round(fps))
     name = Path(bvh.path).stem if bvh.path else ""
     return BVHImport(character, Motion(character, q, fps, name), report)
 
@@ -458,16 +461,20 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
             emit(k, depth + 1)
         if not kids:
             tip = np.asarray(b.sites[0][1]) if b.sites else _tip(b)
-            out += [ind + "  End Site", ind + "  {", ind + f"    OFFSET {_fmt(tip)}", ind + "  }"]
+            out.extend([ind + "  End Site", ind + "  {", ind + f"    OFFSET {_fmt(tip)}", ind + "  }"])
         out.append(ind + "}")
 
     emit(0, 0)
-    cols = []
-    for i, b in enumerate(ch.bodies):
-        if b.parent is None:
-            cols.append(motion.q[:, :3])
-        cols.append(np.degrees(matrix_to_euler(Rl[:, i], b.rotation_order)))
-    data = np.concatenate(cols, axis=1)
+    # Euler angles for all bodies sharing a rotation order in one pass over the frames
+    angles = [None] * ch.n_bodies
+    for order in sorted({b.rotation_order for b in ch.bodies}):
+        idx = [i for i, b in enumerate(ch.bodies) if b.rotation_order == order]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # gimbal lock is handled by the continuity choice
+            e = np.degrees(matrix_to_euler(Rl[:, idx], order))
+        for k, i in enumerate(idx):
+            angles[i] = e[:, k]
+    data = np.concatenate([motion.q[:, :3]] + angles, axis=1)
     out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {1.0 / motion.fps:.9g}"]
     out += [" ".join(f"{x:.9g}" for x in row) for row in data]
     path = Path(path)

@@ -1,0 +1,220 @@
+"""The ``sketchmotion`` command line."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .errors import SketchmotionError
+
+
+def _load_motion(path: str, character: str | None = None, scale: float | None = None):
+    """(Motion, import report or None) from a BVH file, with an optional character spec."""
+    from .character import resolve_character
+    from .io.bvh import load_bvh
+
+    ch = resolve_character(character) if character else None
+    imp = load_bvh(path, character=ch, scale=scale)
+    return imp.motion, imp.report
+
+
+def _frame_range(spec: str | None, n: int) -> range:
+    if not spec:
+        return range(n)
+    try:
+        a, _, b = spec.partition(":")
+        start = int(a) if a else 0
+        stop = int(b) if b else n
+    except ValueError:
+        raise SketchmotionError(f"--frames takes START:STOP (e.g. 1:400), got {spec!r}") from None
+    if not (0 <= start < stop <= n):
+        raise SketchmotionError(f"--frames {spec} lies outside the motion's {n} frames")
+    return range(start, stop)
+
+
+def cmd_info(args) -> int:
+    from .character import PRESETS, resolve_character
+
+    target = args.target
+    if target.lower().endswith(".bvh"):
+        motion, report = _load_motion(target, args.character, args.scale)
+        info = {"file": target, "frames": motion.n_frames, "fps": motion.fps,
+                "duration_s": motion.duration, "character": motion.character.summary(),
+                "import": report.to_dict()}
+    elif target.lower().endswith((".json", ".toml")) and _is_sketch(target):
+        from .motion import load_sketch
+        sk = load_sketch(target)
+        info = {"file": target, "sketch": sk.name, "frames": sk.n_frames, "fps": sk.fps,
+                "keyframes": [{"frame": k.frame, "values": sorted(k.values)} for k in sk.keyframes],
+                "character": sk.character.summary()}
+    else:
+        info = {"character": resolve_character(target).summary()}
+        if target in PRESETS:
+            info["preset"] = target
+    if args.json:
+        print(json.dumps(info, indent=1))
+    else:
+        _print_info(info)
+    return 0
+
+
+def _is_sketch(path: str) -> bool:
+    try:
+        text = Path(path).read_text()
+    except OSError:
+        return False
+    return "sketchmotion-sketch" in text
+
+
+def _print_info(info: dict) -> None:
+    ch = info["character"]
+    if "file" in info:
+        print(f"file        {info['file']}")
+    if "frames" in info:
+        print(f"frames      {info['frames']} at {info['fps']:.6g} fps"
+              + (f" ({info['duration_s']:.3f} s)" if "duration_s" in info else ""))
+    print(f"character   {ch['name']}: {ch['bodies']} bodies, {ch['dofs']} DOFs "
+          f"({ch['dof_kinds']['translations']} translations, {ch['dof_kinds']['quaternion_joints']} "
+          f"quaternion joints, {ch['dof_kinds']['euler_angles']} Euler angles)")
+    print(f"mass        {ch['total_mass_kg']:.3f} kg, zero-pose height {ch['zero_pose_height_m']:.3f} m")
+    imp = info.get("import")
+    if imp:
+        print(f"units       {imp['units']} (x{imp['scale']:g} m), position channels: {imp['position_mode']}"
+              + (f", root {imp['merged_root']!r} merged into its child" if imp["merged_root"] else ""))
+        if imp["unmapped"]:
+            print(f"unmapped    {', '.join(imp['unmapped'])} (mass class inherited from the parent)")
+        if imp["missing_segments"]:
+            print(f"missing     {', '.join(imp['missing_segments'])} (mass given to the other segments)")
+        if imp["dropped_translations"]:
+            print("dropped     time-varying joint translations: "
+                  + ", ".join(f"{k} ({v * 1000:.1f} mm)" for k, v in imp["dropped_translations"].items()))
+    if "keyframes" in info:
+        for k in info["keyframes"]:
+            print(f"keyframe    {k['frame']:5d}: {', '.join(k['values'])}")
+
+
+def cmd_physics(args) -> int:
+    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    phys = motion.physics()
+    if args.json:
+        doc = {"fps": motion.fps, "frames": motion.n_frames, "units": {
+            "com": "m", "com_velocity": "m/s", "linear_momentum": "kg m/s", "angular_momentum": "kg m^2/s"},
+            "frame": "world, Y up; angular momentum about the COM",
+            "total_mass_kg": motion.character.total_mass}
+        doc.update({k: v.tolist() for k, v in phys.items()})
+        text = json.dumps(doc)
+    else:
+        cols = ["frame", "time_s"] + [f"{k}_{a}" for k in phys for a in "xyz"]
+        data = np.column_stack([np.arange(motion.n_frames), motion.times] + [phys[k] for k in phys])
+        text = ",".join(cols) + "\n" + "\n".join(",".join(f"{x:.9g}" for x in row) for row in data) + "\n"
+    if args.output:
+        Path(args.output).write_text(text)
+    else:
+        sys.stdout.write(text)
+    if not args.no_plot:
+        from .render import plot_physics
+        plot = Path(args.plot) if args.plot else Path(Path(args.motion).stem + "_physics.png")
+        plot_physics(phys, motion.fps, plot, title=Path(args.motion).name)
+        print(f"plot: {plot}", file=sys.stderr)
+    return 0
+
+
+def cmd_render(args) -> int:
+    from .render import render_motion, save_frames
+
+    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    frames = _frame_range(args.frames, motion.n_frames)
+    step = args.every or max(1, int(round(motion.fps / args.fps)))
+    idx = list(frames)[::step]
+    imgs = render_motion(motion, args.width, args.height, frames=idx, show_com=not args.no_com,
+                         progress=not args.quiet)
+    out = Path(args.output)
+    save_frames(imgs if out.suffix.lower() != ".png" else imgs[0], out, fps=motion.fps / step)
+    print(f"wrote {out} ({len(idx)} frames at {motion.fps / step:.3g} fps)", file=sys.stderr)
+    return 0
+
+
+def cmd_export(args) -> int:
+    from .character import resolve_character, save_character
+    from .character.fileformat import character_to_dict
+
+    src = args.source
+    if src.lower().endswith(".bvh"):
+        from .io.bvh import load_bvh
+        ch = load_bvh(src, scale=args.scale).character
+    else:
+        ch = resolve_character(src)
+    if args.format == "mjcf":
+        text = ch.to_mjcf()
+        if args.output:
+            Path(args.output).write_text(text)
+        else:
+            sys.stdout.write(text)
+    else:
+        if args.output:
+            save_character(ch, args.output)
+        else:
+            print(json.dumps(character_to_dict(ch), indent=1))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="sketchmotion", description="Physics-respecting character motion from "
+                                "simple animations (Liu & Popovic 2002).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def motion_opts(sp):
+        sp.add_argument("--character", help="preset name or character file; default: built from the BVH")
+        sp.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
+
+    s = sub.add_parser("info", help="summary of a preset, character file, sketch or BVH motion")
+    s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, or .bvh")
+    s.add_argument("--json", action="store_true")
+    motion_opts(s)
+    s.set_defaults(func=cmd_info)
+
+    s = sub.add_parser("physics", help="per-frame COM, linear and angular momentum of a BVH motion")
+    s.add_argument("motion")
+    s.add_argument("--json", action="store_true", help="JSON instead of CSV")
+    s.add_argument("-o", "--output", help="write the table here instead of stdout")
+    s.add_argument("--plot", help="plot path (default: MOTION_physics.png)")
+    s.add_argument("--no-plot", action="store_true")
+    motion_opts(s)
+    s.set_defaults(func=cmd_physics)
+
+    s = sub.add_parser("render", help="render a BVH motion to .mp4, .gif or .png")
+    s.add_argument("motion")
+    s.add_argument("-o", "--output", required=True)
+    s.add_argument("--frames", help="START:STOP frame range")
+    s.add_argument("--fps", type=float, default=30.0, help="target video frame rate (frames are skipped)")
+    s.add_argument("--every", type=int, help="render every N-th frame (overrides --fps)")
+    s.add_argument("--width", type=int, default=640)
+    s.add_argument("--height", type=int, default=480)
+    s.add_argument("--no-com", action="store_true", help="hide the COM marker")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    motion_opts(s)
+    s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("export-character", help="write a character as MJCF or JSON")
+    s.add_argument("source", help="preset, character file, or .bvh (character from its hierarchy)")
+    s.add_argument("--format", choices=["mjcf", "json"], required=True)
+    s.add_argument("-o", "--output")
+    s.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
+    s.set_defaults(func=cmd_export)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (SketchmotionError, ValueError, OSError) as e:
+        print(f"sketchmotion {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,48 @@
+"""Matplotlib plots of COM and linear/angular momentum over time, with stages shaded."""
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+STAGE_COLORS = {"flight": "#fde0c5", "ground": "#d5e8d4", "hands": "#dae8fc", "bar": "#e1d5e7"}
+
+
+def plot_physics(physics: dict, fps: float, path: str | os.PathLike, title: str = "",
+                 stages: Sequence[tuple[str, int, int]] = ()) -> Path:
+    """Three panels (COM, linear momentum, angular momentum about the COM) against time.
+
+    physics: the dict of :meth:`Motion.physics` (arrays (T, 3)); stages: (kind, first, last)
+    frame ranges drawn as shaded bands (flight, ground, ...)."""
+    T = len(physics["com"])
+    t = np.arange(T) / fps
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    panels = [("com", "COM (m)"), ("linear_momentum", "linear momentum (kg m/s)"),
+              ("angular_momentum", "angular momentum about COM (kg m²/s)")]
+    for ax, (key, label) in zip(axes, panels):
+        for kind, a, b in stages:
+            ax.axvspan(a / fps, b / fps, color=STAGE_COLORS.get(kind, "#eeeeee"), lw=0,
+                       label=kind if ax is axes[0] else None)
+        for k, (axis, col) in enumerate(zip("xyz", ("tab:red", "tab:green", "tab:blue"))):
+            ax.plot(t, physics[key][:, k], color=col, lw=1.4, label=axis)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    handles, labels = axes[0].get_legend_handles_labels()
+    uniq = dict(zip(labels, handles))
+    axes[0].legend(uniq.values(), uniq.keys(), loc="upper right", ncol=4, fontsize=8)
+    axes[-1].set_xlabel("time (s)")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    plt.close(fig)
+    os.replace(tmp, path)
+    return path

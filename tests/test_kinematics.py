@@ -1,0 +1,173 @@
+"""Kinematics and momentum: agreement with MuJoCo, conservation in free flight, gradients."""
+import mujoco
+import numpy as np
+import pytest
+import torch
+
+from conftest import random_q
+from sketchmotion.character import PRESETS, preset
+from sketchmotion.io.mjcf import from_mujoco, to_mujoco
+from sketchmotion.kinematics import (center_of_mass, forward_kinematics, mass_displacement, momentum,
+                                     motion_momentum)
+
+
+def mujoco_quantities(ch, model, data, q, qdot):
+    qpos, qvel = to_mujoco(ch, model, q, qdot)
+    data.qpos[:], data.qvel[:] = qpos, qvel
+    mujoco.mj_forward(model, data)
+    mujoco.mj_subtreeVel(model, data)
+    return data.subtree_com[0].copy(), data.subtree_linvel[0].copy(), data.subtree_angmom[0].copy()
+
+
+def rel_err(a, b):
+    return np.abs(a - b).max() / max(np.abs(b).max(), 1e-12)
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_random_poses_agree_with_mujoco(name, rng):
+    ch = preset(name)
+    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    data = mujoco.MjData(model)
+    assert model.nq == ch.n_dofs
+    assert model.body_subtreemass[0] == pytest.approx(ch.total_mass, rel=1e-12)
+    q = random_q(ch, rng, 8)
+    qd = rng.normal(size=q.shape) * 2.0
+    m = momentum(ch, torch.tensor(q), torch.tensor(qd))
+    for t in range(len(q)):
+        C, V, L = mujoco_quantities(ch, model, data, q[t], qd[t])
+        assert rel_err(m.com[t].numpy(), C) < 1e-9
+        assert rel_err(m.com_velocity[t].numpy(), V) < 1e-9
+        assert rel_err(m.angular[t].numpy(), L) < 1e-9
+        assert rel_err(m.linear[t].numpy(), ch.total_mass * V) < 1e-9
+
+
+@pytest.mark.parametrize("name", PRESETS)
+def test_random_motions_agree_with_mujoco(name, rng):
+    """Smooth random trajectories q(t) = q0 + a sin(w t + phi), with their exact derivatives."""
+    ch = preset(name)
+    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    data = mujoco.MjData(model)
+    n = ch.n_dofs
+    a, w, phi = rng.normal(scale=0.5, size=n), rng.uniform(1, 6, n), rng.uniform(0, 6, n)
+    t = np.linspace(0, 1, 6)[:, None]
+    q = ch.default_q() + a * np.sin(w * t + phi)
+    qd = a * w * np.cos(w * t + phi)
+    m = momentum(ch, torch.tensor(q), torch.tensor(qd))
+    for k in range(len(t)):
+        C, V, L = mujoco_quantities(ch, model, data, q[k], qd[k])
+        assert rel_err(m.com[k].numpy(), C) < 1e-9
+        assert rel_err(m.com_velocity[k].numpy(), V) < 1e-9
+        assert rel_err(m.angular[k].numpy(), L) < 1e-9
+
+
+def test_world_transforms_match_mujoco_bodies(rng):
+    ch = preset("adult-male")
+    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    data = mujoco.MjData(model)
+    q = random_q(ch, rng, 1)[0]
+    data.qpos[:] = to_mujoco(ch, model, q)[0]
+    mujoco.mj_kinematics(model, data)
+    fk = forward_kinematics(ch, torch.tensor(q[None]))
+    for i, b in enumerate(ch.bodies):
+        bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, b.name)
+        np.testing.assert_allclose(fk.p[0, i].numpy(), data.xpos[bid], atol=1e-12)
+        np.testing.assert_allclose(fk.R[0, i].numpy(), data.xmat[bid].reshape(3, 3), atol=1e-12)
+
+
+def _free_flight(ch, h, seconds, rng_seed=3):
+    """Integrate a free-flying character (no gravity, no contact, no limits) with RK4."""
+    model = mujoco.MjModel.from_xml_string(ch.to_mjcf(floor=False))
+    model.opt.gravity[:] = 0
+    model.opt.timestep = h
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_LIMIT
+    data = mujoco.MjData(model)
+    r = np.random.default_rng(rng_seed)
+    data.qpos[:] = to_mujoco(ch, model, ch.default_q() + np.r_[np.zeros(7), r.normal(scale=0.3, size=ch.n_dofs - 7)])[0]
+    data.qvel[:] = r.normal(scale=1.5, size=model.nv)
+    qs = []
+    for _ in range(int(round(seconds / h)) + 1):
+        qs.append(from_mujoco(ch, model, data.qpos))
+        mujoco.mj_step(model, data)
+    return np.array(qs)
+
+
+def test_free_flight_conserves_angular_momentum_to_second_order():
+    ch = preset("adult-male")
+    drifts = []
+    for h in (1 / 120, 1 / 240, 1 / 480):
+        q = _free_flight(ch, h, 0.5)
+        m = motion_momentum(ch, torch.tensor(q), 1 / h)
+        L = m.angular.numpy()
+        L_ref = L[len(L) // 2]
+        drifts.append(np.abs(L - L_ref).max() / np.linalg.norm(L_ref))
+        # with no gravity the COM moves on a straight line at constant velocity
+        V = m.com_velocity.numpy()
+        assert np.abs(V - V[len(V) // 2]).max() < 10 * drifts[-1] * max(np.linalg.norm(V[0]), 1e-3) + 1e-6
+    ratios = [drifts[0] / drifts[1], drifts[1] / drifts[2]]
+    assert drifts[-1] < 2e-4
+    for r in ratios:   # halving h divides the error by about four: O(h^2)
+        assert 3.0 < r < 5.0, (drifts, ratios)
+
+
+def test_gradcheck_com_momentum_and_mass_displacement(rng):
+    ch = preset("adult-male")
+    q = torch.tensor(random_q(ch, rng, 2), requires_grad=True)
+    qd = torch.tensor(rng.normal(size=(2, ch.n_dofs)), requires_grad=True)
+    qb = torch.tensor(random_q(ch, rng, 2), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: center_of_mass(ch, x), (q,))
+    assert torch.autograd.gradcheck(lambda x, v: momentum(ch, x, v).angular, (q, qd))
+    assert torch.autograd.gradcheck(lambda x, v: momentum(ch, x, v).linear, (q, qd))
+    assert torch.autograd.gradcheck(lambda a, b: mass_displacement(ch, a, b), (q, qb))
+
+
+def _point_cloud(ch):
+    """Six point masses per body with the body's exact mass, COM and second moments."""
+    pts, ms, owner = [], [], []
+    for i, b in enumerate(ch.bodies):
+        I = np.array(b.inertia)
+        cov = 0.5 * np.trace(I) * np.eye(3) - I
+        lam, V = np.linalg.eigh(cov)
+        for k in range(3):
+            a = np.sqrt(3 * max(lam[k], 0) / b.mass)
+            for s in (1, -1):
+                pts.append(np.array(b.com) + s * a * V[:, k])
+                ms.append(b.mass / 6)
+                owner.append(i)
+    return np.array(pts), np.array(ms), np.array(owner)
+
+
+def test_mass_displacement_matches_point_cloud(rng):
+    ch = preset("child")
+    qa, qb = random_q(ch, rng, 4), random_q(ch, rng, 4)
+    D = mass_displacement(ch, torch.tensor(qa), torch.tensor(qb)).numpy()
+    pts, ms, owner = _point_cloud(ch)
+    fa, fb = forward_kinematics(ch, torch.tensor(qa)), forward_kinematics(ch, torch.tensor(qb))
+    for t in range(4):
+        xa = np.einsum("pij,pj->pi", fa.R[t, owner].numpy(), pts) + fa.p[t, owner].numpy()
+        xb = np.einsum("pij,pj->pi", fb.R[t, owner].numpy(), pts) + fb.p[t, owner].numpy()
+        assert D[t] == pytest.approx(np.sum(ms * np.sum((xa - xb) ** 2, axis=1)), rel=1e-10)
+
+
+def test_mass_displacement_of_a_translation_and_of_nothing(rng):
+    ch = preset("adult-female")
+    q = random_q(ch, rng, 3)
+    q2 = q.copy()
+    q2[:, :3] += [0.3, -0.1, 0.2]
+    D = mass_displacement(ch, torch.tensor(q), torch.tensor(q2)).numpy()
+    np.testing.assert_allclose(D, ch.total_mass * 0.14, rtol=1e-12)
+    assert np.abs(mass_displacement(ch, torch.tensor(q), torch.tensor(q)).numpy()).max() < 1e-12
+
+
+def test_quaternion_sign_flips_do_not_create_velocity():
+    ch = preset("adult-male")
+    q = np.tile(ch.default_q(), (5, 1))
+    q[2, 3:7] *= -1    # the same pose, the other quaternion sign
+    m = motion_momentum(ch, torch.tensor(q), 30.0)
+    assert np.abs(m.angular.numpy()).max() < 1e-12 and np.abs(m.linear.numpy()).max() < 1e-12
+
+
+def test_bad_shapes_raise():
+    ch = preset("adult-male")
+    with pytest.raises(ValueError, match=r"\(T, 51\)"):
+        forward_kinematics(ch, torch.zeros(3, 50, dtype=torch.float64))
