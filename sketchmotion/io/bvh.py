@@ -91,7 +91,8 @@ def parse_bvh(text: str, path: str | None = None) -> BVHFile:
     def take(expect=None):
         nonlocal pos
         if pos >= len(toks):
-            raise BVHError(f"unexpected end of HIERARCHY{f', expected {expect!r}' if expect else ''}",
+            raise BVHError(f"unexpected end of HIERARCHY{f', expected {expect!r}' if expect else ''}"
+                           " (a closing '}' missing?)",
                            line=motion_line + 1, path=path)
         t, ln = toks[pos]
         pos += 1
@@ -316,23 +317,25 @@ def _merge_ground_root(bvh: BVHFile, trans, rots):
 
 
 def _world_positions(bvh: BVHFile, trans, rots, root: int, stride: int) -> np.ndarray:
-    """Joint world positions (F', J, 3) in file units (numpy FK, every ``stride``-th frame)."""
+    """World positions (F', P, 3) in file units of the joints from ``root`` on and of their end
+    sites (numpy FK, every ``stride``-th frame); the root comes first."""
     J = len(bvh.joints)
     sel = slice(None, None, stride)
-    Rw = [None] * J
-    pw = [None] * J
-    for j in range(J):
+    Rw: list = [None] * J
+    pw: list = [None] * J
+    pts = []
+    for j in range(root, J):
         if j == root:
             Rw[j], pw[j] = rots[j][sel], trans[j][sel]
-        elif j < root or bvh.joints[j].parent == -1:
-            continue
         else:
             p = bvh.joints[j].parent
             if Rw[p] is None:
                 continue
             Rw[j] = Rw[p] @ rots[j][sel]
             pw[j] = pw[p] + np.einsum("fij,fj->fi", Rw[p], trans[j][sel])
-    return np.stack([pw[j] for j in range(J) if pw[j] is not None], axis=1)
+        pts.append(pw[j])
+        pts += [pw[j] + np.einsum("fij,j->fi", Rw[j], e) for e in bvh.joints[j].end_sites]
+    return np.stack(pts, axis=1)
 
 
 def detect_units(bvh: BVHFile, trans=None, rots=None, root=None) -> tuple[str, float]:
