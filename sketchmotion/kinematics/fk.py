@@ -25,10 +25,16 @@ class Tables:
     quat_cols: torch.Tensor      # (J, 4) q columns of each quaternion joint
     euler_cols: torch.Tensor     # (K,) q column of each Euler coordinate
     euler_K: torch.Tensor        # (K, 3, 3) skew matrix of each Euler axis
+    euler_K2: torch.Tensor       # (K, 3, 3) its square
     slots: list                  # per slot s: (B,) row into [I, quats, eulers]
-    root_cols: torch.Tensor      # (3,) q columns of the root translation
-    levels: list                 # [(body indices, parent positions in previous level)]
-    perm: torch.Tensor           # (B,) from level-concatenated order back to body order
+    level_order: torch.Tensor    # (B,) bodies sorted by tree depth
+    level_slices: list           # [(start, stop)] of each depth in level_order
+    level_parents: list          # per depth: parent positions in the previous depth (slice or index)
+    perm: torch.Tensor           # (B,) from level order back to body order
+    offsets_by_level: torch.Tensor  # (B, 3) offsets in level order
+    masses_by_level: torch.Tensor
+    coms_by_level: torch.Tensor
+    inertias_by_level: torch.Tensor
     offsets: torch.Tensor        # (B, 3)
     masses: torch.Tensor         # (B,)
     coms: torch.Tensor           # (B, 3) body-frame COM
@@ -77,11 +83,13 @@ def _build_tables(ch: Character) -> Tables:
     skew -= skew.transpose(0, 2, 1)
 
     depth = ch.depth
-    levels, order, pos = [], [], {}
+    slices, parents_pos, order, pos = [], [], [], {}
     for d in range(depth.max() + 1):
         idx = np.flatnonzero(depth == d)
         par = np.array([pos[p] for p in ch.parents[idx]], dtype=np.int64) if d else np.zeros(0, np.int64)
-        levels.append((torch.as_tensor(idx), torch.as_tensor(par)))
+        slices.append((len(order), len(order) + len(idx)))
+        contiguous = d > 0 and np.array_equal(par, np.arange(par[0], par[0] + len(par)))
+        parents_pos.append(slice(int(par[0]), int(par[0]) + len(par)) if contiguous else torch.as_tensor(par))
         for k, i in enumerate(idx):
             pos[i] = k
         order.extend(idx)
@@ -96,9 +104,11 @@ def _build_tables(ch: Character) -> Tables:
     return Tables(
         quat_cols=torch.as_tensor(np.array(quat_cols, dtype=np.int64).reshape(J, 4)),
         euler_cols=torch.as_tensor(np.array(eul_cols, dtype=np.int64)),
-        euler_K=f64(skew), slots=[torch.as_tensor(s) for s in slots],
-        root_cols=torch.as_tensor(np.arange(3, dtype=np.int64)),
-        levels=levels, perm=torch.as_tensor(perm), offsets=f64(ch.offsets), masses=f64(m),
+        euler_K=f64(skew), euler_K2=f64(skew @ skew), slots=[torch.as_tensor(s) for s in slots],
+        level_order=torch.as_tensor(np.array(order, dtype=np.int64)), level_slices=slices,
+        level_parents=parents_pos, perm=torch.as_tensor(perm),
+        offsets_by_level=f64(ch.offsets[order]), masses_by_level=f64(m[order]), coms_by_level=f64(c[order]),
+        inertias_by_level=f64(I[order]), offsets=f64(ch.offsets), masses=f64(m),
         coms=f64(c), inertias=f64(I), second_moments=f64(second), total_mass=float(m.sum()))
 
 
@@ -118,51 +128,62 @@ def forward_kinematics(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None
 
     Quaternions are normalized inside, so any non-zero quaternion is a valid pose.
     """
+    st = world_states_by_level(ch, q, qdot)
+    perm = tables(ch).perm
+    return BodyStates(*(None if x is None else x[:, perm] for x in (st.R, st.p, st.dR, st.dp)))
+
+
+def world_states_by_level(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> BodyStates:
+    """Like :func:`forward_kinematics`, with bodies in tree-level order ``tables(ch).level_order``
+    (sums over bodies need no reordering). All outputs are contiguous: strided views of small
+    matrices make later elementwise ops an order of magnitude slower."""
     if q.ndim != 2 or q.shape[1] != ch.n_dofs:
         raise ValueError(f"q must have shape (T, {ch.n_dofs}) for {ch.name!r}, got {tuple(q.shape)}")
     tb = tables(ch)
-    dt = q.dtype
     vel = qdot is not None
-    Rl, dRl = local_rotations(ch, q, qdot)
-    offsets = tb.offsets.to(dt)
-    t_root = q[:, tb.root_cols]
-    R_lv, p_lv = [Rl[:, :1]], [t_root[:, None]]
+    sizes = [b - a for a, b in tb.level_slices]
+    Rl, dRl = local_rotations(ch, q, qdot, order=tb.level_order)
+    Rls = Rl.split(sizes, dim=1)
+    offs = tb.offsets_by_level.to(q.dtype).split(sizes, dim=0)
+    R, p = [Rls[0]], [q[:, None, :3]]
     if vel:
-        dR_lv, dp_lv = [dRl[:, :1]], [qdot[:, tb.root_cols][:, None]]
-    for idx, par in tb.levels[1:]:
-        Rp, pp = R_lv[-1][:, par], p_lv[-1][:, par]
-        off = offsets[idx]
-        R_lv.append(Rp @ Rl[:, idx])
-        p_lv.append(pp + torch.einsum("tbij,bj->tbi", Rp, off))
+        dRls = dRl.split(sizes, dim=1)
+        dR, dp = [dRls[0]], [qdot[:, None, :3]]
+    for k in range(1, len(sizes)):
+        par = tb.level_parents[k]
+        Rp, pp = R[-1][:, par], p[-1][:, par]
+        R.append(Rp @ Rls[k])
+        p.append(pp + (Rp @ offs[k][..., None])[..., 0])
         if vel:
-            dRp, dpp = dR_lv[-1][:, par], dp_lv[-1][:, par]
-            dR_lv.append(dRp @ Rl[:, idx] + Rp @ dRl[:, idx])
-            dp_lv.append(dpp + torch.einsum("tbij,bj->tbi", dRp, off))
-    R = torch.cat(R_lv, dim=1)[:, tb.perm]
-    p = torch.cat(p_lv, dim=1)[:, tb.perm]
+            dRp, dpp = dR[-1][:, par], dp[-1][:, par]
+            dR.append(dRp @ Rls[k] + Rp @ dRls[k])
+            dp.append(dpp + (dRp @ offs[k][..., None])[..., 0])
     if not vel:
-        return BodyStates(R, p)
-    return BodyStates(R, p, torch.cat(dR_lv, dim=1)[:, tb.perm], torch.cat(dp_lv, dim=1)[:, tb.perm])
+        return BodyStates(torch.cat(R, dim=1), torch.cat(p, dim=1))
+    return BodyStates(torch.cat(R, dim=1), torch.cat(p, dim=1), torch.cat(dR, dim=1), torch.cat(dp, dim=1))
 
 
-def local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None):
+def local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None, order=None):
     """Each body's rotation relative to its parent frame, (T, B, 3, 3), and its time derivative
-    (None without qdot). Fixed joints and bodies without rotation give the identity."""
+    (None without qdot). Fixed joints and bodies without rotation give the identity. ``order``
+    (B,) lists the bodies in the order wanted (default: the character's)."""
     tb = tables(ch)
     T, dt = q.shape[0], q.dtype
     vel = qdot is not None
     Rq, dRq = quat_matrix(q[:, tb.quat_cols], qdot[:, tb.quat_cols] if vel else None)
-    Re, dRe = axis_matrix(q[:, tb.euler_cols], tb.euler_K.to(dt), qdot[:, tb.euler_cols] if vel else None)
+    Re, dRe = axis_matrix(q[:, tb.euler_cols], tb.euler_K.to(dt), tb.euler_K2.to(dt),
+                          qdot[:, tb.euler_cols] if vel else None)
     eye = torch.eye(3, dtype=dt).expand(T, 1, 3, 3)
     rows = torch.cat([eye, Rq, Re], dim=1)
-    S = [rows[:, g] for g in tb.slots]
+    slots = tb.slots if order is None else [g[order] for g in tb.slots]
+    S = [rows[:, g] for g in slots]
     Rl = S[0]
     for s in S[1:]:
         Rl = Rl @ s
     if not vel:
         return Rl, None
     drows = torch.cat([torch.zeros_like(eye), dRq, dRe], dim=1)
-    dS = [drows[:, g] for g in tb.slots]
+    dS = [drows[:, g] for g in slots]
     dRl, acc = dS[0], S[0]
     for s, ds in zip(S[1:], dS[1:]):
         dRl = dRl @ s + acc @ ds

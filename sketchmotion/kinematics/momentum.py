@@ -1,8 +1,9 @@
 """Centre of mass, linear momentum and angular momentum about the COM (paper, appendix A).
 
 Per body, ``L = sum_i R_i I_i R_i^T w_i + m_i (c_i - C) x (c_i' - C')``, equal to the paper's
-mass-matrix-tensor form. Velocities come either from given joint velocities ``qdot`` (exact) or,
-for a sampled motion, from central differences of q (second-order one-sided at the ends).
+mass-matrix-tensor form. Velocities come either from given joint velocities ``qdot`` (exact,
+propagated through the kinematic tree) or, for a sampled motion, from finite differences in time
+of the bodies' world COMs and rotations (no quaternion sign issues, O(h^2)).
 """
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 import torch
 
 from ..character.model import Character
-from .fk import BodyStates, forward_kinematics, tables
+from .fk import BodyStates, forward_kinematics, tables, world_states_by_level
 from .rotations import vee
 
 
@@ -40,39 +41,104 @@ def center_of_mass(ch: Character, q: torch.Tensor) -> torch.Tensor:
 
 
 def momentum(ch: Character, q: torch.Tensor, qdot: torch.Tensor) -> Momentum:
-    """COM, COM velocity, linear and angular momentum for poses q and joint velocities qdot."""
-    tb = tables(ch)
-    dt = q.dtype
-    m, c, I = tb.masses.to(dt), tb.coms.to(dt), tb.inertias.to(dt)
+    """COM, COM velocity, linear and angular momentum for poses q and exact joint velocities qdot."""
     fk = forward_kinematics(ch, q, qdot)
+    c = tables(ch).coms.to(q.dtype)
     cb = fk.p + torch.einsum("tbij,bj->tbi", fk.R, c)
     vb = fk.dp + torch.einsum("tbij,bj->tbi", fk.dR, c)
-    M = tb.total_mass
+    tb = tables(ch)
+    return _assemble(tb.masses, tb.inertias, fk.R, fk.dR, cb, vb)
+
+
+def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
+    """Momentum of a sampled motion q (T, n) at ``fps``: body COM velocities and rotation rates
+    by finite differences of the world transforms (:func:`time_derivative`, O(h^2))."""
+    tb = tables(ch)
+    st = world_states_by_level(ch, q)                       # bodies in level order
+    R = st.R
+    cb = st.p + (R @ tb.coms_by_level.to(q.dtype)[..., None])[..., 0]
+    return _assemble(tb.masses_by_level, tb.inertias_by_level, R, time_derivative(R, fps), cb,
+                     time_derivative(cb, fps))
+
+
+def _assemble(m, I, R, dR, cb, vb) -> Momentum:
+    """Whole-body quantities from body masses m (B,), inertias I (B, 3, 3), rotations R, their
+    rates dR, body COMs cb and their velocities vb (bodies in any order, the same for all)."""
+    dt = R.dtype
+    m, I = m.to(dt), I.to(dt)
+    M = float(m.sum())
     C = torch.einsum("tbi,b->ti", cb, m) / M
     V = torch.einsum("tbi,b->ti", vb, m) / M
-    w = vee(fk.dR @ fk.R.transpose(-1, -2))                  # world angular velocity (T, B, 3)
-    Iw = fk.R @ I @ fk.R.transpose(-1, -2)
-    spin = torch.einsum("tbij,tbj->ti", Iw, w)
+    wb = vee(R.transpose(-1, -2) @ dR)                     # body-frame angular velocity (T, B, 3)
+    spin = (R @ (I @ wb[..., None]))[..., 0].sum(1)        # sum over bodies of R I w_body
     orbit = torch.einsum("b,tbi->ti", m, torch.cross(cb - C[:, None], vb - V[:, None], dim=-1))
     return Momentum(C, V, M * V, spin + orbit)
 
 
-def quaternion_columns(ch: Character) -> torch.Tensor:
-    return tables(ch).quat_cols
+def _stencil(x: torch.Tensor, h2: float, transpose: bool) -> torch.Tensor:
+    """D x (or D^T x) for the finite-difference matrix D of :func:`time_derivative`."""
+    if not transpose:
+        out = torch.empty_like(x)
+        out[1:-1] = x[2:] - x[:-2]
+        out[0] = -3 * x[0] + 4 * x[1] - x[2]
+        out[-1] = 3 * x[-1] - 4 * x[-2] + x[-3]
+        return out / h2
+    g = x / h2
+    out = torch.zeros_like(x)
+    out[2:] += g[1:-1]
+    out[:-2] -= g[1:-1]
+    out[:3] += torch.stack([-3 * g[0], 4 * g[0], -g[0]])
+    out[-3:] += torch.stack([g[-1], -4 * g[-1], 3 * g[-1]])
+    return out
+
+
+class _TimeDerivative(torch.autograd.Function):
+    """A linear map with a hand-written adjoint: slicing x directly would make autograd
+    allocate a full zero tensor per slice in the backward pass."""
+
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(x, h2):
+        return _stencil(x, h2, transpose=False)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        ctx.h2 = inputs[1]
+
+    @staticmethod
+    def backward(ctx, g):
+        return _TimeDerivativeT.apply(g, ctx.h2), None
+
+
+class _TimeDerivativeT(torch.autograd.Function):
+    generate_vmap_rule = True
+
+    @staticmethod
+    def forward(g, h2):
+        return _stencil(g, h2, transpose=True)
+
+    @staticmethod
+    def setup_context(ctx, inputs, output):
+        ctx.h2 = inputs[1]
+
+    @staticmethod
+    def backward(ctx, g):
+        return _TimeDerivative.apply(g, ctx.h2), None
+
+
+def time_derivative(x: torch.Tensor, fps: float) -> torch.Tensor:
+    """d/dt along the first axis of samples at ``fps``: central differences inside, second-order
+    one-sided differences at both ends (needs at least 3 samples)."""
+    if x.shape[0] < 3:
+        raise ValueError(f"velocities need at least 3 frames, got {x.shape[0]}")
+    return _TimeDerivative.apply(x, 2.0 / float(fps))
 
 
 def finite_difference_qdot(ch: Character, q: torch.Tensor, fps: float) -> torch.Tensor:
-    """Joint velocities (T, n) of a sampled motion: central differences inside, second-order
-    one-sided differences at both ends. Quaternions are first made sign-continuous in time."""
-    T = q.shape[0]
-    if T < 3:
-        raise ValueError(f"velocities need at least 3 frames, got {T}")
-    q = continuous_quaternions(ch, q)
-    h = 1.0 / float(fps)
-    mid = (q[2:] - q[:-2]) / (2 * h)
-    first = (-3 * q[0] + 4 * q[1] - q[2]) / (2 * h)
-    last = (3 * q[-1] - 4 * q[-2] + q[-3]) / (2 * h)
-    return torch.cat([first[None], mid, last[None]], dim=0)
+    """Joint velocities (T, n) of a sampled motion (:func:`time_derivative`), after making the
+    quaternions sign-continuous in time."""
+    return time_derivative(continuous_quaternions(ch, q), fps)
 
 
 def continuous_quaternions(ch: Character, q: torch.Tensor) -> torch.Tensor:
@@ -88,9 +154,3 @@ def continuous_quaternions(ch: Character, q: torch.Tensor) -> torch.Tensor:
         mult = torch.ones_like(q)
         mult[:, cols.reshape(-1)] = sign.repeat_interleave(4, dim=1)
     return q * mult
-
-
-def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
-    """Momentum of a sampled motion q (T, n) at ``fps`` (velocities by finite differences)."""
-    q = continuous_quaternions(ch, q)
-    return momentum(ch, q, finite_difference_qdot(ch, q, fps))

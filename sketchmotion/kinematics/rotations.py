@@ -9,33 +9,47 @@ from __future__ import annotations
 import torch
 
 
+def _quat_tensor() -> torch.Tensor:
+    """C (16, 9) with R(u) = (u u^T).flatten() @ C for unit quaternions u = (w, x, y, z)."""
+    C = torch.zeros(4, 4, 3, 3, dtype=torch.float64)
+    w, x, y, z = range(4)
+    diag = {0: (w, x), 1: (w, y), 2: (w, z)}
+    for i in range(3):                           # R_ii = w^2 + a_i^2 - (others)^2
+        for a in range(4):
+            C[a, a, i, i] = 1.0 if a in diag[i] else -1.0
+    pairs = {(0, 1): [(x, y, 1), (w, z, -1)], (0, 2): [(x, z, 1), (w, y, 1)],
+             (1, 0): [(x, y, 1), (w, z, 1)], (1, 2): [(y, z, 1), (w, x, -1)],
+             (2, 0): [(x, z, 1), (w, y, -1)], (2, 1): [(y, z, 1), (w, x, 1)]}
+    for (i, j), terms in pairs.items():          # 2ab = ab + ba keeps C symmetric in (a, b)
+        for a, b, sgn in terms:
+            C[a, b, i, j] = C[b, a, i, j] = float(sgn)
+    return C.reshape(16, 9)
+
+
+_QUAT_C = _quat_tensor()
+
+
 def quat_matrix(q: torch.Tensor, dq: torch.Tensor | None = None):
-    """q: (..., 4) (w, x, y, z), normalized here -> R (..., 3, 3), and dR if dq is given."""
+    """q: (..., 4) (w, x, y, z), normalized here -> R (..., 3, 3), and dR if dq is given.
+
+    R is linear in the outer product u u^T (one small matmul); since the map is symmetric,
+    dR = 2 C(du u^T)."""
     n = torch.linalg.vector_norm(q, dim=-1, keepdim=True)
     u = q / n
-    w, x, y, z = u.unbind(-1)
-    R = torch.stack([
-        1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-        2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-        2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y),
-    ], dim=-1).reshape(q.shape[:-1] + (3, 3))
+    C = _QUAT_C.to(q.dtype)
+    shape = q.shape[:-1] + (3, 3)
+    R = ((u[..., :, None] * u[..., None, :]).reshape(-1, 16) @ C).reshape(shape)
     if dq is None:
         return R, None
     du = (dq - u * (u * dq).sum(-1, keepdim=True)) / n
-    dw, dx, dy, dz = du.unbind(-1)
-    dR = torch.stack([
-        -4 * (y * dy + z * dz), 2 * (dx * y + x * dy - dw * z - w * dz), 2 * (dx * z + x * dz + dw * y + w * dy),
-        2 * (dx * y + x * dy + dw * z + w * dz), -4 * (x * dx + z * dz), 2 * (dy * z + y * dz - dw * x - w * dx),
-        2 * (dx * z + x * dz - dw * y - w * dy), 2 * (dy * z + y * dz + dw * x + w * dx), -4 * (x * dx + y * dy),
-    ], dim=-1).reshape(q.shape[:-1] + (3, 3))
+    dR = ((2 * du[..., :, None] * u[..., None, :]).reshape(-1, 16) @ C).reshape(shape)
     return R, dR
 
 
-def axis_matrix(theta: torch.Tensor, K: torch.Tensor, dtheta: torch.Tensor | None = None):
-    """Rotations by theta (..., k) about fixed unit axes whose skew matrices are K (k, 3, 3)."""
+def axis_matrix(theta: torch.Tensor, K: torch.Tensor, K2: torch.Tensor, dtheta: torch.Tensor | None = None):
+    """Rotations by theta (..., k) about fixed unit axes with skew matrices K (k, 3, 3), K2 = K @ K."""
     s = torch.sin(theta)[..., None, None]
     c = torch.cos(theta)[..., None, None]
-    K2 = K @ K
     eye = torch.eye(3, dtype=theta.dtype)
     R = eye + s * K + (1 - c) * K2
     if dtheta is None:

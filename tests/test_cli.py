@@ -1,0 +1,110 @@
+"""The command line: info, physics, render, export-character, and its errors."""
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from conftest import MOCAP, needs_mocap
+from sketchmotion.cli import main
+from sketchmotion.io.bvh import load_bvh
+
+
+def run(args, capsys):
+    rc = main(args)
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_info_preset_json(capsys):
+    rc, out, _ = run(["info", "adult-male", "--json"], capsys)
+    info = json.loads(out)
+    assert rc == 0 and info["character"]["dofs"] == 51 and info["character"]["total_mass_kg"] == 73.0
+
+
+@needs_mocap
+def test_info_bvh(capsys):
+    rc, out, _ = run(["info", str(MOCAP / "bandai1_run_normal_001.bvh"), "--json"], capsys)
+    info = json.loads(out)
+    assert rc == 0 and info["frames"] == 24 and info["fps"] == 30.0
+    assert info["import"]["units"] == "cm" and info["import"]["merged_root"] == "joint_Root"
+    rc, out, _ = run(["info", str(MOCAP / "bandai1_run_normal_001.bvh")], capsys)
+    assert "24 at 30 fps" in out and "merged" in out
+
+
+@needs_mocap
+def test_physics_json_matches_api(capsys, tmp_path):
+    path = MOCAP / "sfu_0005_JumpRope001.bvh"
+    plot = tmp_path / "p.png"
+    rc, out, err = run(["physics", str(path), "--json", "--plot", str(plot)], capsys)
+    doc = json.loads(out)
+    T = doc["frames"]
+    for key in ("com", "linear_momentum", "angular_momentum"):
+        assert np.asarray(doc[key]).shape == (T, 3)
+    ref = load_bvh(path).motion.physics()
+    np.testing.assert_allclose(doc["angular_momentum"], ref["angular_momentum"], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(doc["linear_momentum"]) / doc["total_mass_kg"], ref["com_velocity"],
+                               atol=1e-9)
+    assert plot.stat().st_size > 10_000
+
+
+@needs_mocap
+def test_physics_csv_with_preset_character(capsys, tmp_path):
+    from sketchmotion import Motion, preset
+    from sketchmotion.io.bvh import write_bvh
+    ch = preset("child")
+    q = np.tile(ch.default_q(), (5, 1))
+    q[:, ch.dof_index("l_shank:rx")] = np.linspace(0, 1, 5)
+    write_bvh(Motion(ch, q, 25.0), tmp_path / "c.bvh")
+    out_csv = tmp_path / "c.csv"
+    rc, _, _ = run(["physics", str(tmp_path / "c.bvh"), "--character", "child", "-o", str(out_csv), "--no-plot"],
+                   capsys)
+    rows = out_csv.read_text().strip().splitlines()
+    assert rc == 0 and rows[0].startswith("frame,time_s,com_x") and len(rows) == 6
+    vals = np.array([r.split(",") for r in rows[1:]], float)
+    ref = Motion(ch, q, 25.0).physics()
+    np.testing.assert_allclose(vals[:, 2:5], ref["com"], atol=1e-8)
+
+
+def test_export_mjcf_loads_in_mujoco(capsys, tmp_path):
+    out = tmp_path / "tl.xml"
+    rc, _, _ = run(["export-character", "three-legged", "--format", "mjcf", "-o", str(out)], capsys)
+    model = mujoco.MjModel.from_xml_path(str(out))
+    assert rc == 0 and model.nq == 58 and model.body_subtreemass[0] == pytest.approx(73.0)
+    rc, out_json, _ = run(["export-character", "child", "--format", "json"], capsys)
+    assert json.loads(out_json)["name"] == "child"
+
+
+@needs_mocap
+def test_export_bvh_character_json(capsys, tmp_path):
+    rc, _, _ = run(["export-character", str(MOCAP / "cmu_01_01_forward_jumps.bvh"), "--format", "json",
+                    "-o", str(tmp_path / "cmu.json")], capsys)
+    rc2, out, _ = run(["info", str(tmp_path / "cmu.json"), "--json"], capsys)
+    assert rc == rc2 == 0 and json.loads(out)["character"]["bodies"] == 31
+
+
+@needs_mocap
+def test_render_gif(capsys, tmp_path):
+    out = tmp_path / "r.gif"
+    rc, _, err = run(["render", str(MOCAP / "bandai1_dash_normal_001.bvh"), "-o", str(out), "--every", "5",
+                      "--width", "160", "--height", "120", "--quiet"], capsys)
+    import imageio.v3 as iio
+    assert rc == 0 and iio.imread(out, index=None).shape[0] == 4
+
+
+def test_errors_are_messages_not_tracebacks(capsys, tmp_path):
+    rc, _, err = run(["info", "dragon"], capsys)
+    assert rc == 2 and "neither a preset" in err
+    bad = tmp_path / "bad.bvh"
+    bad.write_text("HIERARCHY\nROOT a\n{\n OFFSET 0 0\n}\n")
+    rc, _, err = run(["physics", str(bad)], capsys)
+    assert rc == 2 and "line 5" in err and "bad.bvh" in err
+    rc, _, err = run(["render", str(bad), "-o", str(tmp_path / "x.mp4")], capsys)
+    assert rc == 2
+
+
+def test_module_entry_point():
+    r = subprocess.run([sys.executable, "-m", "sketchmotion", "info", "stiff-knee"], capture_output=True, text=True)
+    assert r.returncode == 0 and "50 DOFs" in r.stdout

@@ -1,0 +1,64 @@
+"""Rendering produces real pictures: the character is visible, videos and plots are written."""
+import imageio.v3 as iio
+import numpy as np
+import pytest
+
+from sketchmotion import Motion, preset
+from sketchmotion.render import plot_physics, render_motion, save_frames
+
+def _body_mask(img):
+    rgb = img.astype(float) / 255
+    # the body material is blue: blue clearly above red and green
+    return (rgb[..., 2] - rgb[..., 0] > 0.2) & (rgb[..., 2] - rgb[..., 1] > 0.08)
+
+
+@pytest.fixture(scope="module")
+def frames():
+    ch = preset("adult-male")
+    q = np.tile(ch.default_q(), (3, 1))
+    q[1, ch.dof_index("l_shank:rx")] = 1.2      # bend a knee in the middle frame
+    q[2, 0] += 0.5                              # step sideways in the last one
+    return render_motion(Motion(ch, q, 30.0), width=320, height=240, progress=False)
+
+
+def test_frame_shows_the_character(frames):
+    assert frames.shape == (3, 240, 320, 3) and frames.dtype == np.uint8
+    img = frames[0]
+    mask = _body_mask(img)
+    frac = mask.mean()
+    assert 0.01 < frac < 0.5, frac                   # visible, not filling the picture
+    ys, xs = np.nonzero(mask)
+    assert ys.max() - ys.min() > 0.4 * img.shape[0]  # a standing figure: tall in the picture
+    assert img.std() > 20                            # not a flat image
+    # the three poses differ
+    assert np.abs(frames[0].astype(int) - frames[1]).mean() > 0.2
+    assert np.abs(frames[0].astype(int) - frames[2]).mean() > 0.2
+
+
+def test_png_gif_mp4(frames, tmp_path):
+    save_frames(frames[0], tmp_path / "a.png")
+    np.testing.assert_array_equal(iio.imread(tmp_path / "a.png")[..., :3], frames[0])
+    save_frames(frames, tmp_path / "a.gif", fps=10)
+    assert iio.imread(tmp_path / "a.gif", index=None).shape[0] == 3
+    assert not list(tmp_path.glob("*.partial*"))
+    with pytest.raises(ValueError, match="unknown image/video format"):
+        save_frames(frames, tmp_path / "a.avi")
+
+
+def test_mp4_is_decodable(frames, tmp_path):
+    import imageio_ffmpeg
+    save_frames(frames, tmp_path / "v.mp4", fps=10)
+    reader = imageio_ffmpeg.read_frames(str(tmp_path / "v.mp4"))
+    meta = next(reader)
+    assert tuple(meta["size"]) == (320, 240)
+    n = sum(1 for _ in reader)
+    assert n == 3
+
+
+def test_physics_plot(tmp_path):
+    t = np.linspace(0, 1, 31)[:, None]
+    phys = {"com": np.hstack([t, 1 + 0 * t, t ** 2]), "com_velocity": np.zeros((31, 3)),
+            "linear_momentum": np.hstack([t, -t, 0 * t]), "angular_momentum": np.hstack([0 * t, t, t])}
+    p = plot_physics(phys, 30.0, tmp_path / "p.png", title="test", stages=[("ground", 0, 10), ("flight", 10, 20)])
+    img = iio.imread(p)
+    assert img.shape[0] > 400 and img.shape[1] > 600 and img[..., :3].std() > 10
