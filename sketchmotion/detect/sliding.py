@@ -1,0 +1,101 @@
+"""Sliding constraints (paper, section 4.2): a body point confined to a world line or plane.
+
+Equation 6 minimizes the distance of the point's trajectory ``x_i = W_i p`` to a line (or plane)
+over the point p and the line. We solve it over a set of candidate body points (the geometry's
+surface samples and sites): for each, the best line/plane through its trajectory over a run is the
+principal-axis fit of the positions (scatter accumulated frame by frame), and a run grows while
+the RMS and the newest distance stay under ``e`` and the point keeps to the fit. Frames already
+held by a more restrictive constraint on the same body are excluded, so detection goes in order
+of decreasing restriction: positional points/lines/planes, then sliding lines, then sliding planes.
+Sliding happens on support surfaces: only lines within 20 degrees of horizontal and planes facing
+up (within 20 degrees) are accepted; a ballistic arc also lies in a (vertical) plane, and a foot
+dropping straight down moves on a (vertical) line.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+_UP = np.array([0.0, 1.0, 0.0])
+_MAX_TILT_COS = np.cos(np.radians(20.0))
+_MAX_SLOPE_SIN = np.sin(np.radians(20.0))
+
+
+@dataclass
+class SlideRun:
+    candidate: int
+    first: int
+    last: int
+    point: np.ndarray     # world point on the line/plane (the trajectory's mean)
+    axis: np.ndarray      # line direction or plane normal
+    residual: float
+    travel: float
+
+
+def sliding_runs(x: np.ndarray, blocked: np.ndarray, n_min: int, e: float, shape: str) -> list[SlideRun]:
+    """x (T, P, 3): trajectories of P candidate points; blocked (T, P): frames they may not use.
+    shape: 'line' or 'plane'. Returns maximal runs of at least n_min frames."""
+    T, P = x.shape[:2]
+    S1 = np.zeros((P, 3))
+    S2 = np.zeros((P, 3, 3))
+    cnt = np.zeros(P)
+    start = np.zeros(P, int)
+    best = {"mean": np.zeros((P, 3)), "axis": np.zeros((P, 3)), "res": np.zeros(P), "travel": np.zeros(P)}
+    runs: list[SlideRun] = []
+
+    def close(i, last):
+        if cnt[i] >= n_min and best["travel"][i] > 2 * e:
+            runs.append(SlideRun(i, int(start[i]), int(last), best["mean"][i].copy(), best["axis"][i].copy(),
+                                 float(best["res"][i]), float(best["travel"][i])))
+
+    for k in range(T):
+        xk = x[k]
+        S1n, S2n, cn = S1 + xk, S2 + np.einsum("pi,pj->pij", xk, xk), cnt + 1
+        mean = S1n / cn[:, None]
+        cov = S2n / cn[:, None, None] - np.einsum("pi,pj->pij", mean, mean)
+        lam, U = np.linalg.eigh(cov)
+        lam = np.maximum(lam, 0.0)
+        d = xk - mean
+        if shape == "line":
+            axis = U[:, :, 2]
+            rms = np.sqrt(lam[:, 0] + lam[:, 1])
+            along = np.einsum("pi,pi->p", d, axis)
+            dist = np.linalg.norm(d - along[:, None] * axis, axis=1)
+            facing = (np.abs(axis @ _UP) <= _MAX_SLOPE_SIN) | (cn < 3)
+        else:
+            axis = U[:, :, 0]
+            rms = np.sqrt(lam[:, 0])
+            dist = np.abs(np.einsum("pi,pi->p", d, axis))
+            facing = (np.abs(axis @ _UP) >= _MAX_TILT_COS) | (cn < 3)
+        travel = np.sqrt(12 * lam[:, 2])          # the extent of uniform motion along the main axis
+        ok = ~blocked[k] & (rms <= e / 2) & (dist <= e) & facing
+        for i in np.flatnonzero(~ok):
+            close(i, k - 1)
+        S1[ok], S2[ok], cnt[ok] = S1n[ok], S2n[ok], cn[ok]
+        best["mean"][ok], best["axis"][ok] = mean[ok], axis[ok]
+        best["res"][ok] = np.maximum(best["res"][ok], dist[ok])
+        best["travel"][ok] = travel[ok]
+        bad = ~ok
+        # restart at k when this frame can begin a run, else just after it
+        S1[bad] = np.where(blocked[k][bad, None], 0.0, xk[bad])
+        S2[bad] = np.where(blocked[k][bad, None, None], 0.0, np.einsum("pi,pj->pij", xk[bad], xk[bad]))
+        cnt[bad] = np.where(blocked[k][bad], 0, 1)
+        start[bad] = np.where(blocked[k][bad], k + 1, k)
+        best["res"][bad] = 0.0
+        best["travel"][bad] = 0.0
+    for i in range(P):
+        close(i, T - 1)
+    return runs
+
+
+def choose_per_body(runs: list[SlideRun], owner: np.ndarray) -> list[SlideRun]:
+    """For each body keep the longest, then best-fitting, runs that do not overlap in time."""
+    chosen: list[SlideRun] = []
+    taken: dict[int, list[tuple[int, int]]] = {}
+    for r in sorted(runs, key=lambda r: (-(r.last - r.first), r.residual)):
+        b = int(owner[r.candidate])
+        if all(r.last < a or r.first > z for a, z in taken.get(b, [])):
+            taken.setdefault(b, []).append((r.first, r.last))
+            chosen.append(r)
+    return sorted(chosen, key=lambda r: (r.first, int(owner[r.candidate])))

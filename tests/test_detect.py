@@ -1,0 +1,211 @@
+"""Constraint and stage detection on synthetic motions with known answers (paper, section 4)."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from sketchmotion import Motion, preset
+from sketchmotion.character import Body, Character, Joint
+from sketchmotion.detect import Detection, DetectionError, detect
+
+FPS = 30.0
+
+
+def foot_character():
+    """The preset's left foot and toes on their own: a free foot with a toe hinge."""
+    ch = preset("adult-male")
+    f, t = ch.body("l_foot"), ch.body("l_toes")
+    ankle_h = -dict(f.sites)["l_heel"][1]
+    foot = Body("foot", None, Joint("free"), (0.0, ankle_h, 0.0), f.mass, f.com, f.inertia, f.shapes, f.sites,
+                "foot", "left")
+    toes = Body("toes", "foot", t.joint, t.offset, t.mass, t.com, t.inertia, t.shapes, t.sites, "toes", "left")
+    return Character("foot", (foot, toes))
+
+
+def pose(ch, R, p, toe=0.0):
+    q = ch.default_q()
+    q[:3] = p
+    q[3:7] = Rotation.from_matrix(R).as_quat(scalar_first=True)
+    q[7] = toe
+    return q
+
+
+def about(pivot, R, W_R, W_p):
+    """Rotate the transform (W_R, W_p) by R about the world point pivot."""
+    return R @ W_R, pivot + R @ (W_p - pivot)
+
+
+def heel_toe_roll():
+    ch = foot_character()
+    p0 = np.array(ch.default_q()[:3])
+    R0 = np.eye(3)
+    toes = ch.body("toes")
+    mtp = p0 + np.array(toes.offset)                    # toe joint, world
+    tip = mtp + np.array(dict(toes.sites)["l_toe_tip"])  # toe tip on the floor
+    qs = []
+    for k in range(10):                                  # flat
+        qs.append(pose(ch, R0, p0))
+    th_end = 0.6
+    for k in range(1, 11):                               # heel rises: rotation about the toe joint axis
+        th = th_end * k / 10
+        R, p = about(mtp, Rotation.from_euler("x", th).as_matrix(), R0, p0)
+        qs.append(pose(ch, R, p, toe=-th))
+    R1, p1 = R, p
+    for k in range(1, 11):                               # up on the toe tip, pivoting: axes through it
+        a, b = 1.0 * k / 10, 0.4 * np.sin(2 * np.pi * k / 10)
+        Rk = Rotation.from_euler("xy", [a, b]).as_matrix()
+        R, p = about(tip, Rk, R1, p1)
+        qs.append(pose(ch, R, p, toe=-th_end))
+    return Motion(ch, np.array(qs), FPS), tip
+
+
+def find(det, body, shape=None, category="positional"):
+    return [c for c in det.contacts if c.body == body and c.category == category
+            and (shape is None or c.shape == shape)]
+
+
+def test_foot_planted_for_20_frames():
+    ch = preset("adult-male")
+    T = 45
+    t = np.arange(T) / FPS
+    q = np.tile(ch.default_q(), (T, 1))
+    fly = np.clip(t - 19 / FPS, 0, None)
+    q[:, 1] += np.maximum(2.0 * fly - 0.5 * 9.81 * fly ** 2, 0)
+    q[:, 2] += 0.8 * np.clip(fly, 0, 0.4)
+    det = detect(Motion(ch, q, FPS), parts=["l_foot"])
+    planted = find(det, "l_foot")
+    assert [(c.shape, c.first, c.last) for c in planted][0] == ("plane", 0, 19)
+    assert planted[0].residual < 1e-9 and planted[0].support
+    assert det.stages[0].kind == "ground" and (det.stages[0].first, det.stages[0].last) == (0, 19)
+    assert det.stages[1].kind == "flight"
+
+
+def test_heel_toe_roll_plane_line_point():
+    motion, tip = heel_toe_roll()
+    det = detect(motion, parts=["foot", "toes"], n=4, e=0.005)
+    foot = [(c.shape, c.first, c.last) for c in find(det, "foot")]
+    toes = [(c.shape, c.first, c.last) for c in find(det, "toes")]
+    assert foot == [("plane", 0, 9), ("line", 9, 19)], foot
+    assert toes == [("plane", 0, 19), ("point", 19, 29)], toes
+    line = find(det, "foot", "line")[0]
+    assert abs(abs(line.world_axis[0]) - 1) < 1e-6            # the toe-joint axis, across the foot
+    point = find(det, "toes", "point")[0]
+    np.testing.assert_allclose(point.world_point, tip, atol=2e-3)  # on the toe tip
+    assert [s.kind for s in det.stages] == ["ground"]
+
+
+def test_foot_sliding_on_a_line_is_one_sliding_constraint():
+    ch = foot_character()
+    p0 = np.array(ch.default_q()[:3])
+    d = np.array([1.0, 0.0, 1.0]) / np.sqrt(2)
+    qs = [pose(ch, np.eye(3), p0 + d * 1.2 * k / FPS) for k in range(25)]
+    det = detect(Motion(ch, np.array(qs), FPS), parts=["foot"])
+    assert not find(det, "foot")                              # no chain of short point constraints
+    slides = find(det, "foot", category="sliding")
+    assert [(c.shape, c.first, c.last) for c in slides] == [("line", 0, 24)]
+    assert abs(abs(np.dot(slides[0].world_axis, d)) - 1) < 1e-9
+    assert [s.kind for s in det.stages] == ["ground"]
+
+
+def test_foot_gliding_on_a_curve_is_a_plane_sliding_constraint():
+    ch = foot_character()
+    p0 = np.array(ch.default_q()[:3])
+    qs = []
+    for k in range(30):
+        a = 1.5 * k / 29
+        qs.append(pose(ch, Rotation.from_euler("y", a).as_matrix(), p0 + [np.sin(a), 0, 1 - np.cos(a)]))
+    det = detect(Motion(ch, np.array(qs), FPS), parts=["foot"], e=0.01)
+    slides = find(det, "foot", category="sliding")
+    assert [(c.shape, c.first, c.last) for c in slides] == [("plane", 0, 29)]
+    assert abs(slides[0].world_axis[1]) > 0.999
+
+
+def test_hand_on_a_bar_while_the_body_swings():
+    ch = preset("adult-male")
+    q0 = ch.default_q()
+    s = ch.q_start[ch.body_index("l_upper_arm")]
+    q0[s:s + 4] = Rotation.from_euler("z", np.pi).as_quat(scalar_first=True)    # left arm straight up
+    q0[1] += 0.8
+    from sketchmotion.kinematics import forward_kinematics
+    import torch
+    fk = forward_kinematics(ch, torch.tensor(q0[None]))
+    h = ch.body_index("l_hand")
+    grip = (fk.R[0, h].numpy() @ np.array([0, -0.04, 0])) + fk.p[0, h].numpy()   # inside the palm
+    R_root, p_root = fk.R[0, 0].numpy(), fk.p[0, 0].numpy()
+    qs = []
+    for k in range(40):
+        ang = 0.5 * np.sin(2 * np.pi * k / 40)
+        Rk = Rotation.from_euler("xz", [ang, 0.3 * np.sin(2 * np.pi * k / 20)]).as_matrix()   # a conical swing
+        Rw, pw = about(grip, Rk, R_root, p_root)
+        q = q0.copy()
+        q[:3] = pw
+        q[3:7] = Rotation.from_matrix(Rw).as_quat(scalar_first=True)
+        qs.append(q)
+    det = detect(Motion(ch, np.array(qs), FPS), ground=0.0)
+    hand = find(det, "l_hand")
+    assert [(c.shape, c.first, c.last) for c in hand] == [("point", 0, 39)]
+    np.testing.assert_allclose(hand[0].world_point, grip, atol=2e-3)
+    assert [c.body for c in det.contacts] == ["l_hand"]           # nothing else is held
+    assert [(s.kind, s.first, s.last) for s in det.stages] == [("bar", 0, 39)]
+
+
+def test_free_flight_has_no_constraint():
+    ch = preset("child")
+    T = 20
+    t = np.arange(T) / FPS
+    q = np.tile(ch.default_q(), (T, 1))
+    q[:, 1] += 0.3 + 2.5 * t - 0.5 * 9.81 * t ** 2
+    q[:, 2] += 1.5 * t
+    q[:, 3:7] = Rotation.from_euler("y", 3.0 * t[:, None]).as_quat(scalar_first=True)
+    det = detect(Motion(ch, q, FPS), ground=0.0)
+    assert det.contacts == ()
+    assert [(s.kind, s.first, s.last) for s in det.stages] == [("flight", 0, T - 1)]
+    assert det.transitions == []
+
+
+def test_standing_still_constrains_every_body_and_parts_filter():
+    ch = preset("adult-male")
+    m = Motion(ch, np.tile(ch.default_q(), (12, 1)), FPS)
+    everything = detect(m, parts=list(ch.body_names))
+    assert sorted({c.body for c in everything.contacts}) == sorted(ch.body_names)
+    assert all(c.shape == "plane" and (c.first, c.last) == (0, 11) for c in everything.contacts)
+    default = detect(m)
+    assert sorted(c.body for c in default.contacts) == sorted(["l_foot", "r_foot", "l_toes", "r_toes",
+                                                                "l_hand", "r_hand"])
+    feet = detect(m, parts=["l_foot", "r_foot"])
+    assert sorted(c.body for c in feet.contacts) == ["l_foot", "r_foot"]
+
+
+def test_detection_is_plain_json_data(tmp_path):
+    motion, _ = heel_toe_roll()
+    det = detect(motion, parts=["foot", "toes"], n=4, e=0.005)
+    det.save(tmp_path / "d.json")
+    back = Detection.from_dict(json.loads((tmp_path / "d.json").read_text()))
+    assert back == det
+    assert len(det.markers()) == len(det.contacts)
+
+
+@pytest.mark.parametrize("kwargs,msg", [
+    ({"parts": ["tail"]}, "unknown body 'tail'"),
+    ({"n": 1}, "n .minimal frames"),
+    ({"e": 0.0}, "e .intersection tolerance"),
+    ({"e": -1}, "positive"),
+    ({"parts": []}, "no constrainable parts"),
+])
+def test_bad_parameters(kwargs, msg):
+    ch = preset("adult-male")
+    with pytest.raises(DetectionError, match=msg):
+        detect(Motion(ch, np.tile(ch.default_q(), (5, 1)), FPS), **kwargs)
+
+
+def test_bad_motions():
+    ch = preset("adult-male")
+    with pytest.raises(DetectionError, match="at least 2 frames"):
+        detect(Motion(ch, ch.default_q()[None], FPS))
+    with pytest.raises(ValueError, match="at least one frame"):
+        Motion(ch, np.zeros((0, ch.n_dofs)), FPS)
+    q = np.tile(ch.default_q(), (4, 1))
+    q[2, 5] = np.nan
+    with pytest.raises(ValueError, match="non-finite"):
+        Motion(ch, q, FPS)
