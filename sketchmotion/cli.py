@@ -129,11 +129,51 @@ def cmd_render(args) -> int:
     frames = _frame_range(args.frames, motion.n_frames)
     step = args.every or max(1, int(round(motion.fps / args.fps)))
     idx = list(frames)[::step]
+    markers = ()
+    if args.contacts:
+        from .detect import detect
+        markers = detect(motion).markers()
     imgs = render_motion(motion, args.width, args.height, frames=idx, show_com=not args.no_com,
-                         progress=not args.quiet)
+                         markers=markers, progress=not args.quiet)
     out = Path(args.output)
     save_frames(imgs if out.suffix.lower() != ".png" else imgs[0], out, fps=motion.fps / step)
     print(f"wrote {out} ({len(idx)} frames at {motion.fps / step:.3g} fps)", file=sys.stderr)
+    return 0
+
+
+def cmd_detect(args) -> int:
+    from .detect import detect
+
+    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    if args.ground.lower() == "auto":
+        ground: float | str | None = "auto"
+    elif args.ground.lower() == "none":
+        ground = None
+    else:
+        try:
+            ground = float(args.ground)
+        except ValueError:
+            raise SketchmotionError(f"--ground takes auto, none or a height in metres, got {args.ground!r}") from None
+    det = detect(motion, parts=args.parts, n=args.min_frames, e=args.tol, ground=ground, smooth=args.smooth,
+                 noise_tol=args.noise_tol)
+    if args.json:
+        det.save(args.json)
+    if args.plot:
+        from .render import plot_physics
+        plot_physics(motion.physics(), motion.fps, args.plot, title=Path(args.motion).name,
+                     stages=det.stage_bands())
+    by = {}
+    for c in det.contacts:
+        by.setdefault((c.body, c.category, c.shape), []).append(c)
+    print(f"{motion.n_frames} frames at {motion.fps:g} fps; n={det.params['n']} e={det.params['e_used']:g} m "
+          f"floor={det.params['ground'] if det.params['ground'] is None else round(det.params['ground'], 4)}")
+    print(f"{len(det.contacts)} contacts:")
+    for (body, cat, shape), cs in sorted(by.items()):
+        frames = sum(c.last - c.first + 1 for c in cs)
+        print(f"  {body:<28} {cat:<10} {shape:<5} x{len(cs):<4} {frames:6d} frames")
+    print(f"{len(det.stages)} stages:")
+    for st in det.stages:
+        print(f"  {st.kind:<6} {st.first:6d} .. {st.last:<6d} ({(st.last - st.first + 1) / motion.fps:.3f} s)")
     return 0
 
 
@@ -194,9 +234,23 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--width", type=int, default=640)
     s.add_argument("--height", type=int, default=480)
     s.add_argument("--no-com", action="store_true", help="hide the COM marker")
+    s.add_argument("--contacts", action="store_true", help="detect constraints and show them as markers")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
     motion_opts(s)
     s.set_defaults(func=cmd_render)
+
+    s = sub.add_parser("detect", help="positional/sliding constraints and ground/flight stages of a motion")
+    s.add_argument("motion")
+    s.add_argument("--parts", nargs="+", help="constrainable bodies (default: feet, toes, hands)")
+    s.add_argument("--min-frames", type=int, help="n: minimal frames of a constraint (default: 50 ms, >= 3)")
+    s.add_argument("--tol", type=float, default=0.02, help="e: intersection tolerance in metres (0.02)")
+    s.add_argument("--ground", default="auto", help="floor height: auto, none, or metres")
+    s.add_argument("--smooth", type=float, default=0.0, help="Gaussian smoothing (frames) before detection")
+    s.add_argument("--noise-tol", action="store_true", help="raise the tolerance to 4x the measured jitter")
+    s.add_argument("--json", help="write the contacts and stages here")
+    s.add_argument("--plot", help="momentum plot with the stages shaded")
+    motion_opts(s)
+    s.set_defaults(func=cmd_detect)
 
     s = sub.add_parser("export-character", help="write a character as MJCF or JSON")
     s.add_argument("source", help="preset, character file, or .bvh (character from its hierarchy)")

@@ -11,7 +11,7 @@ from ..errors import SketchmotionError
 from ..kinematics import forward_kinematics
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
-from .geometry import center_and_extent, set_distance, surface_samples
+from .geometry import center_and_extent, set_distance, spread_subset, surface_samples
 from .positional import positional_runs
 from .result import Contact, Detection, Stage
 from .sliding import choose_per_body, sliding_runs
@@ -24,8 +24,16 @@ class DetectionError(SketchmotionError, ValueError):
 
 
 def default_parts(character) -> list[str]:
-    """Feet (with toes) and hands."""
-    return character.bodies_of("foot", "toes", "hand")
+    """Feet, toes and hands: the first body of each such chain (not every finger bone), skipping
+    zero-length helper bones (Character Creator's 'ShareBone' joints) that have no geometry of
+    their own."""
+    seg = {b.name: b.segment for b in character.bodies}
+
+    def has_bone(b):
+        ends = [np.asarray(c.offset) for c in character.children(b.name)] + [np.asarray(x) for _, x in b.sites]
+        return any(np.linalg.norm(x) > 0.01 for x in ends)
+    return [b.name for b in character.bodies if b.segment in ("foot", "toes", "hand")
+            and (b.parent is None or seg[b.parent] != b.segment) and has_bone(b)]
 
 
 def default_min_frames(fps: float) -> int:
@@ -34,16 +42,17 @@ def default_min_frames(fps: float) -> int:
 
 
 def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None, e: float = 0.02,
-           ground: float | str | None = "auto", support_tol: float = 0.05, smooth: float = 0.0,
-           noise_tol: bool = False) -> Detection:
+           ground: float | str | None = "auto", support_tol: float = 0.05, min_hold: float = 0.3,
+           smooth: float = 0.0, noise_tol: bool = False) -> Detection:
     """Detect positional and sliding constraints and split the motion into stages.
 
     Parameters, as the paper names them: ``n`` minimal frames of a constraint (default
     :func:`default_min_frames`), ``e`` intersection tolerance in metres, ``parts`` the
     constrainable bodies (default: feet, toes and hands).
 
-    Stages use the contacts that support the body: foot contacts within ``support_tol`` (m) of
-    the floor, hand contacts anywhere (a bar) or on the floor (hands). ``ground`` is the floor
+    Stages use the contacts that support the body: foot and hand contacts within ``support_tol``
+    (m) of the floor, and hand contacts above it that last at least ``min_hold`` seconds (a bar;
+    a swinging hand is briefly still at the end of each swing, a grip lasts). ``ground`` is the floor
     height: a number, ``"auto"`` (estimated from the motion: the lowest geometry, robustly), or
     None (every contact supports). Noise handling: ``smooth`` (frames) applies a Gaussian filter
     of that standard deviation to the parts' world positions and rotations first, and
@@ -89,16 +98,17 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
 
     pos_runs = []
     for run in positional_runs(R, p, centers, extent, n, e_used):
-        c = _positional_contact(run, bodies[run.body], R, p, samples[run.body], extent[run.body], e_used)
-        if c is not None:
-            pos_runs.append(_Held(run.body, run.first, run.last, c))
+        for c in _positional_contacts(run, bodies[run.body], R, p, samples[run.body], extent[run.body], e_used, n):
+            pos_runs.append(_Held(run.body, c.first, c.last, c))
 
     # sliding (section 4.2) in order of decreasing restriction; a looser run that holds a chain
     # of short stricter ones replaces them (a slow glide is not a chain of point constraints)
-    owner = np.concatenate([np.full(len(s), k) for k, s in enumerate(samples)])
-    local = np.concatenate(samples)
+    cands = [spread_subset(s, 6) for s in samples]
+    owner = np.concatenate([np.full(len(s), k) for k, s in enumerate(cands)])
+    local = np.concatenate(cands)
     traj = np.einsum("tpij,pj->tpi", R[:, owner], local) + p[:, owner]
-    on_floor = np.ones(traj.shape[:2], bool) if floor is None else traj[..., 1] - floor <= support_tol
+    # a sliding point is on the floor (within e): a foot skimming over it is swinging, not gliding
+    on_floor = np.ones(traj.shape[:2], bool) if floor is None else traj[..., 1] - floor <= e_used
 
     def slides(shape, blocked):
         # sliding needs a surface to slide on: the candidate point must be on the floor
@@ -122,11 +132,12 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
             contacts.append(Contact(bodies[b].name, "sliding", shape, r.first, r.last,
                                     _t(local[r.candidate]), None, _t(r.point), _t(axis), r.residual))
 
-    contacts = [_with_support(c, bodies, floor, support_tol) for c in contacts]
+    hold = max(n, int(round(min_hold * motion.fps)))
+    contacts = [_with_support(c, bodies, floor, support_tol, hold) for c in contacts]
     contacts.sort(key=lambda c: (c.first, c.body))
     stages = _stages(contacts, bodies, T, floor, support_tol)
     params = {"parts": parts, "n": int(n), "e": float(e), "e_used": e_used, "ground": floor,
-              "support_tol": support_tol, "smooth": smooth, "noise_tol": noise_tol, "jitter_m": jitter}
+              "support_tol": support_tol, "min_hold": min_hold, "smooth": smooth, "noise_tol": noise_tol, "jitter_m": jitter}
     return Detection(tuple(contacts), tuple(stages), T, motion.fps, params)
 
 
@@ -156,36 +167,73 @@ def _t(v) -> tuple[float, float, float]:
     return tuple(float(x) for x in v)
 
 
-def _positional_contact(run, body, R, p, samples, extent, e) -> Contact | None:
+def _positional_contacts(run, body, R, p, samples, extent, e, n_min) -> list[Contact]:
+    """The contacts of a positional run (none when no point of the body stays still).
+
+    The least-squares set is used when it touches the body (within e). Otherwise, as with noisy
+    motion capture where the best-fitting pivot of a nearly still foot drifts off the foot, the
+    body's own surface samples that stay within e of their place decide, and the run is split
+    where none of them does (see :func:`_still_samples_contact`)."""
     Rs, ps = R[run.first, run.body], p[run.first, run.body]
     to_local = lambda x: Rs.T @ (x - ps)  # noqa: E731
     if run.dim == 3:
-        # the whole body is still: a plane constraint on its lowest face, facing up
-        world = np.einsum("ij,pj->pi", Rs, samples) + ps
-        low = world[np.argmin(world[:, 1])]
-        return Contact(body.name, "positional", "plane", run.first, run.last, _t(to_local(low)), _t(Rs.T @ _UP),
-                       _t(low), _t(_UP), run.residual)
+        return [_plane_at_lowest(run, body, Rs, ps, samples)]
     axes_local = Rs.T @ run.axes if run.dim else np.zeros((3, 0))
     dist, on = set_distance(body, to_local(run.point), axes_local, extent)
-    if dist > e:
-        return None
-    world_on = Rs @ on + ps
-    if run.dim == 0:
-        return Contact(body.name, "positional", "point", run.first, run.last, _t(on), None, _t(world_on), None,
-                       run.residual)
-    if run.dim == 1:
-        d = run.axes[:, 0]
-        return Contact(body.name, "positional", "line", run.first, run.last, _t(on), _t(Rs.T @ d), _t(world_on),
-                       _t(d), run.residual)
-    nrm = run.normal
-    return Contact(body.name, "positional", "plane", run.first, run.last, _t(on), _t(Rs.T @ nrm), _t(world_on),
-                   _t(nrm), run.residual)
+    if dist <= e:
+        world_on = Rs @ on + ps
+        if run.dim == 0:
+            return [Contact(body.name, "positional", "point", run.first, run.last, _t(on), None, _t(world_on),
+                            None, run.residual)]
+        axis = run.axes[:, 0] if run.dim == 1 else run.normal
+        return [Contact(body.name, "positional", "line" if run.dim == 1 else "plane", run.first, run.last,
+                        _t(on), _t(Rs.T @ axis), _t(world_on), _t(axis), run.residual)]
+    # fall back on the body's own points that stay still: split the run where none does
+    frames = slice(run.first, run.last + 1)
+    world = np.einsum("tij,pj->tpi", R[frames, run.body], samples) + p[frames, run.body, None]
+    out, s, F = [], 0, len(world)
+    while s < F - 1:
+        drift = np.maximum.accumulate(np.linalg.norm(world[s:] - world[s], axis=-1), axis=0)  # (F-s, K)
+        over = np.flatnonzero(drift.min(axis=1) > e)     # no sample still from s up to here
+        stop = over[0] if len(over) else F - s                        # frames s .. s+stop-1 hold
+        if stop >= n_min:
+            still = drift[:stop].max(axis=0) <= e
+            out.append(_still_samples_contact(body, run.first + s, run.first + s + stop - 1, samples[still],
+                                              float(drift[:stop, still].max()), R[run.first + s, run.body],
+                                              p[run.first + s, run.body], e))
+        s += max(stop, 1)
+    return out
 
 
-def _with_support(c: Contact, bodies, floor, tol) -> Contact:
+def _still_samples_contact(body, first, last, pts, res, Rs, ps, e) -> Contact:
+    """Three or more spread-out still points make a plane (the lowest, facing up), two or more a
+    line, one a point."""
+    spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False) if len(pts) > 1 else np.zeros(3)
+    if len(pts) >= 3 and spread[1] > e:
+        world = pts @ Rs.T + ps
+        low = world[np.argmin(world[:, 1])]
+        return Contact(body.name, "positional", "plane", first, last, _t(Rs.T @ (low - ps)), _t(Rs.T @ _UP),
+                       _t(low), _t(_UP), res)
+    lowest = pts[np.argmin((pts @ Rs.T)[:, 1])]
+    if len(pts) >= 2 and spread[0] > e:
+        d = np.linalg.svd(pts - pts.mean(axis=0))[2][0]
+        return Contact(body.name, "positional", "line", first, last, _t(lowest), _t(d), _t(Rs @ lowest + ps),
+                       _t(Rs @ d), res)
+    return Contact(body.name, "positional", "point", first, last, _t(lowest), None, _t(Rs @ lowest + ps), None, res)
+
+
+def _plane_at_lowest(run, body, Rs, ps, samples, residual=None) -> Contact:
+    """A still body (or still face): a plane constraint on its lowest face, facing up."""
+    world = samples @ Rs.T + ps
+    low = world[np.argmin(world[:, 1])]
+    return Contact(body.name, "positional", "plane", run.first, run.last, _t(Rs.T @ (low - ps)), _t(Rs.T @ _UP),
+                   _t(low), _t(_UP), run.residual if residual is None else residual)
+
+
+def _with_support(c: Contact, bodies, floor, tol, hold) -> Contact:
     seg = next(b.segment for b in bodies if b.name == c.body)
     on_floor = floor is None or c.world_point[1] - floor <= tol
-    support = on_floor or seg == "hand"
+    support = on_floor or (seg == "hand" and c.last - c.first + 1 >= hold)
     return replace(c, support=bool(support))
 
 
@@ -230,12 +278,16 @@ def _floor(R, p, samples) -> float:
 
 
 def _jitter(p) -> float:
-    """Frame-to-frame noise of the parts (m): the median second difference of body positions,
-    divided by sqrt(6) (white noise of std s gives second differences of std s*sqrt(6))."""
+    """Frame-to-frame noise of the parts (m), measured where they are slowest (the lowest fifth
+    of frame-to-frame speeds, where real motion adds least): the median second difference of
+    their positions divided by sqrt(6) (white noise of std s has second differences of std
+    s*sqrt(6))."""
     if len(p) < 3:
         return 0.0
+    d1 = np.linalg.norm(p[2:] - p[:-2], axis=-1)
     d2 = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1)
-    return float(np.median(d2) / np.sqrt(6))
+    slow = d1 <= np.percentile(d1, 20)
+    return float(np.median(d2[slow]) / np.sqrt(6))
 
 
 def _smooth(R, p, sigma):

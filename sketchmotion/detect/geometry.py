@@ -50,3 +50,16 @@ def set_distance(body: Body, point: np.ndarray, axes: np.ndarray, extent: float)
     d = body.distance(cand) if body.shapes else np.linalg.norm(cand, axis=1)
     i = int(np.argmin(d))
     return float(max(d[i], 0.0)), cand[i]
+
+
+def spread_subset(points: np.ndarray, k: int) -> np.ndarray:
+    """Up to k of the points, far apart (farthest-point sampling from the first)."""
+    if len(points) <= k:
+        return points
+    chosen = [0]
+    d = np.linalg.norm(points - points[0], axis=1)
+    for _ in range(k - 1):
+        i = int(np.argmax(d))
+        chosen.append(i)
+        d = np.minimum(d, np.linalg.norm(points - points[i], axis=1))
+    return points[chosen]

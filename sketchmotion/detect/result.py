@@ -34,6 +34,12 @@ class Contact:
     residual: float
     support: bool = True
 
+    def __post_init__(self):   # plain Python numbers, so the data is JSON as it stands
+        object.__setattr__(self, "first", int(self.first))
+        object.__setattr__(self, "last", int(self.last))
+        object.__setattr__(self, "residual", float(self.residual))
+        object.__setattr__(self, "support", bool(self.support))
+
     @property
     def frames(self) -> range:
         return range(self.first, self.last + 1)
@@ -48,6 +54,11 @@ class Stage:
     first: int
     last: int
     bodies: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        object.__setattr__(self, "first", int(self.first))
+        object.__setattr__(self, "last", int(self.last))
+        object.__setattr__(self, "bodies", tuple(str(b) for b in self.bodies))
 
     @property
     def constrained(self) -> bool:

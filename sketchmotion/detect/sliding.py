@@ -35,23 +35,43 @@ class SlideRun:
 
 def sliding_runs(x: np.ndarray, blocked: np.ndarray, n_min: int, e: float, shape: str) -> list[SlideRun]:
     """x (T, P, 3): trajectories of P candidate points; blocked (T, P): frames they may not use.
-    shape: 'line' or 'plane'. Returns maximal runs of at least n_min frames."""
+    shape: 'line' or 'plane'. Returns maximal runs of at least n_min frames. Only candidates
+    that are free at a frame are evaluated there (most are blocked: in the air or held)."""
     T, P = x.shape[:2]
     S1 = np.zeros((P, 3))
     S2 = np.zeros((P, 3, 3))
-    cnt = np.zeros(P)
+    cnt = np.zeros(P, int)
     start = np.zeros(P, int)
-    best = {"mean": np.zeros((P, 3)), "axis": np.zeros((P, 3)), "res": np.zeros(P), "travel": np.zeros(P)}
+    mean_b, axis_b = np.zeros((P, 3)), np.zeros((P, 3))
+    res_b, travel_b = np.zeros(P), np.zeros(P)
     runs: list[SlideRun] = []
 
-    def close(i, last):
-        if cnt[i] >= n_min and best["travel"][i] > 2 * e:
-            runs.append(SlideRun(i, int(start[i]), int(last), best["mean"][i].copy(), best["axis"][i].copy(),
-                                 float(best["res"][i]), float(best["travel"][i])))
+    def close(idx, last):
+        for i in idx[(cnt[idx] >= n_min) & (travel_b[idx] > 2 * e)]:
+            runs.append(SlideRun(int(i), int(start[i]), int(last), mean_b[i].copy(), axis_b[i].copy(),
+                                 float(res_b[i]), float(travel_b[i])))
+
+    def reset(idx, k, begin):
+        # begin: candidates that start a new run at frame k with x[k]; the others start empty
+        close(idx, k - 1)
+        xk = x[k, idx]
+        S1[idx] = np.where(begin[:, None], xk, 0.0)
+        S2[idx] = np.where(begin[:, None, None], np.einsum("pi,pj->pij", xk, xk), 0.0)
+        cnt[idx] = begin.astype(int)
+        start[idx] = np.where(begin, k, k + 1)
+        res_b[idx] = 0.0
+        travel_b[idx] = 0.0
 
     for k in range(T):
-        xk = x[k]
-        S1n, S2n, cn = S1 + xk, S2 + np.einsum("pi,pj->pij", xk, xk), cnt + 1
+        free = ~blocked[k]
+        gone = np.flatnonzero(~free & (cnt > 0))
+        if len(gone):
+            reset(gone, k, np.zeros(len(gone), bool))
+        act = np.flatnonzero(free)
+        if not len(act):
+            continue
+        xk = x[k, act]
+        S1n, S2n, cn = S1[act] + xk, S2[act] + np.einsum("pi,pj->pij", xk, xk), cnt[act] + 1
         mean = S1n / cn[:, None]
         cov = S2n / cn[:, None, None] - np.einsum("pi,pj->pij", mean, mean)
         lam, U = np.linalg.eigh(cov)
@@ -68,24 +88,17 @@ def sliding_runs(x: np.ndarray, blocked: np.ndarray, n_min: int, e: float, shape
             rms = np.sqrt(lam[:, 0])
             dist = np.abs(np.einsum("pi,pi->p", d, axis))
             facing = (np.abs(axis @ _UP) >= _MAX_TILT_COS) | (cn < 3)
-        travel = np.sqrt(12 * lam[:, 2])          # the extent of uniform motion along the main axis
-        ok = ~blocked[k] & (rms <= e / 2) & (dist <= e) & facing
-        for i in np.flatnonzero(~ok):
-            close(i, k - 1)
-        S1[ok], S2[ok], cnt[ok] = S1n[ok], S2n[ok], cn[ok]
-        best["mean"][ok], best["axis"][ok] = mean[ok], axis[ok]
-        best["res"][ok] = np.maximum(best["res"][ok], dist[ok])
-        best["travel"][ok] = travel[ok]
-        bad = ~ok
-        # restart at k when this frame can begin a run, else just after it
-        S1[bad] = np.where(blocked[k][bad, None], 0.0, xk[bad])
-        S2[bad] = np.where(blocked[k][bad, None, None], 0.0, np.einsum("pi,pj->pij", xk[bad], xk[bad]))
-        cnt[bad] = np.where(blocked[k][bad], 0, 1)
-        start[bad] = np.where(blocked[k][bad], k + 1, k)
-        best["res"][bad] = 0.0
-        best["travel"][bad] = 0.0
-    for i in range(P):
-        close(i, T - 1)
+        ok = (rms <= e / 2) & (dist <= e) & facing
+        good = act[ok]
+        start[good[cnt[good] == 0]] = k          # a run begins with its first frame
+        S1[good], S2[good], cnt[good] = S1n[ok], S2n[ok], cn[ok]
+        mean_b[good], axis_b[good] = mean[ok], axis[ok]
+        res_b[good] = np.maximum(res_b[good], dist[ok])
+        travel_b[good] = np.sqrt(12 * lam[ok, 2])     # extent of uniform motion along the main axis
+        bad = act[~ok]
+        if len(bad):
+            reset(bad, k, np.ones(len(bad), bool))
+    close(np.arange(P), T - 1)
     return runs
 
 

@@ -387,11 +387,15 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
         if dev > 1e-4 * max(1.0, float(np.abs(t[0]).max())):
             report.dropped_translations[bvh.joints[j].name] = dev * scale
         offsets[j] = t.mean(axis=0) if dev > 0 else t[0]
-    if character is None:
+    built = character is None
+    if built:
         from .bvh_character import character_from_bvh
         character = character_from_bvh(bvh, keep, root, {j: o * scale for j, o in offsets.items()},
                                        trans[root][0] * scale, weight, sex, report)
     q = _to_q(bvh, character, keep, trans[root] * scale, rots)
+    if built:
+        from .bvh_character import add_soles
+        character = add_soles(character, q)
     fps = 1.0 / bvh.frame_time
     if abs(fps - round(fps)) < 1e-4 * fps:   # 0.0333333 s is 30 fps, printed with few digits
         fps = float(round(fps))

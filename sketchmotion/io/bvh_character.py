@@ -12,6 +12,7 @@ class and are listed in the report.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 
 import numpy as np
 
@@ -178,3 +179,53 @@ def _frame_with_y(d: np.ndarray) -> np.ndarray:
     x /= np.linalg.norm(x)
     z = np.cross(x, d)
     return np.stack([x, d, z], axis=1)
+
+
+def add_soles(character: Character, q: np.ndarray, radius: float = 0.015) -> Character:
+    """Give feet and toes of a BVH character a sole that reaches the floor.
+
+    A BVH hierarchy stops at the ankle and toe joints, several centimetres above the floor, so
+    capsules around the bones never touch it and a foot pivoting on its heel or toes would have
+    its pivot off the body. From the motion we take, for each foot/toes body, the frame where it
+    is lowest (a standing frame), the floor (a low percentile of the lowest foot joints), and
+    add a capsule from below the joint to below its child (or end site), touching the floor."""
+    import torch
+
+    from ..kinematics import forward_kinematics
+
+    feet = [i for i, b in enumerate(character.bodies) if b.segment in ("foot", "toes")]
+    if not feet or len(q) == 0:
+        return character
+    sel = q[:: max(1, len(q) // 400)]
+    with torch.no_grad():
+        fk = forward_kinematics(character, torch.as_tensor(sel))
+    R, p = fk.R.numpy(), fk.p.numpy()
+
+    def tips(i):
+        b = character.bodies[i]
+        kids = [np.asarray(c.offset) for c in character.children(b.name)]
+        return kids + [np.asarray(s) for _, s in b.sites]
+
+    heights = []
+    for i in feet:
+        pts = [np.zeros(3)] + tips(i)
+        heights.append(np.min([np.einsum("tij,j->ti", R[:, i], x)[:, 1] + p[:, i, 1] for x in pts], axis=0))
+    floor = float(np.percentile(np.min(heights, axis=0), 2))
+    bodies = list(character.bodies)
+    down = np.array([0.0, -1.0, 0.0])
+    for i in feet:
+        b = bodies[i]
+        t = int(np.argsort(p[:, i, 1])[max(0, len(p) // 50)])    # a low (standing) frame
+        d_local = R[t, i].T @ down
+        ends = tips(i)
+        if not ends:
+            continue
+        far = max(ends, key=np.linalg.norm)
+        h0 = p[t, i, 1] - floor
+        h1 = (R[t, i] @ far)[1] + p[t, i, 1] - floor
+        if h0 <= radius and h1 <= radius:
+            continue
+        a = d_local * max(h0 - radius, 0.0)
+        e = far + d_local * max(h1 - radius, 0.0)
+        bodies[i] = replace(b, shapes=b.shapes + (Capsule(tuple(map(float, a)), tuple(map(float, e)), radius),))
+    return Character(character.name, tuple(bodies), character.meta)

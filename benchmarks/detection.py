@@ -1,0 +1,62 @@
+"""Constraint and stage detection on every shared mocap clip: flight-stage agreement with an
+independent marker-height/speed reference (tests/flight_reference.py) and timings.
+
+Prints, per clip: frames, F1 of 'in flight' and flight stages found vs the reference, for the
+default detector and its two noise options (Gaussian smoothing of 2 frames; tolerance raised to
+4x the measured jitter), plus the detection time.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+MOCAP = ROOT.parent / "shared" / "mocap"
+
+from flight_reference import count_runs, f1_score, reference_flight  # noqa: E402
+
+from sketchmotion.detect import detect  # noqa: E402
+from sketchmotion.io.bvh import load_bvh  # noqa: E402
+
+
+def main():
+    files = sorted(MOCAP.glob("*.bvh"))
+    if not files:
+        print(f"no clips in {MOCAP}: skipped")
+        return
+    variants = {"default": {}, "smooth=2": {"smooth": 2.0}, "noise_tol": {"noise_tol": True}}
+    head = f"{'clip':<44} {'frames':>6} {'ref st':>6} " + " ".join(f"{v + ' F1/st':>16}" for v in variants) \
+        + f" {'time s':>7}"
+    print(head)
+    print("-" * len(head))
+    for f in files:
+        imp = load_bvh(f)
+        m = imp.motion.frames(1, imp.motion.n_frames) if f.name.startswith("cmu_01_01") else imp.motion
+        ref = reference_flight(imp.character, m)
+        cells, t_default = [], 0.0
+        for name, kw in variants.items():
+            t = time.perf_counter()
+            det = detect(m, **kw)
+            dt = time.perf_counter() - t
+            if name == "default":
+                t_default = dt
+            fl = det.in_flight()
+            cells.append(f"{f1_score(fl, ref):.3f} / {count_runs(fl):3d}")
+        print(f"{f.stem[:44]:<44} {m.n_frames:6d} {count_runs(ref):6d} " + " ".join(f"{c:>16}" for c in cells)
+              + f" {t_default:7.2f}")
+    print()
+    clip = MOCAP / "cmu_01_01_forward_jumps.bvh"
+    if clip.exists():
+        m = load_bvh(clip).motion
+        ts = []
+        for _ in range(3):
+            t = time.perf_counter()
+            detect(m)
+            ts.append(time.perf_counter() - t)
+        print(f"detect on {clip.name} ({m.n_frames} frames, 120 fps, feet + hands): best {min(ts):.2f} s")
+
+
+if __name__ == "__main__":
+    main()

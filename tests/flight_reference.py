@@ -1,0 +1,35 @@
+"""An independent 'in flight' reference for motion-capture clips, from foot-marker heights and
+speeds only (no constraint detection): a foot marker is in contact when it is within 3 cm of its
+own resting height (its 5th-percentile height over the clip) and slower than 0.5 m/s; a frame is
+in flight when no foot marker is in contact. Markers: the origins of the foot and toe joints and
+their end sites."""
+import numpy as np
+import torch
+
+from sketchmotion.kinematics import forward_kinematics
+
+
+def reference_flight(character, motion) -> np.ndarray:
+    with torch.no_grad():
+        fk = forward_kinematics(character, motion.tensor())
+    P, R = fk.p.numpy(), fk.R.numpy()
+    markers = []
+    for i, b in enumerate(character.bodies):
+        if b.segment in ("foot", "toes"):
+            markers.append(P[:, i])
+            markers += [np.einsum("tij,j->ti", R[:, i], np.asarray(s)) + P[:, i] for _, s in b.sites]
+    X = np.stack(markers, axis=1)                          # (T, K, 3)
+    height = X[..., 1]
+    rest = np.percentile(height, 5, axis=0)
+    speed = np.linalg.norm(np.gradient(X, 1.0 / motion.fps, axis=0), axis=-1)
+    contact = (height < rest + 0.03) & (speed < 0.5)
+    return ~contact.any(axis=1)
+
+
+def f1_score(pred: np.ndarray, ref: np.ndarray) -> float:
+    tp = np.sum(pred & ref)
+    return float(2 * tp / max(2 * tp + np.sum(pred & ~ref) + np.sum(~pred & ref), 1))
+
+
+def count_runs(x: np.ndarray) -> int:
+    return int(np.sum(np.diff(np.r_[0, x.astype(int)]) == 1))

@@ -1,0 +1,73 @@
+"""Detection on real motion capture: flight stages against an independent marker reference."""
+import json
+
+import numpy as np
+import pytest
+
+from conftest import MOCAP, mocap_params, needs_mocap
+from flight_reference import count_runs, f1_score, reference_flight
+from sketchmotion.cli import main
+from sketchmotion.detect import detect
+from sketchmotion.io.bvh import load_bvh
+
+# clips whose flight stages the detector must reproduce (F1 of 'in flight' frames); the dance
+# clips with pirouettes and the jogging clip are reported by benchmarks/detection.py
+F1_AT_LEAST = {
+    "cmu_01_01_forward_jumps": 0.9, "sfu_0005_2FeetJump001": 0.9, "sfu_0005_JumpRope001": 0.9,
+    "cmu_05_05_jete_en_tournant_ccrig": 0.9,
+    "bandai1_run_normal_001": 0.85, "bandai2_run_normal_001": 0.85, "bandai1_dash_active_001": 0.85,
+    "bandai1_dash_normal_001": 0.85,
+}
+
+
+def _clip(path):
+    imp = load_bvh(path)
+    m = imp.motion
+    if path.name.startswith("cmu_01_01"):   # frame 0 is a T-pose added by the conversion
+        m = m.frames(1, m.n_frames)
+    return imp.character, m
+
+
+@pytest.mark.parametrize("path", mocap_params())
+def test_flight_stages_match_the_marker_reference(path):
+    ch, m = _clip(path)
+    det = detect(m)
+    fl = det.in_flight()
+    ref = reference_flight(ch, m)
+    # stages tile the motion
+    assert det.stages[0].first == 0 and det.stages[-1].last == m.n_frames - 1
+    assert all(a.last + 1 == b.first for a, b in zip(det.stages, det.stages[1:]))
+    need = F1_AT_LEAST.get(path.stem)
+    if need is not None:
+        assert f1_score(fl, ref) >= need, (f1_score(fl, ref), count_runs(fl), count_runs(ref))
+        assert abs(count_runs(fl) - count_runs(ref)) <= max(2, 0.3 * count_runs(ref))
+
+
+@needs_mocap
+def test_cli_detect_on_mocap(tmp_path, capsys):
+    path = MOCAP / "sfu_0005_JumpRope001.bvh"
+    out, plot = tmp_path / "d.json", tmp_path / "d.png"
+    rc = main(["detect", str(path), "--json", str(out), "--plot", str(plot), "--min-frames", "6", "--tol", "0.02"])
+    text = capsys.readouterr().out
+    doc = json.loads(out.read_text())
+    assert rc == 0 and "stages:" in text and plot.stat().st_size > 10_000
+    kinds = [s["kind"] for s in doc["stages"]]
+    assert kinds.count("flight") >= 10 and doc["params"]["n"] == 6
+    assert all(set(c) >= {"body", "shape", "first", "last", "world_point"} for c in doc["contacts"])
+    rc = main(["detect", str(path), "--parts", "LeftFoot", "Tail"])
+    assert rc == 2 and "unknown body 'Tail'" in capsys.readouterr().err
+    for bad in (["--min-frames", "1"], ["--tol", "0"], ["--tol", "-0.1"]):
+        assert main(["detect", str(path), *bad]) == 2
+
+
+@needs_mocap
+def test_noise_options_are_recorded_and_bounded():
+    ch, m = _clip(MOCAP / "sfu_0005_2FeetJump001.bvh")
+    base = detect(m)
+    smooth = detect(m, smooth=2.0)
+    tol = detect(m, noise_tol=True)
+    ref = reference_flight(ch, m)
+    assert 0 < base.params["jitter_m"] < 0.005              # mm-level marker jitter
+    assert tol.params["e_used"] >= base.params["e_used"]
+    for d in (smooth, tol):
+        assert f1_score(d.in_flight(), ref) >= 0.9
