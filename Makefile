@@ -23,9 +23,10 @@ demo: $(STAMP)
 	mkdir -p $(OUT)
 	$(BIN)/sketchmotion info $(DEMO_CLIP)
 	$(BIN)/sketchmotion physics $(DEMO_CLIP) --json -o $(OUT)/physics.json --plot $(OUT)/momentum.png
+	$(BIN)/sketchmotion detect $(DEMO_CLIP) --json $(OUT)/contacts.json --plot $(OUT)/stages.png
 	$(BIN)/sketchmotion export-character $(DEMO_CLIP) --format mjcf -o $(OUT)/character.xml
-	$(BIN)/sketchmotion render $(DEMO_CLIP) --frames 1:1441 --fps 30 -o $(OUT)/motion.mp4
-	@echo "demo written to $(OUT): physics.json, momentum.png, character.xml, motion.mp4"
+	$(BIN)/sketchmotion render $(DEMO_CLIP) --frames 1:1441 --fps 30 --contacts -o $(OUT)/motion.mp4
+	@echo "demo written to $(OUT): physics.json, momentum.png, contacts.json, stages.png, character.xml, motion.mp4"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -171,3 +171,15 @@ def test_bad_shapes_raise():
     ch = preset("adult-male")
     with pytest.raises(ValueError, match=r"\(T, 51\)"):
         forward_kinematics(ch, torch.zeros(3, 50, dtype=torch.float64))
+
+
+def test_time_derivative_is_exact_for_quadratics_and_differentiable():
+    from sketchmotion.kinematics import time_derivative
+    t = np.arange(9) / 30.0
+    x = torch.tensor(np.stack([1 + 2 * t - 4.9 * t ** 2, 3 * t ** 2], axis=1))
+    np.testing.assert_allclose(time_derivative(x, 30.0).numpy(), np.stack([2 - 9.8 * t, 6 * t], axis=1), atol=1e-12)
+    y = torch.randn(6, 2, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a: time_derivative(a, 30.0), (y,))
+    assert torch.autograd.gradgradcheck(lambda a: time_derivative(a, 30.0) ** 2, (y,))
+    with pytest.raises(ValueError, match="at least 3 frames"):
+        time_derivative(torch.zeros(2, 3, dtype=torch.float64), 30.0)

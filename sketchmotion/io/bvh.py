@@ -175,23 +175,21 @@ def parse_bvh(text: str, path: str | None = None) -> BVHFile:
     rest = [(k, lines[k].strip()) for k in range(i, len(lines)) if lines[k].strip()]
     if len(rest) < 2:
         raise BVHError("MOTION needs 'Frames:' and 'Frame Time:' lines", line=len(lines), path=path)
+    def header(k, text, pattern, label, kind, what):
+        m = re.fullmatch(pattern + r"\s*:?\s*(\S+)", text, re.IGNORECASE)
+        if not m:
+            raise BVHError(f"expected '{label}: {'N' if kind is int else 't'}', found {text[:40]!r}", line=k + 1,
+                           path=path)
+        try:
+            return kind(m.group(1))
+        except ValueError:
+            raise BVHError(f"{label}: expected {what}, found {m.group(1)!r}", line=k + 1, path=path) from None
+
     (k0, l0), (k1, l1) = rest[0], rest[1]
-    m = re.fullmatch(r"frames\s*:?\s*(\S+)", l0, re.IGNORECASE)
-    if not m:
-        raise BVHError(f"expected 'Frames: N', found {l0[:40]!r}", line=k0 + 1, path=path)
-    try:
-        n_frames = int(m.group(1))
-    except ValueError:
-        raise BVHError(f"Frames: expected a whole number, found {m.group(1)!r}", line=k0 + 1, path=path) from None
+    n_frames = header(k0, l0, r"frames", "Frames", int, "a whole number")
     if n_frames <= 0:
         raise BVHError(f"Frames: {n_frames}: a motion needs at least one frame", line=k0 + 1, path=path)
-    m = re.fullmatch(r"frame\s+time\s*:?\s*(\S+)", l1, re.IGNORECASE)
-    if not m:
-        raise BVHError(f"expected 'Frame Time: t', found {l1[:40]!r}", line=k1 + 1, path=path)
-    try:
-        frame_time = float(m.group(1))
-    except ValueError:
-        raise BVHError(f"Frame Time: expected a number, found {m.group(1)!r}", line=k1 + 1, path=path) from None
+    frame_time = header(k1, l1, r"frame\s+time", "Frame Time", float, "a number")
     if not (np.isfinite(frame_time) and frame_time > 0):
         raise BVHError(f"Frame Time must be positive, found {frame_time}", line=k1 + 1, path=path)
     n_ch = sum(len(j.channels) for j in joints)

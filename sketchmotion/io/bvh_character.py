@@ -149,7 +149,7 @@ def character_from_bvh(bvh, keep, root, offsets, root_offset, weight, sex, repor
             inertia = 0.4 * mass[k] * 0.05 ** 2 * np.eye(3)
         else:
             inertia = np.zeros((3, 3))
-        rad = _RADIUS.get(c, 0.03)
+        rad = 0.045 if "neck" in j.name.lower() else _RADIUS.get(c, 0.03)
         shapes = tuple(Capsule((0.0, 0.0, 0.0), tuple(float(x) for x in b), rad * 0.6 if c != "head" else rad)
                        for b in bones[k] if np.linalg.norm(b) > 1e-6)
         rot_order = j.rotation_order.upper() if len(j.rotation_order) == 3 and len(set(j.rotation_order)) == 3 \

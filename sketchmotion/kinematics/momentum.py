@@ -93,38 +93,22 @@ def _stencil(x: torch.Tensor, h2: float, transpose: bool) -> torch.Tensor:
 
 
 class _TimeDerivative(torch.autograd.Function):
-    """A linear map with a hand-written adjoint: slicing x directly would make autograd
-    allocate a full zero tensor per slice in the backward pass."""
+    """The linear map D (or D^T) with a hand-written adjoint: slicing x directly would make
+    autograd allocate a full zero tensor per slice in the backward pass."""
 
     generate_vmap_rule = True
 
     @staticmethod
-    def forward(x, h2):
-        return _stencil(x, h2, transpose=False)
+    def forward(x, h2, transpose):
+        return _stencil(x, h2, transpose)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
-        ctx.h2 = inputs[1]
+        ctx.h2, ctx.transpose = inputs[1], inputs[2]
 
     @staticmethod
     def backward(ctx, g):
-        return _TimeDerivativeT.apply(g, ctx.h2), None
-
-
-class _TimeDerivativeT(torch.autograd.Function):
-    generate_vmap_rule = True
-
-    @staticmethod
-    def forward(g, h2):
-        return _stencil(g, h2, transpose=True)
-
-    @staticmethod
-    def setup_context(ctx, inputs, output):
-        ctx.h2 = inputs[1]
-
-    @staticmethod
-    def backward(ctx, g):
-        return _TimeDerivative.apply(g, ctx.h2), None
+        return _TimeDerivative.apply(g, ctx.h2, not ctx.transpose), None, None
 
 
 def time_derivative(x: torch.Tensor, fps: float) -> torch.Tensor:
@@ -132,7 +116,7 @@ def time_derivative(x: torch.Tensor, fps: float) -> torch.Tensor:
     one-sided differences at both ends (needs at least 3 samples)."""
     if x.shape[0] < 3:
         raise ValueError(f"velocities need at least 3 frames, got {x.shape[0]}")
-    return _TimeDerivative.apply(x, 2.0 / float(fps))
+    return _TimeDerivative.apply(x, 2.0 / float(fps), False)
 
 
 def finite_difference_qdot(ch: Character, q: torch.Tensor, fps: float) -> torch.Tensor:
