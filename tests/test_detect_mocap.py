@@ -15,7 +15,7 @@ from sketchmotion.io.bvh import load_bvh
 F1_AT_LEAST = {
     "cmu_01_01_forward_jumps": 0.9, "sfu_0005_2FeetJump001": 0.9, "sfu_0005_JumpRope001": 0.9,
     "cmu_05_05_jete_en_tournant_ccrig": 0.9,
-    "bandai1_run_normal_001": 0.85, "bandai2_run_normal_001": 0.85, "bandai1_dash_active_001": 0.85,
+    "bandai1_run_normal_001": 0.85, "bandai2_run_normal_001": 0.9, "bandai1_dash_active_001": 0.9,
     "bandai1_dash_normal_001": 0.85,
 }
 

@@ -37,11 +37,11 @@ def default_parts(character) -> list[str]:
 
 
 def default_min_frames(fps: float) -> int:
-    """n: at least 3 frames and at least 50 ms."""
-    return max(3, int(round(0.05 * fps)))
+    """n: 50 ms of motion, and at least 2 frames (a sprint's ground contact lasts ~3 frames at 30 fps)."""
+    return max(2, int(round(0.05 * fps)))
 
 
-def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None, e: float = 0.02,
+def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None, e: float = 0.01,
            ground: float | str | None = "auto", support_tol: float = 0.05, min_hold: float = 0.3,
            smooth: float = 0.0, noise_tol: bool = False) -> Detection:
     """Detect positional and sliding constraints and split the motion into stages.
