@@ -1,0 +1,122 @@
+"""The K-nearest-neighbour transition-pose estimator (paper, section 5.1).
+
+Examples are compared on their scaled features (:func:`pose_prior.features.scale`); the k most
+similar ones (k = 3 by default) are interpolated with weights proportional to their similarity
+(inverse distance). The index grows incrementally: new examples go to a small buffer searched by
+brute force next to the k-d tree of the rest, which is rebuilt only when the buffer passes a
+fraction of the tree's size.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.neighbors import NearestNeighbors
+
+from .features import N_FEATURES, OUTPUT_SHAPE, feature_vector, scale
+from .store import Example, PoseStore
+
+_REBUILD_FRACTION = 0.1
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """Interpolated mass points (2, 3, 3) and the neighbours used (ids, distances, weights), plus
+    the nearest neighbour's pose payload when it has one (skeleton id, takeoff and landing DOFs)."""
+
+    mass_points: np.ndarray
+    neighbours: tuple[int, ...]
+    distances: np.ndarray
+    weights: np.ndarray
+    skeleton: str | None = None
+    takeoff_pose: np.ndarray | None = None
+    landing_pose: np.ndarray | None = None
+
+
+class PosePrior:
+    """KNN over a :class:`PoseStore` (or over in-memory arrays with ``store=None``)."""
+
+    def __init__(self, store: PoseStore | None = None):
+        self.store = store
+        self._ids = np.zeros(0, int)
+        self._x = np.zeros((0, N_FEATURES))
+        self._y = np.zeros((0,) + OUTPUT_SHAPE)
+        self._tree: NearestNeighbors | None = None
+        self._n_tree = 0
+        self._next_local = -1
+        if store is not None:
+            self.refresh()
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    def refresh(self) -> int:
+        """Pick up examples added to the store since the last refresh; returns how many."""
+        if self.store is None:
+            return 0
+        last = int(self._ids.max()) if len(self._ids) and self._ids.max() > 0 else 0
+        ids, x, y = self.store.arrays_since(last)
+        self._append(ids, x, y)
+        return len(ids)
+
+    def add_arrays(self, features: np.ndarray, mass_points: np.ndarray) -> None:
+        """Add in-memory examples (not stored): features (m, 11), mass points (m, 2, 3, 3)."""
+        x = np.atleast_2d(np.asarray(features, float))
+        y = np.asarray(mass_points, float).reshape((-1,) + OUTPUT_SHAPE)
+        ids = np.arange(self._next_local, self._next_local - len(x), -1)
+        self._next_local -= len(x)
+        self._append(ids, x, y)
+
+    def add(self, example: Example) -> int:
+        """Store an example (one transaction) and index it."""
+        if self.store is None:
+            raise RuntimeError("this prior has no store; use add_arrays")
+        i = self.store.add(example)
+        self.refresh()
+        return i
+
+    def _append(self, ids, x, y) -> None:
+        if not len(ids):
+            return
+        self._ids = np.concatenate([self._ids, ids])
+        self._x = np.concatenate([self._x, scale(x)])
+        self._y = np.concatenate([self._y, y])
+        if self._tree is None or len(self._ids) - self._n_tree > _REBUILD_FRACTION * max(self._n_tree, 50):
+            self._tree = NearestNeighbors(algorithm="kd_tree").fit(self._x)
+            self._n_tree = len(self._ids)
+
+    def suggest(self, features, k: int = 3) -> Suggestion:
+        """The similarity-weighted mean of the k nearest examples' mass points."""
+        if not len(self._ids):
+            raise LookupError("the pose prior is empty: build or import a seed database first")
+        q = scale(feature_vector(features))[None]
+        k = max(1, min(int(k), len(self._ids)))
+        d_t, i_t = self._tree.kneighbors(q, n_neighbors=min(k, self._n_tree))
+        cand_i, cand_d = list(i_t[0]), list(d_t[0])
+        if len(self._ids) > self._n_tree:                       # the buffer of recent additions
+            extra = np.arange(self._n_tree, len(self._ids))
+            cand_i += list(extra)
+            cand_d += list(np.linalg.norm(self._x[extra] - q, axis=1))
+        order = np.argsort(cand_d, kind="stable")[:k]
+        idx = np.array(cand_i)[order]
+        dist = np.array(cand_d)[order]
+        w = 1.0 / (dist + _EPS)
+        w /= w.sum()
+        mp = np.einsum("k,kpij->pij", w, self._y[idx])
+        nearest = int(self._ids[idx[0]])
+        skeleton = take = land = None
+        if self.store is not None and nearest > 0:
+            ex = self.store.get(nearest)
+            skeleton, take, land = ex.skeleton, ex.takeoff_pose, ex.landing_pose
+        return Suggestion(mp, tuple(int(i) for i in self._ids[idx]), dist, w, skeleton, take, land)
+
+    def leave_one_out(self, k: int = 3) -> np.ndarray:
+        """Mass-point error (m, mean over the six points) of each example predicted from the others."""
+        nn = NearestNeighbors(algorithm="kd_tree").fit(self._x)
+        d, i = nn.kneighbors(self._x, n_neighbors=min(k + 1, len(self._x)))
+        d, i = d[:, 1:], i[:, 1:]
+        w = 1.0 / (d + _EPS)
+        w /= w.sum(axis=1, keepdims=True)
+        pred = np.einsum("nk,nkpij->npij", w, self._y[i])
+        return np.linalg.norm(pred - self._y, axis=-1).mean(axis=(1, 2))
