@@ -177,6 +177,41 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def cmd_prior(args) -> int:
+    from pose_prior import PoseStore, default_path
+
+    path = Path(args.store) if args.store else default_path()
+    if args.action == "build":
+        import time
+
+        from .prior import DEEPMIMIC, build_seed
+        t = time.perf_counter()
+        with PoseStore(path) as st:
+            counts = build_seed(args.sources or [DEEPMIMIC], st, progress=not args.quiet)
+            total = len(st)
+        for name, k in counts.items():
+            print(f"  {name:<48} {k:3d} transitions")
+        print(f"added {sum(counts.values())} examples from {len(counts)} clips in {time.perf_counter() - t:.1f} s; "
+              f"{total} in {path}")
+        return 0
+    if not path.exists():
+        raise SketchmotionError(f"no pose store at {path}: run 'sketchmotion prior build' first")
+    with PoseStore(path) as st:
+        exs = st.examples()
+        info = {"store": str(path), "examples": len(exs), "by_source": st.counts(),
+                "by_skeleton": {}, "by_clip": {}}
+        for e in exs:
+            info["by_skeleton"][e.skeleton or "-"] = info["by_skeleton"].get(e.skeleton or "-", 0) + 1
+            info["by_clip"][e.label] = info["by_clip"].get(e.label, 0) + 1
+    if args.json:
+        print(json.dumps(info, indent=1))
+    else:
+        print(f"{info['store']}: {info['examples']} examples")
+        for key in ("by_source", "by_skeleton", "by_clip"):
+            print(f"{key.replace('_', ' ')}: " + ", ".join(f"{k} {v}" for k, v in info[key].items()))
+    return 0
+
+
 def cmd_export(args) -> int:
     from .character import resolve_character, save_character
     from .character.fileformat import character_to_dict
@@ -252,6 +287,15 @@ def build_parser() -> argparse.ArgumentParser:
     motion_opts(s)
     s.set_defaults(func=cmd_detect)
 
+    s = sub.add_parser("prior", help="the transition-pose prior: build the seed database, show what it holds")
+    s.add_argument("action", choices=["build", "info"])
+    s.add_argument("--from", dest="sources", nargs="+",
+                   help="'deepmimic' (pybullet's clips; the default) and/or BVH files or folders")
+    s.add_argument("--store", help="the SQLite store (default: the user data directory)")
+    s.add_argument("--json", action="store_true")
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_prior)
+
     s = sub.add_parser("export-character", help="write a character as MJCF or JSON")
     s.add_argument("source", help="preset, character file, or .bvh (character from its hierarchy)")
     s.add_argument("--format", choices=["mjcf", "json"], required=True)
@@ -265,7 +309,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (SketchmotionError, ValueError, OSError) as e:
+    except (SketchmotionError, ValueError, OSError, LookupError, RuntimeError) as e:
         print(f"sketchmotion {args.command}: error: {e}", file=sys.stderr)
         return 2
 

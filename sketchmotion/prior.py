@@ -1,0 +1,72 @@
+"""The seed database of the pose prior, built from motion capture (paper, section 5.1).
+
+Transitions of real clips (DeepMimic clips shipped by pybullet, any folder of BVH files) become
+:class:`pose_prior.Example`s: their features and mass points (:mod:`sketchmotion.transitions`)
+and, as pose payload, the takeoff and landing DOF vectors of the clip's character.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from pose_prior import Example, PosePrior, PoseStore, default_path
+
+from .detect import detect
+from .motion import Motion
+from .transitions import transitions
+
+DEEPMIMIC = "deepmimic"
+
+
+def examples_from_motion(motion: Motion, source: str = "mocap", label: str = "") -> list[Example]:
+    """One example per transition (flight between two constrained stages) of the motion."""
+    det = detect(motion)
+    out = []
+    for tr in transitions(motion, det):
+        out.append(Example(tr.features, tr.mass_points, source, label or motion.name, motion.character.name,
+                           motion.q[tr.takeoff], motion.q[tr.landing],
+                           {"clip": motion.name, "takeoff_frame": tr.takeoff, "landing_frame": tr.landing,
+                            "fps": motion.fps}))
+    return out
+
+
+def _motions(spec: str):
+    """Motions named by a build source: 'deepmimic', a BVH file, or a folder of BVH files."""
+    if spec == DEEPMIMIC:
+        from .io.deepmimic import clip_paths, load_deepmimic
+        for name, p in clip_paths().items():
+            yield f"deepmimic:{name}", load_deepmimic(p)
+        return
+    p = Path(spec)
+    files = sorted(p.glob("*.bvh")) if p.is_dir() else [p]
+    if not files or not all(f.suffix.lower() == ".bvh" and f.exists() for f in files):
+        raise FileNotFoundError(f"{spec!r} is neither 'deepmimic', a .bvh file nor a folder of .bvh files")
+    from .io.bvh import load_bvh
+    for f in files:
+        m = load_bvh(f).motion
+        if f.name.startswith("cmu_01_01"):       # the cgspeed conversion's added T-pose frame
+            m = m.frames(1, m.n_frames)
+        yield f.stem, m
+
+
+def build_seed(sources: list[str], store: PoseStore, progress: bool = True) -> dict[str, int]:
+    """Add the transitions of every clip named by ``sources``; returns examples per clip.
+    Each clip's examples go in in one transaction."""
+    from tqdm.auto import tqdm
+
+    counts: dict[str, int] = {}
+    items = [(s, name, m) for s in sources for name, m in _motions(s)]
+    for _, name, m in tqdm(items, desc="seed", unit="clip", disable=not progress):
+        exs = examples_from_motion(m, "mocap", name)
+        store.add_many(exs)
+        counts[name] = len(exs)
+    return counts
+
+
+def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
+    """The prior at ``path`` (default: the user data dir), seeded from the DeepMimic clips on
+    first use."""
+    store = PoseStore(path or default_path())
+    if len(store) == 0:
+        build_seed([DEEPMIMIC], store, progress=False)
+    return PosePrior(store)

@@ -1,0 +1,137 @@
+"""Pose-prior features and mass points of a motion's transitions (paper, section 5.1).
+
+A transition is a flight stage between two constrained stages: its takeoff pose is the last
+frame of the stage before, its landing pose the first frame of the stage after. For each we
+compute the feature vector of :mod:`pose_prior.features` and the three mass points (lower body,
+upper body, arms COMs) of the takeoff and landing poses relative to the centre of support, in a
+frame that removes the global transformation: x along the flight's horizontal direction (or the
+character's heading for jumps in place), y up, z = x cross y.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from pose_prior.features import OUTPUT_SHAPE, feature_vector
+
+from .character.model import Character
+from .detect.result import Detection
+from .kinematics import body_coms, forward_kinematics, motion_momentum
+from .motion import Motion
+
+GROUPS = {"lower_body": ("pelvis", "thigh", "shank", "foot", "toes"),
+          "upper_body": ("abdomen", "thorax", "head", "other"),
+          "arms": ("upper_arm", "forearm", "hand")}
+_UP = np.array([0.0, 1.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Transition:
+    takeoff: int           # frame of the takeoff pose
+    landing: int           # frame of the landing pose
+    features: np.ndarray   # (11,)
+    mass_points: np.ndarray  # (2, 3, 3)
+    support: np.ndarray    # (2, 3) world centres of support at takeoff and landing
+    heading: np.ndarray    # (2, 3) the frames' x axes (world)
+
+
+def group_masses(ch: Character) -> np.ndarray:
+    """(3, B) 0/1 membership of each body in the lower-body, upper-body and arms groups."""
+    G = np.zeros((3, ch.n_bodies))
+    for k, segs in enumerate(GROUPS.values()):
+        for i, b in enumerate(ch.bodies):
+            if b.segment in segs:
+                G[k, i] = 1.0
+    return G
+
+
+def group_coms(ch: Character, q: np.ndarray) -> np.ndarray:
+    """World COMs (T, 3, 3) of the three mass-point groups for poses q (T, n)."""
+    with torch.no_grad():
+        cb = body_coms(ch, forward_kinematics(ch, torch.as_tensor(np.array(q, dtype=float)))).numpy()
+    w = group_masses(ch) * ch.masses[None]
+    return np.einsum("gb,tbi->tgi", w, cb) / np.maximum(w.sum(axis=1), 1e-12)[None, :, None]
+
+
+def facing(ch: Character, q: np.ndarray) -> np.ndarray:
+    """Horizontal heading (T, 3) of the character: (left hip - right hip) x up, from the thighs."""
+    with torch.no_grad():
+        fk = forward_kinematics(ch, torch.as_tensor(np.array(q, dtype=float)))
+    p = fk.p.numpy()
+    left, right = ch.bodies_of("thigh", side="left"), ch.bodies_of("thigh", side="right")
+    if left and right:
+        across = p[:, ch.body_index(left[0])] - p[:, ch.body_index(right[0])]
+    else:   # no left/right legs: the root's local x as the across direction
+        across = fk.R.numpy()[:, 0, :, 0]
+    f = np.cross(across, _UP)
+    f[:, 1] = 0
+    return f / np.maximum(np.linalg.norm(f, axis=1, keepdims=True), 1e-12)
+
+
+def _frame(x_axis: np.ndarray) -> np.ndarray:
+    """Rows: the canonical x (horizontal), y (up) and z axes."""
+    x = x_axis - _UP * (x_axis @ _UP)
+    x /= np.linalg.norm(x)
+    return np.stack([x, _UP, np.cross(x, _UP)])
+
+
+def _support_centre(det: Detection, frame: int, fallback: np.ndarray) -> np.ndarray:
+    """Mean of the supporting contact points at ``frame``; the floor contacts alone when there are
+    any (a standing character's still hands are not what it stands on)."""
+    pts = np.array([c.world_point for c in det.contacts if c.support and c.first <= frame <= c.last])
+    if not len(pts):
+        return fallback
+    floor = det.params.get("ground")
+    if floor is not None:
+        low = pts[:, 1] - floor <= det.params.get("support_tol", 0.05)
+        if low.any():
+            pts = pts[low]
+    return pts.mean(axis=0)
+
+
+def transitions(motion: Motion, detection: Detection) -> list[Transition]:
+    """Every flight stage of ``detection`` with constrained stages on both sides."""
+    ch, q, fps = motion.character, motion.q, motion.fps
+    with torch.no_grad():
+        mom = motion_momentum(ch, motion.tensor(), fps)
+    C, V = mom.com.numpy(), mom.com_velocity.numpy()
+    G = group_coms(ch, q)
+    head = facing(ch, q)
+    feet = {s: [ch.body_index(b) for b in ch.bodies_of("foot", side=s)] for s in ("right", "left")}
+    with torch.no_grad():
+        cb = body_coms(ch, forward_kinematics(ch, motion.tensor())).numpy()
+    foot_speed = {s: (np.linalg.norm(np.gradient(cb[:, idx].mean(axis=1), 1.0 / fps, axis=0), axis=1)
+                      if idx else np.zeros(len(q))) for s, idx in feet.items()}
+    yaw = np.unwrap(np.arctan2(head[:, 0], head[:, 2]))
+    out: list[Transition] = []
+    prev_d = 0.0
+    st = detection.stages
+    for a, f, b in zip(st, st[1:], st[2:]):
+        if not (a.constrained and f.kind == "flight" and b.constrained):
+            continue
+        t0, t1 = a.last, b.first
+        dh = (C[t1] - C[t0]) * [1, 0, 1]
+        D = float(np.linalg.norm(dh))
+        H = float(C[t0:t1 + 1, 1].max() - C[t0, 1])
+        vh0, vh1 = np.linalg.norm(V[t0] * [1, 0, 1]), np.linalg.norm(V[t1] * [1, 0, 1])
+        theta = float(np.arctan2(V[t0, 1], vh0))
+        phi = float(np.arctan2(-V[t1, 1], vh1))
+        omega = float(yaw[t1] - yaw[t0])
+        span = slice(a.first, t1 + 1)
+        v = float(np.linalg.norm(V[span] * [1, 0, 1], axis=1).mean())
+        x = feature_vector([D, H, prev_d, theta, phi, omega, foot_speed["right"][t0], foot_speed["left"][t0],
+                            foot_speed["right"][t1], foot_speed["left"][t1], v])
+        axes = dh / D if D > 0.1 else head[t0]
+        mps, supports, heads = np.zeros(OUTPUT_SHAPE), [], []
+        for k, t in enumerate((t0, t1)):
+            fallback = np.array([C[t, 0], float(detection.params.get("ground") or 0.0), C[t, 2]])
+            s = _support_centre(detection, t, fallback)
+            Fr = _frame(axes if D > 0.1 else head[t])
+            mps[k] = (G[t] - s) @ Fr.T
+            supports.append(s)
+            heads.append(Fr[0])
+        out.append(Transition(t0, t1, x, mps, np.array(supports), np.array(heads)))
+        prev_d = D
+    return out

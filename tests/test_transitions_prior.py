@@ -1,0 +1,101 @@
+"""Transition features and mass points, DeepMimic clips, and the seed database."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from sketchmotion import Motion, preset
+from sketchmotion.cli import main
+from sketchmotion.detect import detect
+from sketchmotion.kinematics import body_coms, forward_kinematics
+from sketchmotion.transitions import GROUPS, transitions
+
+G = 9.81
+FPS = 30.0
+
+
+def ballistic_jump(vy=G * 0.25, vz=1.5):
+    """Standing, a rigid ballistic flight of 15 frames (0.5 s), standing again."""
+    ch = preset("adult-male")
+    T = 45
+    q = np.tile(ch.default_q(), (T, 1))
+    for k in range(15, T):
+        t = min(k - 14, 15) / FPS
+        q[k, 1] += max(vy * t - 0.5 * G * t * t, 0.0)
+        q[k, 2] += vz * t
+    return Motion(ch, q, FPS)
+
+
+def test_features_of_a_ballistic_jump():
+    m = ballistic_jump()
+    det = detect(m, ground=0.0)
+    assert [s.kind for s in det.stages] == ["ground", "flight", "ground"]
+    (tr,) = transitions(m, det)
+    D, H, Dp, theta, phi, omega = tr.features[:6]
+    assert D == pytest.approx(0.75, abs=0.06)                 # 1.5 m/s for 0.5 s
+    assert H == pytest.approx((G * 0.25) ** 2 / (2 * G), abs=0.03)
+    assert Dp == 0.0 and abs(omega) < 1e-9
+    assert np.degrees(theta) == pytest.approx(np.degrees(np.arctan2(G * 0.25, 1.5)), abs=6)
+    assert np.degrees(phi) == pytest.approx(np.degrees(np.arctan2(G * 0.25, 1.5)), abs=6)
+
+
+def test_mass_points_relative_to_the_support():
+    m = ballistic_jump()
+    det = detect(m, ground=0.0)
+    (tr,) = transitions(m, det)
+    ch = m.character
+    with torch.no_grad():
+        cb = body_coms(ch, forward_kinematics(ch, m.tensor())).numpy()
+    for k, t in enumerate((tr.takeoff, tr.landing)):
+        for g, segs in enumerate(GROUPS.values()):
+            idx = [i for i, b in enumerate(ch.bodies) if b.segment in segs]
+            w = ch.masses[idx]
+            com = (w[:, None] * cb[t, idx]).sum(0) / w.sum()
+            rel = com - tr.support[k]
+            # canonical frame: x along the flight (+Z world here), y up, z = x cross y (= +X world)
+            np.testing.assert_allclose(tr.mass_points[k, g], [rel[2], rel[1], rel[0]], atol=1e-9)
+        assert abs(tr.support[k][1]) < 0.01                   # the support centre is on the floor
+    # lower body (pelvis and legs) about 0.4 of stature up, upper body (trunk and head) about 0.78
+    assert 0.6 < tr.mass_points[0, 0, 1] < 0.8 and 1.25 < tr.mass_points[0, 1, 1] < 1.45
+
+
+def _deepmimic():
+    return pytest.importorskip("pybullet_data", reason="pybullet (DeepMimic clips) is not installed")
+
+
+def test_deepmimic_clip_and_character():
+    _deepmimic()
+    from sketchmotion.io.deepmimic import clip_paths, deepmimic_character, load_deepmimic
+    ch = deepmimic_character()
+    assert ch.n_dofs == 43 and ch.total_mass == pytest.approx(45.0)
+    paths = clip_paths()
+    assert {"jump", "run", "spin", "spinkick", "kick", "cartwheel", "backflip", "roll"} <= set(paths)
+    m = load_deepmimic(paths["jump"])
+    raw = json.loads(paths["jump"].read_text())["Frames"]
+    assert m.fps == 60.0 and m.duration == pytest.approx(sum(f[0] for f in raw), abs=1 / 60)
+    np.testing.assert_allclose(m.q[0], raw[0][1:44] / np.r_[1, 1, 1, [np.linalg.norm(raw[0][4:8])] * 4,
+                                                              np.ones(36)], atol=1e-9)
+    with torch.no_grad():
+        fk = forward_kinematics(ch, m.tensor()[:1])
+    ankle = fk.p[0, ch.body_index("right_ankle"), 1].item()
+    assert ankle == pytest.approx(0.05, abs=0.02)            # the sole sits 5 cm below the ankle
+
+
+def test_seed_database_and_cli(tmp_path, capsys):
+    _deepmimic()
+    from sketchmotion.prior import default_prior
+    store = tmp_path / "seed.sqlite"
+    assert main(["prior", "build", "--store", str(store), "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["prior", "info", "--store", str(store), "--json"]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["examples"] >= 10 and info["by_source"] == {"mocap": info["examples"]}
+    assert info["by_skeleton"] == {"deepmimic-humanoid3d": info["examples"]}
+    pr = default_prior(store)                                # already seeded: not rebuilt
+    assert len(pr) == info["examples"]
+    ex = pr.store.examples()[0]
+    assert ex.takeoff_pose.shape == (43,) and ex.meta["clip"].startswith("humanoid3d_")
+    s = pr.suggest(ex.features)
+    assert s.neighbours[0] == ex.id and s.skeleton == "deepmimic-humanoid3d"
+    assert main(["prior", "info", "--store", str(tmp_path / "none.sqlite")]) == 2
