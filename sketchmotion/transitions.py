@@ -77,18 +77,22 @@ def _frame(x_axis: np.ndarray) -> np.ndarray:
     return np.stack([x, _UP, np.cross(x, _UP)])
 
 
-def _support_centre(det: Detection, frame: int, fallback: np.ndarray) -> np.ndarray:
-    """Mean of the supporting contact points at ``frame``; the floor contacts alone when there are
-    any (a standing character's still hands are not what it stands on)."""
-    pts = np.array([c.world_point for c in det.contacts if c.support and c.first <= frame <= c.last])
-    if not len(pts):
-        return fallback
+def support_contacts(det: Detection, frame: int) -> list:
+    """The contacts the body stands on at ``frame``: the supporting contacts on the floor when there
+    are any (a standing character's still hands are not what it stands on), else all of them."""
+    held = [c for c in det.contacts if c.support and c.first <= frame <= c.last]
     floor = det.params.get("ground")
     if floor is not None:
-        low = pts[:, 1] - floor <= det.params.get("support_tol", 0.05)
-        if low.any():
-            pts = pts[low]
-    return pts.mean(axis=0)
+        low = [c for c in held if c.world_point[1] - floor <= det.params.get("support_tol", 0.05)]
+        if low:
+            return low
+    return held
+
+
+def _support_centre(det: Detection, frame: int, fallback: np.ndarray) -> np.ndarray:
+    """Mean of the support contact points at ``frame`` (the fallback when there are none)."""
+    pts = [c.world_point for c in support_contacts(det, frame)]
+    return np.mean(pts, axis=0) if pts else fallback
 
 
 def transitions(motion: Motion, detection: Detection) -> list[Transition]:

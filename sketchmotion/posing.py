@@ -1,0 +1,93 @@
+"""Transition-pose adjustment (paper, section 5.2): the API the widgets call.
+
+A :class:`TransitionEditor` holds one transition of a motion: the prior's suggestion, the current
+pose and its mass points. The user can move a mass point (IK re-poses the character), set the
+pose directly, change how strongly the pose should resemble the sketch's pose, and ``accept`` the
+pose, which stores the transition in the prior as a user example (one transaction).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from pose_prior import Example, PosePrior
+
+from .detect.result import Detection
+from .ik import IKResult, solve_mass_point_ik
+from .motion import Motion
+from .transitions import Transition, group_coms, support_contacts
+
+POSE_INDEX = {"takeoff": 0, "landing": 1}
+
+
+class TransitionEditor:
+    """Edit the takeoff and landing poses of ``motion``'s transition number ``index``."""
+
+    def __init__(self, motion: Motion, detection: Detection, transition: Transition, prior: PosePrior | None = None,
+                 similarity: float = 1e-4):
+        self.motion, self.detection, self.tr, self.prior = motion, detection, transition, prior
+        self.similarity = float(similarity)
+        self.frames = (transition.takeoff, transition.landing)
+        self.poses = [motion.q[f].copy() for f in self.frames]
+        self.targets = transition.mass_points.copy()
+        self.suggestion = None
+        if prior is not None and len(prior):
+            self.suggestion = prior.suggest(transition.features)
+            self.targets = self.suggestion.mass_points.copy()
+
+    def _frame(self, k: int) -> np.ndarray:
+        x = self.tr.heading[k]
+        return np.stack([x, [0.0, 1.0, 0.0], np.cross(x, [0.0, 1.0, 0.0])])
+
+    def _support(self, k: int) -> list[tuple[str, np.ndarray]]:
+        return [(c.body, np.asarray(c.local_point)) for c in support_contacts(self.detection, self.frames[k])]
+
+    def mass_points(self, pose: str) -> np.ndarray:
+        """The current pose's mass points (3, 3) in the transition frame."""
+        k = POSE_INDEX[pose]
+        g = group_coms(self.motion.character, self.poses[k][None])[0]
+        return (g - self.tr.support[k]) @ self._frame(k).T
+
+    def apply_suggestion(self, pose: str) -> IKResult:
+        """Pose the character to meet the current targets (the prior's suggestion at first)."""
+        k = POSE_INDEX[pose]
+        init = None
+        s = self.suggestion
+        if s is not None and s.skeleton == self.motion.character.name:
+            init = s.takeoff_pose if k == 0 else s.landing_pose
+        res = solve_mass_point_ik(self.motion.character, self.targets[k], self.tr.support[k], self._frame(k),
+                                  self.motion.q[self.frames[k]], init, self._support(k), self.similarity)
+        self.poses[k] = res.q
+        return res
+
+    def move_mass_point(self, pose: str, point: str, delta) -> IKResult:
+        """Drag one mass point ('lower_body', 'upper_body', 'arms') by ``delta`` (m, transition
+        frame); the other two stay where they are; IK re-poses the character."""
+        d = np.zeros((3, 3))
+        d[("lower_body", "upper_body", "arms").index(point)] = delta
+        return self.move_mass_points(pose, d)
+
+    def move_mass_points(self, pose: str, deltas) -> IKResult:
+        """Move all three mass points by ``deltas`` (3, 3) (m, transition frame) and re-pose."""
+        k = POSE_INDEX[pose]
+        self.targets[k] = self.mass_points(pose) + np.asarray(deltas, float)
+        return self.apply_suggestion(pose)
+
+    def set_pose(self, pose: str, q) -> None:
+        q = np.asarray(q, float)
+        if q.shape != (self.motion.character.n_dofs,) or not np.all(np.isfinite(q)):
+            raise ValueError(f"a pose of {self.motion.character.name!r} is {self.motion.character.n_dofs} finite numbers")
+        self.poses[POSE_INDEX[pose]] = q.copy()
+
+    def set_similarity(self, weight: float) -> None:
+        if not (np.isfinite(weight) and weight >= 0):
+            raise ValueError(f"the similarity weight must be >= 0, got {weight}")
+        self.similarity = float(weight)
+
+    def accept(self) -> int:
+        """Store this transition with the current poses as a user example; returns its id."""
+        if self.prior is None or self.prior.store is None:
+            raise RuntimeError("no pose store to accept into")
+        mp = np.stack([self.mass_points("takeoff"), self.mass_points("landing")])
+        return self.prior.add(Example(self.tr.features, mp, "user", self.motion.name,
+                                      self.motion.character.name, self.poses[0], self.poses[1],
+                                      {"takeoff_frame": self.frames[0], "landing_frame": self.frames[1]}))
