@@ -14,6 +14,7 @@ import numpy as np
 from sklearn.neighbors import NearestNeighbors
 
 from .features import N_FEATURES, OUTPUT_SHAPE, feature_vector, scale
+from .scaling import rescale
 from .store import Example, PoseStore
 
 _REBUILD_FRACTION = 0.1
@@ -42,6 +43,7 @@ class PosePrior:
         self._ids = np.zeros(0, int)
         self._x = np.zeros((0, N_FEATURES))
         self._y = np.zeros((0,) + OUTPUT_SHAPE)
+        self._defaults = np.zeros((0, 3, 3))      # each example's skeleton default mass points (nan: unknown)
         self._tree: NearestNeighbors | None = None
         self._n_tree = 0
         self._next_local = -1
@@ -57,16 +59,17 @@ class PosePrior:
             return 0
         last = int(self._ids.max()) if len(self._ids) and self._ids.max() > 0 else 0
         ids, x, y = self.store.arrays_since(last)
-        self._append(ids, x, y)
+        self._append(ids, x, y, self.store.defaults_since(last))
         return len(ids)
 
-    def add_arrays(self, features: np.ndarray, mass_points: np.ndarray) -> None:
-        """Add in-memory examples (not stored): features (m, 11), mass points (m, 2, 3, 3)."""
+    def add_arrays(self, features: np.ndarray, mass_points: np.ndarray, defaults: np.ndarray | None = None) -> None:
+        """Add in-memory examples (not stored): features (m, 11), mass points (m, 2, 3, 3), and
+        optionally their skeletons' default-pose mass points (m, 3, 3)."""
         x = np.atleast_2d(np.asarray(features, float))
         y = np.asarray(mass_points, float).reshape((-1,) + OUTPUT_SHAPE)
         ids = np.arange(self._next_local, self._next_local - len(x), -1)
         self._next_local -= len(x)
-        self._append(ids, x, y)
+        self._append(ids, x, y, None if defaults is None else np.asarray(defaults, float).reshape(-1, 3, 3))
 
     def add(self, example: Example) -> int:
         """Store an example (one transaction) and index it."""
@@ -76,9 +79,12 @@ class PosePrior:
         self.refresh()
         return i
 
-    def _append(self, ids, x, y) -> None:
+    def _append(self, ids, x, y, defaults=None) -> None:
         if not len(ids):
             return
+        if defaults is None:
+            defaults = np.full((len(ids), 3, 3), np.nan)
+        self._defaults = np.concatenate([self._defaults, defaults])
         self._ids = np.concatenate([self._ids, ids])
         self._x = np.concatenate([self._x, scale(x)])
         self._y = np.concatenate([self._y, y])
@@ -86,8 +92,10 @@ class PosePrior:
             self._tree = NearestNeighbors(algorithm="kd_tree").fit(self._x)
             self._n_tree = len(self._ids)
 
-    def suggest(self, features, k: int = 3) -> Suggestion:
-        """The similarity-weighted mean of the k nearest examples' mass points."""
+    def suggest(self, features, k: int = 3, default: np.ndarray | None = None) -> Suggestion:
+        """The similarity-weighted mean of the k nearest examples' mass points. With ``default``
+        (3, 3), the default-pose mass points of the target skeleton, each neighbour learned on a
+        skeleton with known default mass points is first rescaled to it (equation 7)."""
         if not len(self._ids):
             raise LookupError("the pose prior is empty: build or import a seed database first")
         q = scale(feature_vector(features))[None]
@@ -103,7 +111,10 @@ class PosePrior:
         dist = np.array(cand_d)[order]
         w = 1.0 / (dist + _EPS)
         w /= w.sum()
-        mp = np.einsum("k,kpij->pij", w, self._y[idx])
+        ys = self._y[idx]
+        if default is not None:
+            ys = np.array([y if np.isnan(d).any() else rescale(y, d, default) for y, d in zip(ys, self._defaults[idx])])
+        mp = np.einsum("k,kpij->pij", w, ys)
         nearest = int(self._ids[idx[0]])
         skeleton = take = land = None
         if self.store is not None and nearest > 0:

@@ -206,6 +206,17 @@ class PoseStore:
         ids = np.array([r[0] for r in rows])
         return ids, np.stack([_array(r[1]) for r in rows]), np.stack([_array(r[2], OUTPUT_SHAPE) for r in rows])
 
+    def defaults_since(self, last_id: int = 0) -> np.ndarray:
+        """(m, 3, 3) default-pose mass points of each example's skeleton (``meta['default_mass_points']``;
+        nan where unknown), for the examples with id > last_id."""
+        rows = self._con.execute("SELECT meta FROM examples WHERE id > ? ORDER BY id", (last_id,)).fetchall()
+        out = np.full((len(rows), 3, 3), np.nan)
+        for k, (m,) in enumerate(rows):
+            d = json.loads(m).get("default_mass_points")
+            if d is not None:
+                out[k] = np.asarray(d, dtype=np.float64).reshape(3, 3)
+        return out
+
     def get(self, example_id: int) -> Example:
         r = self._con.execute("SELECT id, created, source, label, features, mass_points, skeleton, takeoff_pose,"
                               " landing_pose, meta FROM examples WHERE id = ?", (int(example_id),)).fetchone()

@@ -58,13 +58,7 @@ def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.n
     w_sup = 0.0 if not support_points else 10.0
     w_ref = float(np.sqrt(similarity))        # read by residual() at call time
 
-    from .kinematics import tables
-    qcols = tables(ch).quat_cols
-
-    def residual(q):
-        g, s = f(q)
-        unit = (q[qcols] ** 2).sum(-1) - 1.0      # keeps quaternions unit: their scale is a null direction
-        return torch.cat([(g - tgt_world).reshape(-1), w_sup * (s - sup_ref).reshape(-1), w_ref * (q - qr), unit])
+    retract, nv = _tangent(ch)
 
     lo_np, hi_np = ch.dof_bounds()
     lo, hi = torch.as_tensor(lo_np), torch.as_tensor(hi_np)
@@ -76,11 +70,16 @@ def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.n
         ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
         q_init[ang] += 0.05 * np.sign(0.5 * (lo_np[ang] + hi_np[ang]) - q_init[ang])
     q = torch.tensor(np.array(q_init, dtype=float))
+
+    def residual(q):
+        g, s = f(q)
+        return torch.cat([(g - tgt_world).reshape(-1), w_sup * (s - sup_ref).reshape(-1), w_ref * (q - qr)])
+
     k = 0
     # similarity continuation: when the targets are not met to 5 mm, the pull towards q_ref is
-    # relaxed tenfold (twice at most), so it acts as the tie-breaker among poses that meet them
+    # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(residual, q, lo, hi, iterations, tol)
+        q, it = _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol)
         k += it
         with torch.no_grad():
             err = float((f(q)[0] - tgt_world).norm(dim=1).max())
@@ -93,19 +92,70 @@ def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.n
                     float((sq - sup_ref).norm(dim=1).max()) if support_points else 0.0, k)
 
 
-def _levenberg_marquardt(residual, q, lo, hi, iterations, tol):
-    """Minimize |residual(q)|^2 within the bounds [lo, hi] (projected steps)."""
+def _qmul(a, b):
+    w1, x1, y1, z1 = a.unbind(-1)
+    w2, x2, y2, z2 = b.unbind(-1)
+    return torch.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                        w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+
+
+def _tangent(ch: Character):
+    """The pose manifold's local parametrization: a tangent vector holds 3 translations, then 3
+    rotation-vector entries per quaternion joint (a body-frame increment) and the Euler angles;
+    ``retract(q, d)`` moves q along it and keeps every quaternion unit, so the solver sees no
+    redundant quaternion scale."""
+    trans, quats, eulers = [], [], []
+    k = 0
+    for b, s in zip(ch.bodies, ch.q_start[:-1]):
+        j = b.joint
+        if j.type == "free":
+            trans.append((s, k))
+            k += 3
+            s += 3
+        if j.type in ("free", "ball"):
+            quats.append((s, k))
+            k += 3
+        elif j.type == "euler":
+            eulers += [(s + a, k + a) for a in range(len(j.axes))]
+            k += len(j.axes)
+    qs = torch.tensor([a for a, _ in quats], dtype=torch.long)
+    qd = torch.tensor([b for _, b in quats], dtype=torch.long)
+    es = torch.tensor([a for a, _ in eulers], dtype=torch.long)
+    ed = torch.tensor([b for _, b in eulers], dtype=torch.long)
+
+    def retract(q, d):
+        out = q.clone()
+        for a, b in trans:
+            out[a:a + 3] = q[a:a + 3] + d[b:b + 3]
+        if len(qs):
+            v = d[qd[:, None] + torch.arange(3)]                       # (J, 3)
+            th = torch.sqrt((v * v).sum(-1, keepdim=True) + 1e-24)
+            e = torch.cat([torch.cos(th / 2), 0.5 * torch.sinc(th / (2 * torch.pi)) * v], -1)
+            u = q[qs[:, None] + torch.arange(4)]
+            u = _qmul(u / u.norm(dim=-1, keepdim=True), e)
+            out[qs[:, None] + torch.arange(4)] = u
+        if len(es):
+            out[es] = q[es] + d[ed]
+        return out
+    return retract, k
+
+
+def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol):
+    """Minimize |residual(q)|^2 over the pose manifold (steps in the tangent space, Euler angles
+    projected onto their bounds)."""
     lam = 1e-3
     r = residual(q)
     cost = float(r @ r)
+    zero = torch.zeros(nv, dtype=q.dtype)
     k = 0
     for k in range(1, iterations + 1):
-        J = jacrev(residual)(q)
+        J = jacrev(lambda d: residual(retract(q, d)))(zero)
         A = J.T @ J
         g = J.T @ r
         while True:
             step = torch.linalg.solve(A + lam * torch.diag(torch.diag(A) + 1e-9), -g)
-            q_new = torch.clamp(q + step, lo, hi)
+            with torch.no_grad():
+                q_new = torch.clamp(retract(q, step), lo, hi)
             r_new = residual(q_new)
             c_new = float(r_new @ r_new)
             if c_new < cost or lam > 1e8:

@@ -13,7 +13,7 @@ from pose_prior import Example, PosePrior, PoseStore, default_path
 
 from .detect import detect
 from .motion import Motion
-from .transitions import transitions
+from .transitions import default_mass_points, transitions
 
 DEEPMIMIC = "deepmimic"
 
@@ -21,12 +21,14 @@ DEEPMIMIC = "deepmimic"
 def examples_from_motion(motion: Motion, source: str = "mocap", label: str = "") -> list[Example]:
     """One example per transition (flight between two constrained stages) of the motion."""
     det = detect(motion)
+    meta = {"clip": motion.name, "fps": motion.fps}
+    if not motion.character.name.startswith("bvh:"):   # a BVH hierarchy's zero pose need not stand
+        meta["default_mass_points"] = default_mass_points(motion.character).tolist()
     out = []
     for tr in transitions(motion, det):
         out.append(Example(tr.features, tr.mass_points, source, label or motion.name, motion.character.name,
                            motion.q[tr.takeoff], motion.q[tr.landing],
-                           {"clip": motion.name, "takeoff_frame": tr.takeoff, "landing_frame": tr.landing,
-                            "fps": motion.fps}))
+                           {**meta, "takeoff_frame": tr.takeoff, "landing_frame": tr.landing}))
     return out
 
 

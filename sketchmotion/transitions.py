@@ -139,3 +139,21 @@ def transitions(motion: Motion, detection: Detection) -> list[Transition]:
         out.append(Transition(t0, t1, x, mps, np.array(supports), np.array(heads)))
         prev_d = D
     return out
+
+
+def default_mass_points(ch: Character) -> np.ndarray:
+    """The mass points (3, 3) of the character's zero pose (standing, for the presets and the
+    DeepMimic character) relative to its centre of support (the mean of the feet's lowest
+    points), in its own heading frame: the 'default pose' of equation 7."""
+    q = ch.default_q()[None]
+    with torch.no_grad():
+        fk = forward_kinematics(ch, torch.as_tensor(q))
+    R, p = fk.R.numpy()[0], fk.p.numpy()[0]
+    from .detect.geometry import surface_samples
+    lows = []
+    for name in ch.bodies_of("foot", "toes"):
+        i = ch.body_index(name)
+        w = surface_samples(ch.bodies[i]) @ R[i].T + p[i]
+        lows.append(w[np.argmin(w[:, 1])])
+    support = np.mean(lows, axis=0) if lows else np.array([p[0, 0], 0.0, p[0, 2]])
+    return (group_coms(ch, q)[0] - support) @ _frame(facing(ch, q)[0]).T

@@ -63,3 +63,58 @@ def test_editor_moves_points_and_accepts_into_the_store(tmp_path):
     with pytest.raises(ValueError):
         ed.set_similarity(-1)
     store.close()
+
+
+def _standing_setup(ch):
+    """Support points (feet's lowest surface samples), support centre and heading frame of the
+    zero pose."""
+    from sketchmotion.detect.geometry import surface_samples
+    from sketchmotion.kinematics import forward_kinematics
+    from sketchmotion.transitions import _frame, facing
+    import torch
+    q = ch.default_q()
+    fk = forward_kinematics(ch, torch.tensor(q[None]))
+    R, p = fk.R.numpy()[0], fk.p.numpy()[0]
+    pts, world = [], []
+    for name in ch.bodies_of("foot", "toes"):
+        i = ch.body_index(name)
+        s = surface_samples(ch.bodies[i])
+        w = s @ R[i].T + p[i]
+        j = int(np.argmin(w[:, 1]))
+        pts.append((name, s[j]))
+        world.append(w[j])
+    return pts, np.mean(world, axis=0), _frame(facing(ch, q[None])[0])
+
+
+def test_equation_7_brings_adult_poses_within_the_childs_reach():
+    from pose_prior import rescale
+    from sketchmotion import preset
+    from sketchmotion.transitions import default_mass_points
+    m = ballistic_jump()
+    det = detect(m, ground=0.0)
+    (tr,) = transitions(m, det)
+    adult, child = m.character, preset("child")
+    learned = tr.mass_points[0] + SHIFT                               # an adult takeoff pose, crouched a little
+    da, dc = default_mass_points(adult), default_mass_points(child)
+    np.testing.assert_allclose(rescale(learned, da, da), learned)     # identity for equal skeletons
+    scaled = rescale(learned, da, dc)
+    sup, centre, frame = _standing_setup(child)
+    fit = solve_mass_point_ik(child, scaled, centre, frame, child.default_q(), support_points=sup)
+    assert fit.mass_point_error < 0.01 and fit.support_error < 0.005   # within the child's reach
+    raw = solve_mass_point_ik(child, learned, centre, frame, child.default_q(), support_points=sup)
+    assert raw.mass_point_error > 0.1                                 # the adult's own numbers are not
+
+
+def test_prior_rescales_neighbours_to_the_target_skeleton():
+    from sketchmotion import preset
+    from sketchmotion.transitions import default_mass_points
+    from pose_prior import rescale
+    da, dc = default_mass_points(preset("adult-male")), default_mass_points(preset("child"))
+    rng = np.random.default_rng(3)
+    X = rng.random((5, 11))
+    Y = da[None, None] + rng.normal(scale=0.05, size=(5, 2, 3, 3))
+    pr = PosePrior(None)
+    pr.add_arrays(X, Y, np.repeat(da[None], 5, axis=0))
+    s = pr.suggest(X[2], k=1, default=dc)
+    np.testing.assert_allclose(s.mass_points, rescale(Y[2], da, dc), atol=1e-9)
+    np.testing.assert_allclose(pr.suggest(X[2], k=1).mass_points, Y[2], atol=1e-9)
