@@ -212,6 +212,18 @@ def cmd_prior(args) -> int:
     return 0
 
 
+def cmd_examples(args) -> int:
+    from .examples import example_names, example_path
+    from .motion import load_sketch
+
+    for name in example_names():
+        sk = load_sketch(example_path(name))
+        keyed = sorted({v for k in sk.keyframes for v in k.values})
+        print(f"{name:<14} {sk.n_frames:4d} frames at {sk.fps:g} fps, {len(sk.keyframes)} keyframes "
+              f"setting {', '.join(keyed)} ({sk.character.name})")
+    return 0
+
+
 def cmd_export(args) -> int:
     from .character import resolve_character, save_character
     from .character.fileformat import character_to_dict
@@ -295,6 +307,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_prior)
+
+    s = sub.add_parser("examples", help="list the paper's examples (sketch files)")
+    s.set_defaults(func=cmd_examples)
 
     s = sub.add_parser("export-character", help="write a character as MJCF or JSON")
     s.add_argument("source", help="preset, character file, or .bvh (character from its hierarchy)")

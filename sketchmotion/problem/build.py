@@ -1,0 +1,135 @@
+"""Build the spacetime problem of a sketch (paper, section 8): constraints from detection and
+keyframes, momentum terms per stage, objective terms with default weights."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..detect import Detection, detect
+from ..detect.geometry import surface_samples
+from ..kinematics import forward_kinematics, motion_momentum
+from ..motion import Sketch
+from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
+                    GroundMomentum, Keyframe, Objective, Problem)
+
+# objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair
+DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0}
+
+
+def sole_points(body, tol: float = 0.01) -> np.ndarray:
+    """Body-frame surface samples within ``tol`` of the body's lowest point in the zero pose."""
+    s = surface_samples(body)
+    return s[s[:, 1] <= s[:, 1].min() + tol]
+
+
+def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None) -> Problem:
+    """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
+    at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
+    with their shape conditions, ground clearance of the soles, and the objective terms."""
+    w = {**DEFAULT_WEIGHTS, **(weights or {})}
+    motion = sketch.interpolate()
+    ch, fps = motion.character, motion.fps
+    if detection is None:
+        detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0)
+    lo, hi = ch.dof_bounds()
+    pb = Problem(ch, fps, motion.q.copy(), lo, hi,
+                 stages=[(s.kind, s.first, s.last) for s in detection.stages])
+    # keyframes: every value a keyframe sets, quaternions as the interpolated (sign-continuous) ones
+    for k in sketch.keyframes:
+        dofs, vals = [], []
+        for name, v in k.values.items():
+            if name.endswith(":quat"):
+                b = name[:-5]
+                s = ch.q_start[ch.body_index(b)] + (3 if ch.body(b).joint.type == "free" else 0)
+                dofs += list(range(s, s + 4))
+                vals += list(motion.q[k.frame, s:s + 4])
+            else:
+                dofs.append(ch.dof_index(name))
+                vals.append(float(v))
+        pb.equalities.append(Keyframe(f"keyframe:{k.frame}", (k.frame,) * len(dofs), tuple(dofs), tuple(vals)))
+    # positional contacts that support the body: their points stay where the sketch put them
+    with torch.no_grad():
+        fk = forward_kinematics(ch, motion.tensor())
+        mom = motion_momentum(ch, motion.tensor(), fps)
+    R, p = fk.R.numpy(), fk.p.numpy()
+    for c in detection.contacts:
+        if c.category != "positional" or not c.support:
+            continue
+        b = ch.body_index(c.body)
+        body = ch.bodies[b]
+        if c.shape == "plane":
+            pts = sole_points(body)
+        elif c.shape == "line":
+            a = np.asarray(c.local_axis)
+            pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
+        else:
+            pts = np.asarray(c.local_point)[None]
+        for k, x in enumerate(pts):
+            world = R[c.first, b] @ x + p[c.first, b]
+            pb.equalities.append(ContactPoint(f"contact:{c.body}:{c.first}:{k}", b, tuple(map(float, x)),
+                                              tuple(map(float, world)), tuple(range(c.first, c.last + 1))))
+    # momentum per stage (section 6)
+    M = ch.total_mass
+    st = detection.stages
+    for i, s in enumerate(st):
+        frames = tuple(range(s.first, s.last + 1))
+        if s.kind == "flight":
+            pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, pb.add_param(f"flight{i}.com", 6)))
+            pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", frames,
+                                                       pb.add_param(f"flight{i}.L", 3)))
+        elif len(frames) >= 4:
+            flight_in = i > 0 and st[i - 1].kind == "flight"
+            flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
+            for qty, slope in (("linear", M * GRAVITY), ("angular", np.zeros(3))):
+                name = pb.add_param(f"ground{i}.{qty}", 12)
+                pb.equalities.append(GroundMomentum(
+                    f"ground_{qty}:{i}", frames, qty, name,
+                    tuple(map(float, slope if flight_in else np.zeros(3))),
+                    tuple(map(float, slope if flight_out else np.zeros(3)))))
+                if flight_in or flight_out:
+                    pb.inequalities.append(CurveShape(f"curve_shape:{i}:{qty}", name))
+    for name in ch.bodies_of("foot", "toes"):
+        b = ch.body_index(name)
+        pb.inequalities.append(GroundClearance(f"clearance:{name}", b,
+                                               tuple(tuple(map(float, x)) for x in sole_points(ch.bodies[b]))))
+    # objective (section 7)
+    all_dofs = tuple(range(ch.n_dofs))
+    pb.objectives += [Objective("mass_displacement", "mass_displacement", w["mass_displacement"]),
+                      Objective("dof_velocity", "dof_velocity", w["dof_velocity"], dofs=all_dofs),
+                      Objective("sketch", "sketch", w["sketch"], dofs=all_dofs)]
+    for i, s in enumerate(st):
+        if s.kind != "flight" and (i == 0 or i == len(st) - 1):       # standing still before/after
+            sup = [c.world_point for c in detection.contacts if c.support and c.first <= s.first <= c.last]
+            if sup:
+                centre = np.mean(sup, axis=0)
+                pb.objectives.append(Objective(f"static_balance:{i}", "static_balance", w["static_balance"],
+                                               frames=tuple(range(s.first, s.last + 1)),
+                                               target=tuple(map(float, centre))))
+    pb.initial_params = initial_params(pb, mom)
+    return pb
+
+
+def initial_params(pb: Problem, mom) -> np.ndarray:
+    """Parameters fitted to the sketch's own momentum: flight parabola by least squares, mean
+    angular momentum, curve knots sampled from the sketch's momentum."""
+    x = np.zeros(pb.n_params)
+    C, P, L = mom.com.numpy(), mom.linear.numpy(), mom.angular.numpy()
+    for t in pb.equalities:
+        if isinstance(t, FlightCOM):
+            f = np.asarray(t.frames)
+            tau = (f - f[0]) / pb.fps
+            A = np.stack([np.ones_like(tau), tau], axis=1)
+            rhs = C[f] - 0.5 * GRAVITY * tau[:, None] ** 2
+            sol = np.linalg.lstsq(A, rhs, rcond=None)[0]              # rows: c0, v0
+            off, _ = pb.params[t.param]
+            x[off:off + 6] = sol.reshape(-1)
+        elif isinstance(t, FlightAngularMomentum):
+            off, _ = pb.params[t.param]
+            x[off:off + 3] = L[list(t.frames)].mean(axis=0)
+        elif isinstance(t, GroundMomentum):
+            f = np.asarray(t.frames)
+            val = P if t.quantity == "linear" else L
+            knots = [f[0] + round(k * (f[-1] - f[0]) / 3) for k in range(4)]
+            off, _ = pb.params[t.param]
+            x[off:off + 12] = val[knots].reshape(-1)
+    return x

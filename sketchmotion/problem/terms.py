@@ -1,0 +1,144 @@
+"""The spacetime problem as data (paper, sections 6-8): variables and named terms.
+
+A :class:`Problem` lists its unknowns (the poses ``q[T, n]`` and per-stage momentum parameters)
+and its terms, each plain data with the frames it touches. Nothing here knows about a solver;
+:mod:`sketchmotion.problem.torch_eval` evaluates the terms with torch (a CasADi evaluator can
+read the same data).
+
+Equalities (residual = 0): keyframes, positional contact points, flight COM parabola
+(``C(q_t) = c0 + v0 tau + g tau^2 / 2``), flight angular momentum (``L(q_t) = L``), ground-stage
+momentum curves (``P(q_t) = S(t; p1..p4)``, figure 6). Inequalities (g >= 0): ground clearance of
+sole points, the curve-shape conditions. Objective terms (weighted sums of squares): mass
+displacement between consecutive frames, DOF velocity, closeness to the sketch, static balance.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GRAVITY = np.array([0.0, -9.81, 0.0])
+
+
+@dataclass(frozen=True)
+class Keyframe:
+    """q[frame, dof] = value for each (frame, dof, value); soft keyframes become objective terms."""
+    name: str
+    frames: tuple[int, ...]
+    dofs: tuple[int, ...]
+    values: tuple[float, ...]
+    hard: bool = True
+    weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class ContactPoint:
+    """The body point ``local`` (body frame) stays at ``world`` over ``frames`` (positional)."""
+    name: str
+    body: int
+    local: tuple[float, float, float]
+    world: tuple[float, float, float]
+    frames: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class FlightCOM:
+    """COM on a parabola over the flight ``frames``; parameter ``param`` = (c0 (3), v0 (3)) at
+    the stage's first frame."""
+    name: str
+    frames: tuple[int, ...]
+    param: str
+
+
+@dataclass(frozen=True)
+class FlightAngularMomentum:
+    """Constant angular momentum about the COM over ``frames``; parameter ``param`` = L (3)."""
+    name: str
+    frames: tuple[int, ...]
+    param: str
+
+
+@dataclass(frozen=True)
+class GroundMomentum:
+    """Linear (``quantity='linear'``) or angular momentum over a constrained stage follows the
+    curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the stage's start, 1/3, 2/3
+    and end, flat at p2 and p3, with end slopes ``slope_in``/``slope_out`` (M g next to flight for
+    linear momentum, 0 for angular, 0 at the ends of the motion). ``param`` = (p1..p4) x 3."""
+    name: str
+    frames: tuple[int, ...]
+    quantity: str
+    param: str
+    slope_in: tuple[float, float, float]
+    slope_out: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class GroundClearance:
+    """Sole points (body frame, (K, 3)) stay above the floor y = ``floor`` at every frame."""
+    name: str
+    body: int
+    points: tuple[tuple[float, float, float], ...]
+    floor: float = 0.0
+
+
+@dataclass(frozen=True)
+class CurveShape:
+    """The shape inequalities of a :class:`GroundMomentum` curve, per component: p2 < p1,
+    d1 = p1 - p2 > d2 = p3 - p4, and p2, p3 on opposite sides of p4."""
+    name: str
+    param: str
+
+
+@dataclass(frozen=True)
+class Objective:
+    """A weighted objective term. kind: 'mass_displacement' (kg m^2 between consecutive frames),
+    'dof_velocity' (rad^2 or m^2 per frame pair, DOFs in ``dofs``), 'sketch' (closeness to the
+    sketch's q on ``dofs``), 'static_balance' (horizontal COM distance to ``target`` (m) over
+    ``frames``)."""
+    name: str
+    kind: str
+    weight: float
+    frames: tuple[int, ...] = ()
+    dofs: tuple[int, ...] = ()
+    target: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass
+class Problem:
+    """Unknowns: ``q`` (T, n) and the parameter vector laid out by ``params`` (name -> (offset,
+    size)). ``q_sketch`` is the interpolated sketch, ``lower``/``upper`` the DOF bounds."""
+    character: object
+    fps: float
+    q_sketch: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    params: dict = field(default_factory=dict)
+    equalities: list = field(default_factory=list)
+    inequalities: list = field(default_factory=list)
+    objectives: list = field(default_factory=list)
+    stages: list = field(default_factory=list)
+
+    @property
+    def n_frames(self) -> int:
+        return self.q_sketch.shape[0]
+
+    @property
+    def n_params(self) -> int:
+        return sum(size for _, size in self.params.values())
+
+    @property
+    def n_variables(self) -> int:
+        return self.q_sketch.size + self.n_params
+
+    def add_param(self, name: str, size: int) -> str:
+        if name in self.params:
+            raise ValueError(f"parameter {name!r} defined twice")
+        self.params[name] = (self.n_params, size)
+        return name
+
+    def summary(self) -> dict:
+        count = lambda terms: {type(t).__name__: sum(type(u) is type(t) for u in terms) for t in terms}  # noqa
+        return {"frames": self.n_frames, "dofs": self.q_sketch.shape[1], "variables": self.n_variables,
+                "parameters": self.n_params, "equalities": count(self.equalities),
+                "inequalities": count(self.inequalities), "objectives": [o.kind for o in self.objectives],
+                "stages": [(k, a, b) for k, a, b in self.stages]}

@@ -1,0 +1,112 @@
+"""The spacetime problem as data: builder from the example sketches and the torch evaluator."""
+import numpy as np
+import pytest
+import torch
+
+from sketchmotion import load_sketch
+from sketchmotion.examples import example_names, example_path
+from sketchmotion.kinematics import mass_displacement
+from sketchmotion.problem import (GRAVITY, ContactPoint, FlightAngularMomentum, FlightCOM, GroundMomentum,
+                                  Keyframe, Objective, Problem, build_problem, curve, evaluate)
+from test_transitions_prior import FPS, ballistic_jump
+
+
+def test_examples_are_sketch_files():
+    assert {"broad-jump", "twist-jumps"} <= set(example_names())
+    bj = load_sketch(example_path("broad-jump"))
+    # as in the paper: only the root translation keyframed at takeoff, peak and landing
+    assert [k.frame for k in bj.keyframes] == [15, 23, 31]
+    assert all(set(k.values) == {"pelvis:tx", "pelvis:ty", "pelvis:tz"} for k in bj.keyframes)
+    tj = load_sketch(example_path("twist-jumps"))
+    q = tj.interpolate().q
+    w = q[:, 3]
+    assert np.degrees(2 * np.arccos(abs(w[-1]))) == pytest.approx(180, abs=1e-6)   # two 90-degree turns
+
+
+def test_broad_jump_problem_structure():
+    pb = build_problem(load_sketch(example_path("broad-jump")))
+    assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
+    kinds = {type(t).__name__ for t in pb.equalities}
+    assert {"Keyframe", "ContactPoint", "FlightCOM", "FlightAngularMomentum", "GroundMomentum"} <= kinds
+    assert pb.n_params == 6 + 3 + 2 * (12 + 12)
+    assert pb.n_variables == 46 * 51 + pb.n_params
+    ev = evaluate(pb, torch.tensor(pb.q_sketch), torch.tensor(pb.initial_params))
+    v = ev.max_violation()
+    assert v["keyframe"] < 1e-12 and v["contact"] < 1e-12          # the sketch meets its own keys and contacts
+    assert v["flight_com"] > 1e-3                                  # but it is not ballistic
+    assert v["clearance"] < 1e-5
+
+
+def _flight_problem(m, frames):
+    pb = Problem(m.character, m.fps, m.q.copy(), *m.character.dof_bounds())
+    pb.equalities.append(FlightCOM("flight_com:0", frames, pb.add_param("c", 6)))
+    pb.equalities.append(FlightAngularMomentum("flight_angmom:0", frames, pb.add_param("L", 3)))
+    return pb
+
+
+def test_flight_terms_vanish_on_a_ballistic_motion():
+    m = ballistic_jump()
+    frames = tuple(range(16, 29))          # inside the 0.5 s flight (frames 15-29)
+    pb = _flight_problem(m, frames)
+    from sketchmotion.kinematics import center_of_mass
+    c0 = center_of_mass(m.character, m.tensor())[16].numpy()
+    v0 = np.array([0.0, 9.81 * 0.25 - 9.81 * 2 / FPS, 1.5])        # velocity two frames after takeoff (frame 14)
+    params = torch.tensor(np.concatenate([c0, v0, np.zeros(3)]))
+    ev = evaluate(pb, m.tensor(), params)
+    assert ev.equalities["flight_com:0"].abs().max() < 1e-9
+    assert ev.equalities["flight_angmom:0"].abs().max() < 1e-9
+    wrong = params.clone()
+    wrong[4] += 0.1                                                 # v0 off by 0.1 m/s
+    assert evaluate(pb, m.tensor(), wrong).equalities["flight_com:0"].abs().max() > 0.03
+
+
+def test_contact_keyframe_and_objective_terms():
+    m = ballistic_jump()
+    ch = m.character
+    pb = Problem(ch, m.fps, m.q.copy(), *ch.dof_bounds())
+    foot = ch.body_index("l_foot")
+    heel = dict(ch.body("l_foot").sites)["l_heel"]
+    hip_x = ch.body("l_thigh").offset[0]                           # the leg hangs straight below the hip
+    pb.equalities.append(ContactPoint("contact:heel", foot, heel, (heel[0] + hip_x, 0.0, heel[2]),
+                                      tuple(range(0, 15))))
+    pb.equalities.append(Keyframe("keyframe:40", (40,), (2,), (0.75,)))
+    pb.objectives += [Objective("md", "mass_displacement", 2.0), Objective("sk", "sketch", 1.0, dofs=(0, 1, 2))]
+    q = m.tensor()
+    ev = evaluate(pb, q, torch.zeros(0, dtype=torch.float64))
+    assert ev.equalities["contact:heel"].abs().max() < 1e-9        # the standing heel is on the floor
+    assert ev.equalities["keyframe:40"].abs().max() < 1e-12
+    md = mass_displacement(ch, q[1:], q[:-1]).sum()
+    assert float(ev.objectives["md"]) == pytest.approx(2 * float(md), rel=1e-12)
+    assert float(ev.objectives["sk"]) == 0.0
+    q2 = q.clone().requires_grad_(True)
+    evaluate(pb, q2 + 0.01, torch.zeros(0, dtype=torch.float64)).objective.backward()
+    assert torch.isfinite(q2.grad).all() and q2.grad.abs().sum() > 0
+
+
+def test_ground_curve_is_c1_with_the_given_end_slopes():
+    p = torch.tensor([[0, 0, 0], [0, -80, 0], [0, 120, 0], [0, 50, 0]], dtype=torch.float64)
+    m_in = torch.tensor([0, -716.1, 0], dtype=torch.float64)
+    t = torch.linspace(0, 0.6, 601, dtype=torch.float64)
+    S = curve(t, 0.0, 0.6, p, torch.zeros(3, dtype=torch.float64), m_in)
+    np.testing.assert_allclose(S[0].numpy(), p[0].numpy(), atol=1e-12)
+    np.testing.assert_allclose(S[-1].numpy(), p[3].numpy(), atol=1e-9)
+    np.testing.assert_allclose(S[200].numpy(), p[1].numpy(), atol=1e-9)   # the knots at 1/3 and 2/3
+    dS = np.gradient(S[:, 1].numpy(), t.numpy(), edge_order=2)
+    assert dS[-1] == pytest.approx(-716.1, rel=0.02) and abs(dS[0]) < 5
+    jumps = np.abs(np.diff(dS))
+    assert jumps.max() < 50                                        # no kink at the inner knots
+
+
+def test_unknown_terms_are_refused():
+    m = ballistic_jump()
+    pb = Problem(m.character, m.fps, m.q.copy(), *m.character.dof_bounds())
+    pb.objectives.append(Objective("x", "elegance", 1.0))
+    with pytest.raises(NotImplementedError, match="elegance"):
+        evaluate(pb, m.tensor(), torch.zeros(0, dtype=torch.float64))
+
+
+def test_cli_lists_examples(capsys):
+    from sketchmotion.cli import main
+    assert main(["examples"]) == 0
+    out = capsys.readouterr().out
+    assert "broad-jump" in out and "twist-jumps" in out and "pelvis:tx" in out
