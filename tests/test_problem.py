@@ -110,3 +110,43 @@ def test_cli_lists_examples(capsys):
     assert main(["examples"]) == 0
     out = capsys.readouterr().out
     assert "broad-jump" in out and "twist-jumps" in out and "pelvis:tx" in out
+
+
+@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps"])
+def test_torch_and_casadi_evaluate_the_same_problem(name):
+    """At random points x, every residual, inequality and the objective agree to 1e-9."""
+    from sketchmotion.problem.casadi_eval import casadi_problem_function
+    pb = build_problem(load_sketch(example_path(name)))
+    F = casadi_problem_function(pb)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q = pb.q_sketch + rng.normal(scale=0.1, size=pb.q_sketch.shape)
+        x = pb.initial_params + rng.normal(scale=1.0, size=pb.n_params)
+        ev = evaluate(pb, torch.tensor(q), torch.tensor(x))
+        eq_t = torch.cat(list(ev.equalities.values())).numpy()
+        in_t = torch.cat(list(ev.inequalities.values())).numpy()
+        eq_c, in_c, obj_c = (np.asarray(v).ravel() for v in F(q.T, x))
+        scale = lambda a: max(np.abs(a).max(), 1e-12)  # noqa: E731
+        assert eq_c.shape == eq_t.shape and in_c.shape == in_t.shape
+        assert np.abs(eq_c - eq_t).max() / scale(eq_t) < 1e-9
+        assert np.abs(in_c - in_t).max() / scale(in_t) < 1e-9
+        assert abs(obj_c[0] - float(ev.objective)) / abs(float(ev.objective)) < 1e-9
+
+
+def test_casadi_refuses_unknown_terms_by_name():
+    from dataclasses import dataclass
+
+    from sketchmotion.problem.casadi_eval import casadi_problem_function
+
+    @dataclass(frozen=True)
+    class Wobble:
+        name: str
+        frames: tuple = (0,)
+
+    m = ballistic_jump()
+    pb = Problem(m.character, m.fps, m.q.copy(), *m.character.dof_bounds())
+    pb.equalities.append(Wobble("wobble:0"))
+    with pytest.raises(NotImplementedError, match="Wobble"):
+        casadi_problem_function(pb)
+    with pytest.raises(NotImplementedError, match="Wobble"):
+        evaluate(pb, m.tensor(), torch.zeros(0, dtype=torch.float64))

@@ -1,0 +1,147 @@
+"""Evaluate a :class:`~sketchmotion.problem.terms.Problem` with CasADi: the same terms as
+:mod:`.torch_eval`, as one symbolic ``casadi.Function`` of (q, params) -> (equalities,
+inequalities, objective), built from the per-frame kinematics of
+:mod:`sketchmotion.kinematics.casadi_twin` mapped over frames.
+
+Velocities follow the torch path exactly: finite differences in time of the bodies' world
+rotations and COMs (central inside, second-order one-sided at the ends).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..kinematics.casadi_twin import _dm, _world, casadi_functions
+from ..kinematics.fk import tables
+from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
+                    GroundMomentum, Keyframe, Problem)
+
+
+def _frame_functions(ch):
+    """Per frame: world rotations (9B, column-major per body), positions (3B) and body COMs (3B)."""
+    tb = tables(ch)
+    q = ca.SX.sym("q", ch.n_dofs)
+    Rw, pw = _world(ch, q)
+    c = tb.coms.numpy()
+    cb = [pw[b] + Rw[b] @ _dm(c[b]) for b in range(ch.n_bodies)]
+    F = ca.Function("frame", [q], [ca.vertcat(*[ca.reshape(R, 9, 1) for R in Rw]), ca.vertcat(*pw),
+                                   ca.vertcat(*cb)])
+    # momentum of one frame from rotations, their rates, body COMs and their velocities
+    B = ch.n_bodies
+    R9, dR9, c3, v3 = (ca.SX.sym(n, k * B) for n, k in (("R", 9), ("dR", 9), ("c", 3), ("v", 3)))
+    m, I = tb.masses.numpy(), tb.inertias.numpy()
+    M = float(m.sum())
+    C = sum((m[b] * c3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
+    V = sum((m[b] * v3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
+    L = ca.SX.zeros(3)
+    for b in range(B):
+        R = ca.reshape(R9[9 * b:9 * b + 9], 3, 3)
+        dR = ca.reshape(dR9[9 * b:9 * b + 9], 3, 3)
+        W = R.T @ dR
+        wb = 0.5 * ca.vertcat(W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1])
+        L += R @ _dm(I[b]) @ wb + m[b] * ca.cross(c3[3 * b:3 * b + 3] - C, v3[3 * b:3 * b + 3] - V)
+    G = ca.Function("momentum", [R9, dR9, c3, v3], [C, V, M * V, L])
+    return F, G
+
+
+def _stencil(X: ca.MX, h2: float) -> ca.MX:
+    """d/dt of the columns (frames) of X, as :func:`sketchmotion.kinematics.time_derivative`."""
+    mid = X[:, 2:] - X[:, :-2]
+    first = -3 * X[:, 0] + 4 * X[:, 1] - X[:, 2]
+    last = 3 * X[:, -1] - 4 * X[:, -2] + X[:, -3]
+    return ca.horzcat(first, mid, last) / h2
+
+
+def casadi_problem_function(pb: Problem) -> ca.Function:
+    """Function (q (n x T, column per frame), params) -> (equalities, inequalities, objective),
+    with the terms in the problem's order (each term's residual flattened frame by frame)."""
+    ch, T, n = pb.character, pb.n_frames, pb.character.n_dofs
+    Q = ca.MX.sym("q", n, T)
+    P = ca.MX.sym("params", max(pb.n_params, 1))
+    F, G = _frame_functions(ch)
+    R9, p3, c3 = F.map(T)(Q)                              # (9B, T), (3B, T), (3B, T)
+    h2 = 2.0 / pb.fps
+    C, V, Lin, Ang = G.map(T)(R9, _stencil(R9, h2), c3, _stencil(c3, h2))   # (3, T) each
+    g = _dm(GRAVITY)
+
+    def par(name):
+        off, size = pb.params[name]
+        return P[off:off + size]
+
+    eqs, ineqs = [], []
+    for t in pb.equalities:
+        f = list(t.frames) if hasattr(t, "frames") else None
+        if isinstance(t, Keyframe):
+            r = ca.vertcat(*[Q[d, fr] - v for fr, d, v in zip(t.frames, t.dofs, t.values)])
+        elif isinstance(t, ContactPoint):
+            loc, world = _dm(t.local), _dm(t.world)
+            cols = []
+            for fr in f:
+                R = ca.reshape(R9[9 * t.body:9 * t.body + 9, fr], 3, 3)
+                cols.append(R @ loc + p3[3 * t.body:3 * t.body + 3, fr] - world)
+            r = ca.vertcat(*cols)
+        elif isinstance(t, FlightCOM):
+            pp = par(t.param)
+            c0, v0 = pp[0:3], pp[3:6]
+            r = ca.vertcat(*[C[:, fr] - (c0 + v0 * ((fr - f[0]) / pb.fps) + 0.5 * g * ((fr - f[0]) / pb.fps) ** 2)
+                             for fr in f])
+        elif isinstance(t, FlightAngularMomentum):
+            Lp = par(t.param)
+            r = ca.vertcat(*[Ang[:, fr] - Lp for fr in f])
+        elif isinstance(t, GroundMomentum):
+            knots = par(t.param)
+            val = Lin if t.quantity == "linear" else Ang
+            t0, t1 = f[0] / pb.fps, f[-1] / pb.fps
+            r = ca.vertcat(*[val[:, fr] - _curve(fr / pb.fps, t0, t1, knots, np.asarray(t.slope_in),
+                                                  np.asarray(t.slope_out)) for fr in f])
+        else:
+            raise NotImplementedError(f"the CasADi backend does not support the equality term {type(t).__name__}")
+        eqs.append(r)
+    for t in pb.inequalities:
+        if isinstance(t, GroundClearance):
+            rows = []
+            for fr in range(T):
+                R = ca.reshape(R9[9 * t.body:9 * t.body + 9, fr], 3, 3)
+                for x in t.points:
+                    rows.append((R @ _dm(x))[1] + p3[3 * t.body + 1, fr] - t.floor)
+            ineqs.append(ca.vertcat(*rows))
+        elif isinstance(t, CurveShape):
+            k = par(t.param)
+            p1, p2, p3_, p4 = k[0:3], k[3:6], k[6:9], k[9:12]
+            ineqs.append(ca.vertcat(p1 - p2, (p1 - p2) - (p3_ - p4), -(p2 - p4) * (p3_ - p4)))
+        else:
+            raise NotImplementedError(f"the CasADi backend does not support the inequality term {type(t).__name__}")
+    obj = 0
+    qs = _dm(pb.q_sketch.T)
+    md = casadi_functions(ch)["mass_displacement"]
+    for o in pb.objectives:
+        if o.kind == "mass_displacement":
+            v = ca.sum2(md.map(T - 1)(Q[:, 1:], Q[:, :-1]))
+        elif o.kind == "dof_velocity":
+            d = list(o.dofs)
+            v = ca.sumsqr(Q[d, 1:] - Q[d, :-1])
+        elif o.kind == "sketch":
+            d = list(o.dofs)
+            v = ca.sumsqr(Q[d, :] - qs[d, :])
+        elif o.kind == "static_balance":
+            fr = list(o.frames)
+            v = ca.sumsqr(C[0, fr] - o.target[0]) + ca.sumsqr(C[2, fr] - o.target[2])
+        else:
+            raise NotImplementedError(f"the CasADi backend does not support the objective {o.kind!r}")
+        obj = obj + o.weight * v
+    return ca.Function("problem", [Q, P], [ca.vertcat(*eqs) if eqs else ca.MX(0, 1),
+                                          ca.vertcat(*ineqs) if ineqs else ca.MX(0, 1), obj],
+                       ["q", "params"], ["equalities", "inequalities", "objective"])
+
+
+def _curve(t: float, t0: float, t1: float, k, m_in: np.ndarray, m_out: np.ndarray):
+    """Figure 6's curve at one time t (see :func:`.torch_eval.curve`)."""
+    knots = [t0 + j * (t1 - t0) / 3 for j in range(4)]
+    slopes = [m_in, np.zeros(3), np.zeros(3), m_out]
+    j = int(np.clip(np.floor((t - t0) / (t1 - t0) * 3), 0, 2))
+    dt = knots[j + 1] - knots[j]
+    s = (t - knots[j]) / dt
+    h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
+    h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
+    return (h00 * k[3 * j:3 * j + 3] + h10 * dt * _dm(slopes[j]) + h01 * k[3 * j + 3:3 * j + 6]
+            + h11 * dt * _dm(slopes[j + 1]))
