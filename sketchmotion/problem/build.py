@@ -22,6 +22,16 @@ def sole_points(body, tol: float = 0.01) -> np.ndarray:
     return s[s[:, 1] <= s[:, 1].min() + tol]
 
 
+def _triangle(pts: np.ndarray) -> np.ndarray:
+    """Three well-spread points of a flat contact patch: they fix it (more would be redundant)."""
+    if len(pts) <= 3:
+        return pts
+    i = int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
+    j = int(np.argmax(np.linalg.norm(pts - pts[i], axis=1)))
+    area = np.linalg.norm(np.cross(pts - pts[i], pts[j] - pts[i]), axis=1)
+    return pts[[i, j, int(np.argmax(area))]]
+
+
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
     at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
@@ -58,7 +68,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         b = ch.body_index(c.body)
         body = ch.bodies[b]
         if c.shape == "plane":
-            pts = sole_points(body)
+            pts = _triangle(sole_points(body))
         elif c.shape == "line":
             a = np.asarray(c.local_axis)
             pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
