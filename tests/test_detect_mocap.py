@@ -1,7 +1,6 @@
 """Detection on real motion capture: flight stages against an independent marker reference."""
 import json
 
-import numpy as np
 import pytest
 
 from conftest import MOCAP, mocap_params, needs_mocap

@@ -6,8 +6,7 @@ import torch
 from sketchmotion import load_sketch
 from sketchmotion.examples import example_names, example_path
 from sketchmotion.kinematics import mass_displacement
-from sketchmotion.problem import (GRAVITY, ContactPoint, FlightAngularMomentum, FlightCOM, GroundMomentum,
-                                  Keyframe, Objective, Problem, build_problem, curve, evaluate)
+from sketchmotion.problem import (ContactPoint, FlightAngularMomentum, FlightCOM, Keyframe, Objective, Problem, build_problem, curve, evaluate)
 from test_transitions_prior import FPS, ballistic_jump
 
 

@@ -454,7 +454,7 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
             out.append(f"ROOT {b.name}")
             out.append(ind + "{")
             out.append(ind + "  OFFSET 0 0 0")
-            out.append(ind + f"  CHANNELS 6 Xposition Yposition Zposition "
+            out.append(ind + "  CHANNELS 6 Xposition Yposition Zposition "
                        + " ".join(f"{a}rotation" for a in b.rotation_order))
         else:
             out.append(ind + f"JOINT {b.name}")
