@@ -149,3 +149,25 @@ def test_casadi_refuses_unknown_terms_by_name():
         casadi_problem_function(pb)
     with pytest.raises(NotImplementedError, match="Wobble"):
         evaluate(pb, m.tensor(), torch.zeros(0, dtype=torch.float64))
+
+
+def test_quaternion_norm_and_row_scales():
+    pb = build_problem(load_sketch(example_path("broad-jump")))
+    q = torch.tensor(pb.q_sketch)
+    ev = evaluate(pb, q, torch.tensor(pb.initial_params))
+    assert ev.equalities["quaternion_norm"].shape == (46 * 8,)
+    assert ev.equalities["quaternion_norm"].abs().max() < 1e-12        # the sketch's quaternions are unit
+    q2 = q.clone()
+    q2[5, 3:7] *= 1.1
+    assert evaluate(pb, q2, torch.tensor(pb.initial_params)).equalities["quaternion_norm"].abs().max() == \
+        pytest.approx(0.21, abs=1e-9)
+    sizes = {k: v.numel() for k, v in ev.equalities.items()}
+    s = pb.row_scales(sizes)
+    M = pb.character.total_mass
+    off = 0
+    for t in pb.equalities:
+        block = s[off:off + sizes[t.name]]
+        expect = M if t.name.startswith("ground_linear") else 0.1 * M if "angmom" in t.name or "angular" in t.name \
+            else 1.0
+        assert np.all(block == expect), t.name
+        off += sizes[t.name]

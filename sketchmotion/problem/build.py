@@ -10,9 +10,11 @@ from ..detect.geometry import surface_samples
 from ..kinematics import forward_kinematics, motion_momentum
 from ..motion import Sketch
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
-                    GroundMomentum, Keyframe, Objective, Problem)
+                    GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
 
-# objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair
+# objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair.
+# Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
+# angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0}
 
 
@@ -86,7 +88,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         if s.kind == "flight":
             pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, pb.add_param(f"flight{i}.com", 6)))
             pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", frames,
-                                                       pb.add_param(f"flight{i}.L", 3)))
+                                                       pb.add_param(f"flight{i}.L", 3), scale=0.1 * M))
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
@@ -95,9 +97,11 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                 pb.equalities.append(GroundMomentum(
                     f"ground_{qty}:{i}", frames, qty, name,
                     tuple(map(float, slope if flight_in else np.zeros(3))),
-                    tuple(map(float, slope if flight_out else np.zeros(3)))))
+                    tuple(map(float, slope if flight_out else np.zeros(3))),
+                    scale=M if qty == "linear" else 0.1 * M))
                 if flight_in or flight_out:
                     pb.inequalities.append(CurveShape(f"curve_shape:{i}:{qty}", name))
+    pb.equalities.append(QuaternionNorm("quaternion_norm"))
     for name in ch.bodies_of("foot", "toes"):
         b = ch.body_index(name)
         pb.inequalities.append(GroundClearance(f"clearance:{name}", b,

@@ -14,7 +14,7 @@ import numpy as np
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
-                    GroundMomentum, Keyframe, Problem)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm)
 
 
 def _frame_functions(ch):
@@ -94,6 +94,9 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             t0, t1 = f[0] / pb.fps, f[-1] / pb.fps
             r = ca.vertcat(*[val[:, fr] - _curve(fr / pb.fps, t0, t1, knots, np.asarray(t.slope_in),
                                                   np.asarray(t.slope_out)) for fr in f])
+        elif isinstance(t, QuaternionNorm):
+            cols = tables(ch).quat_cols.numpy()
+            r = ca.vertcat(*[ca.sumsqr(Q[list(c), fr]) - 1 for fr in range(T) for c in cols])
         else:
             raise NotImplementedError(f"the CasADi backend does not support the equality term {type(t).__name__}")
         eqs.append(r)

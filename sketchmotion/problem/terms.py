@@ -52,10 +52,12 @@ class FlightCOM:
 
 @dataclass(frozen=True)
 class FlightAngularMomentum:
-    """Constant angular momentum about the COM over ``frames``; parameter ``param`` = L (3)."""
+    """Constant angular momentum about the COM over ``frames``; parameter ``param`` = L (3).
+    ``scale`` (kg m^2/s) divides the residual for solvers (see :func:`row_scales`)."""
     name: str
     frames: tuple[int, ...]
     param: str
+    scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -70,6 +72,14 @@ class GroundMomentum:
     param: str
     slope_in: tuple[float, float, float]
     slope_out: tuple[float, float, float]
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class QuaternionNorm:
+    """Every quaternion joint stays unit length at every frame (its scale is otherwise a free
+    direction of the problem: the kinematics normalize)."""
+    name: str
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,13 @@ class Problem:
             raise ValueError(f"parameter {name!r} defined twice")
         self.params[name] = (self.n_params, size)
         return name
+
+    def row_scales(self, sizes: dict[str, int]) -> np.ndarray:
+        """Per equality row, the unit that makes residuals comparable for a solver (metres and
+        radians are 1; momentum terms carry their ``scale``), in term order; ``sizes`` maps term
+        name -> residual length."""
+        return np.concatenate([np.full(sizes[t.name], getattr(t, "scale", 1.0)) for t in self.equalities]) \
+            if self.equalities else np.zeros(0)
 
     def summary(self) -> dict:
         count = lambda terms: {type(t).__name__: sum(type(u) is type(t) for u in terms) for t in terms}  # noqa

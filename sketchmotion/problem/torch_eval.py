@@ -7,8 +7,9 @@ import numpy as np
 import torch
 
 from ..kinematics import forward_kinematics, mass_displacement, motion_momentum
+from ..kinematics import tables
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
-                    GroundMomentum, Keyframe, Problem)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm)
 
 
 @dataclass
@@ -85,6 +86,9 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluat
                       torch.as_tensor(t.slope_in, dtype=q.dtype), torch.as_tensor(t.slope_out, dtype=q.dtype))
             value = mom.linear if t.quantity == "linear" else mom.angular
             r = (value[f] - S).reshape(-1)
+        elif isinstance(t, QuaternionNorm):
+            cols = tables(ch).quat_cols
+            r = ((q[:, cols] ** 2).sum(-1) - 1.0).reshape(-1) if cols.numel() else q.new_zeros(0)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the equality term {type(t).__name__}")
         eq[t.name] = r
