@@ -74,40 +74,31 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
         if isinstance(t, Keyframe):
             r = ca.vertcat(*[Q[d, fr] - v for fr, d, v in zip(t.frames, t.dofs, t.values)])
         elif isinstance(t, ContactPoint):
-            loc, world = _dm(t.local), _dm(t.world)
-            cols = []
-            for fr in f:
-                R = ca.reshape(R9[9 * t.body:9 * t.body + 9, fr], 3, 3)
-                cols.append(R @ loc + p3[3 * t.body:3 * t.body + 3, fr] - world)
-            r = ca.vertcat(*cols)
+            r = ca.vec(_body_point(R9, p3, t.body, t.local)[:, f] - _dm(t.world))
         elif isinstance(t, FlightCOM):
             pp = par(t.param)
-            c0, v0 = pp[0:3], pp[3:6]
-            r = ca.vertcat(*[C[:, fr] - (c0 + v0 * ((fr - f[0]) / pb.fps) + 0.5 * g * ((fr - f[0]) / pb.fps) ** 2)
-                             for fr in f])
+            tau = _dm(((np.asarray(f) - f[0]) / pb.fps)[None])
+            r = ca.vec(C[:, f] - (pp[0:3] @ ca.DM.ones(1, len(f)) + pp[3:6] @ tau + 0.5 * g @ tau ** 2))
         elif isinstance(t, FlightAngularMomentum):
-            Lp = par(t.param)
-            r = ca.vertcat(*[Ang[:, fr] - Lp for fr in f])
+            r = ca.vec(Ang[:, f] - par(t.param) @ ca.DM.ones(1, len(f)))
         elif isinstance(t, GroundMomentum):
-            knots = par(t.param)
+            knots = ca.reshape(par(t.param), 3, 4)                      # columns p1..p4
+            H, h_in, h_out = _curve_basis(np.asarray(f) / pb.fps, f[0] / pb.fps, f[-1] / pb.fps)
             val = Lin if t.quantity == "linear" else Ang
-            t0, t1 = f[0] / pb.fps, f[-1] / pb.fps
-            r = ca.vertcat(*[val[:, fr] - _curve(fr / pb.fps, t0, t1, knots, np.asarray(t.slope_in),
-                                                  np.asarray(t.slope_out)) for fr in f])
+            S = knots @ _dm(H) + _dm(np.asarray(t.slope_in)[:, None] * h_in[None]) \
+                + _dm(np.asarray(t.slope_out)[:, None] * h_out[None])
+            r = ca.vec(val[:, f] - S)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols.numpy()
-            r = ca.vertcat(*[ca.sumsqr(Q[list(c), fr]) - 1 for fr in range(T) for c in cols])
+            sq = Q[cols.reshape(-1).tolist(), :] ** 2                    # (4J, T)
+            r = ca.vec(_dm(np.kron(np.eye(len(cols)), np.ones((1, 4)))) @ sq - 1)
         else:
             raise NotImplementedError(f"the CasADi backend does not support the equality term {type(t).__name__}")
         eqs.append(r)
     for t in pb.inequalities:
         if isinstance(t, GroundClearance):
-            rows = []
-            for fr in range(T):
-                R = ca.reshape(R9[9 * t.body:9 * t.body + 9, fr], 3, 3)
-                for x in t.points:
-                    rows.append((R @ _dm(x))[1] + p3[3 * t.body + 1, fr] - t.floor)
-            ineqs.append(ca.vertcat(*rows))
+            ys = ca.vertcat(*[_body_point(R9, p3, t.body, x)[1, :] for x in t.points])   # (K, T)
+            ineqs.append(ca.vec(ys - t.floor))
         elif isinstance(t, CurveShape):
             k = par(t.param)
             p1, p2, p3_, p4 = k[0:3], k[3:6], k[6:9], k[9:12]
@@ -137,14 +128,26 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
                        ["q", "params"], ["equalities", "inequalities", "objective"])
 
 
-def _curve(t: float, t0: float, t1: float, k, m_in: np.ndarray, m_out: np.ndarray):
-    """Figure 6's curve at one time t (see :func:`.torch_eval.curve`)."""
+def _body_point(R9: ca.MX, p3: ca.MX, body: int, x) -> ca.MX:
+    """World positions (3, T) of the body-frame point x: R x + p with R stored column-major."""
+    R = R9[9 * body:9 * body + 9, :]
+    return x[0] * R[0:3, :] + x[1] * R[3:6, :] + x[2] * R[6:9, :] + p3[3 * body:3 * body + 3, :]
+
+
+def _curve_basis(t: np.ndarray, t0: float, t1: float):
+    """Figure 6's curve as S(t) = knots @ H + slope_in h_in + slope_out h_out (the Hermite weights
+    of :func:`.torch_eval.curve`): H (4, F), h_in, h_out (F,)."""
     knots = [t0 + j * (t1 - t0) / 3 for j in range(4)]
-    slopes = [m_in, np.zeros(3), np.zeros(3), m_out]
-    j = int(np.clip(np.floor((t - t0) / (t1 - t0) * 3), 0, 2))
-    dt = knots[j + 1] - knots[j]
-    s = (t - knots[j]) / dt
-    h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
-    h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
-    return (h00 * k[3 * j:3 * j + 3] + h10 * dt * _dm(slopes[j]) + h01 * k[3 * j + 3:3 * j + 6]
-            + h11 * dt * _dm(slopes[j + 1]))
+    H = np.zeros((4, len(t)))
+    h_in, h_out = np.zeros(len(t)), np.zeros(len(t))
+    seg = np.clip(np.floor((t - t0) / (t1 - t0) * 3).astype(int), 0, 2)
+    for i, (ti, j) in enumerate(zip(t, seg)):
+        dt = knots[j + 1] - knots[j]
+        s = (ti - knots[j]) / dt
+        H[j, i] += 2 * s ** 3 - 3 * s ** 2 + 1
+        H[j + 1, i] += -2 * s ** 3 + 3 * s ** 2
+        if j == 0:
+            h_in[i] = (s ** 3 - 2 * s ** 2 + s) * dt
+        if j == 2:
+            h_out[i] = (s ** 3 - s ** 2) * dt
+    return H, h_in, h_out
