@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import random_q
+from conftest import needs_mocap, random_q
 from sketchmotion.character import PRESETS, preset
 from sketchmotion.io.mjcf import from_mujoco, to_mujoco
 from sketchmotion.kinematics import (center_of_mass, forward_kinematics, mass_displacement, momentum,
@@ -183,3 +183,22 @@ def test_time_derivative_is_exact_for_quadratics_and_differentiable():
     assert torch.autograd.gradgradcheck(lambda a: time_derivative(a, 30.0) ** 2, (y,))
     with pytest.raises(ValueError, match="at least 3 frames"):
         time_derivative(torch.zeros(2, 3, dtype=torch.float64), 30.0)
+
+
+@needs_mocap
+@pytest.mark.parametrize("clip", ["cmu_01_01_forward_jumps", "bandai1_run_normal_001", "sfu_0005_Jogging001"])
+def test_bvh_built_characters_agree_with_mujoco(clip, rng):
+    from conftest import MOCAP
+    from sketchmotion.io.bvh import load_bvh
+    ch = load_bvh(MOCAP / f"{clip}.bvh").character
+    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    data = mujoco.MjData(model)
+    assert model.body_subtreemass[0] == pytest.approx(ch.total_mass, rel=1e-12)
+    q = random_q(ch, rng, 4, spread=0.4)
+    qd = rng.normal(size=q.shape)
+    m = momentum(ch, torch.tensor(q), torch.tensor(qd))
+    for t in range(len(q)):
+        C, V, L = mujoco_quantities(ch, model, data, q[t], qd[t])
+        assert rel_err(m.com[t].numpy(), C) < 1e-9
+        assert rel_err(m.com_velocity[t].numpy(), V) < 1e-9
+        assert rel_err(m.angular[t].numpy(), L) < 1e-9
