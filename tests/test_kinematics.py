@@ -23,15 +23,13 @@ def rel_err(a, b):
     return np.abs(a - b).max() / max(np.abs(b).max(), 1e-12)
 
 
-@pytest.mark.parametrize("name", PRESETS)
-def test_random_poses_agree_with_mujoco(name, rng):
-    ch = preset(name)
+def assert_agrees_with_mujoco(ch, q, qd):
+    """COM, COM velocity, linear and angular momentum of poses q and velocities qd (T, n) equal
+    MuJoCo's on the exported MJCF to 1e-9 relative, and so do the masses."""
     model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
     data = mujoco.MjData(model)
     assert model.nq == ch.n_dofs
     assert model.body_subtreemass[0] == pytest.approx(ch.total_mass, rel=1e-12)
-    q = random_q(ch, rng, 8)
-    qd = rng.normal(size=q.shape) * 2.0
     m = momentum(ch, torch.tensor(q), torch.tensor(qd))
     for t in range(len(q)):
         C, V, L = mujoco_quantities(ch, model, data, q[t], qd[t])
@@ -42,22 +40,20 @@ def test_random_poses_agree_with_mujoco(name, rng):
 
 
 @pytest.mark.parametrize("name", PRESETS)
+def test_random_poses_agree_with_mujoco(name, rng):
+    ch = preset(name)
+    q = random_q(ch, rng, 8)
+    assert_agrees_with_mujoco(ch, q, rng.normal(size=q.shape) * 2.0)
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_random_motions_agree_with_mujoco(name, rng):
     """Smooth random trajectories q(t) = q0 + a sin(w t + phi), with their exact derivatives."""
     ch = preset(name)
-    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
-    data = mujoco.MjData(model)
     n = ch.n_dofs
     a, w, phi = rng.normal(scale=0.5, size=n), rng.uniform(1, 6, n), rng.uniform(0, 6, n)
     t = np.linspace(0, 1, 6)[:, None]
-    q = ch.default_q() + a * np.sin(w * t + phi)
-    qd = a * w * np.cos(w * t + phi)
-    m = momentum(ch, torch.tensor(q), torch.tensor(qd))
-    for k in range(len(t)):
-        C, V, L = mujoco_quantities(ch, model, data, q[k], qd[k])
-        assert rel_err(m.com[k].numpy(), C) < 1e-9
-        assert rel_err(m.com_velocity[k].numpy(), V) < 1e-9
-        assert rel_err(m.angular[k].numpy(), L) < 1e-9
+    assert_agrees_with_mujoco(ch, ch.default_q() + a * np.sin(w * t + phi), a * w * np.cos(w * t + phi))
 
 
 def test_world_transforms_match_mujoco_bodies(rng):
@@ -191,14 +187,5 @@ def test_bvh_built_characters_agree_with_mujoco(clip, rng):
     from conftest import MOCAP
     from sketchmotion.io.bvh import load_bvh
     ch = load_bvh(MOCAP / f"{clip}.bvh").character
-    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
-    data = mujoco.MjData(model)
-    assert model.body_subtreemass[0] == pytest.approx(ch.total_mass, rel=1e-12)
     q = random_q(ch, rng, 4, spread=0.4)
-    qd = rng.normal(size=q.shape)
-    m = momentum(ch, torch.tensor(q), torch.tensor(qd))
-    for t in range(len(q)):
-        C, V, L = mujoco_quantities(ch, model, data, q[t], qd[t])
-        assert rel_err(m.com[t].numpy(), C) < 1e-9
-        assert rel_err(m.com_velocity[t].numpy(), V) < 1e-9
-        assert rel_err(m.angular[t].numpy(), L) < 1e-9
+    assert_agrees_with_mujoco(ch, q, rng.normal(size=q.shape))

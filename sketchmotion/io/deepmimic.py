@@ -19,6 +19,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from ..character.deleva import box_inertia
 from ..character.model import Body, Box, Capsule, Character, Joint
+from ..character.presets import _I
 from ..errors import SketchmotionError
 from ..motion import Motion
 from ..rotations import hemisphere_continuous
@@ -37,14 +38,6 @@ def _sphere(m, r):
 def _capsule_y(m, r, length):   # a solid cylinder along y
     i_perp = m * (3 * r * r + length * length) / 12
     return np.diag([i_perp, 0.5 * m * r * r, i_perp])
-
-
-def _t(v):
-    return tuple(float(x) for x in v)
-
-
-def _I(a):
-    return tuple(_t(r) for r in a)
 
 
 def deepmimic_character() -> Character:
