@@ -10,6 +10,18 @@ from .motion import Keyframe, Motion, Sketch, load_sketch, sketch_from_dict
 
 __version__ = "0.1.0"
 
+
+def __getattr__(name):          # the solver stack (torch, scipy) loads on first use
+    if name == "synthesize":
+        from .synthesis import synthesize
+        return synthesize
+    if name in ("Solution", "SolveOptions", "SolveReport"):
+        from . import solve
+        return getattr(solve, name)
+    raise AttributeError(f"module 'sketchmotion' has no attribute {name!r}")
+
+
 __all__ = ["PRESETS", "BVHError", "Character", "CharacterError", "CharacterFileError", "Keyframe",
            "Motion", "RenderError", "Sketch", "SketchError", "SketchmotionError", "load_character",
-           "load_sketch", "preset", "resolve_character", "save_character", "sketch_from_dict"]
+           "load_sketch", "preset", "resolve_character", "save_character", "sketch_from_dict", "synthesize",
+           "Solution", "SolveOptions", "SolveReport"]

@@ -177,6 +177,38 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def cmd_synthesize(args) -> int:
+    from .io.bvh import write_bvh
+    from .render import plot_physics
+    from .solve import SolveOptions
+    from .synthesis import synthesize
+
+    out = Path(args.output)
+    out.mkdir(parents=True, exist_ok=True)
+    prior = None if args.no_prior else "default"
+    if args.prior_store and not args.no_prior:
+        from .prior import default_prior
+        prior = default_prior(args.prior_store)
+    sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior,
+                     options=SolveOptions(max_iterations=args.max_iterations), progress=not args.quiet)
+    write_bvh(sol.motion, out / "motion.bvh")
+    sol.save_report(out / "report.json")
+    det = sol.detection
+    plot_physics(sol.motion.physics(), sol.motion.fps, out / "momentum.png", title=f"{sol.motion.name} (synthesized)",
+                 stages=det.stage_bands() if det is not None else ())
+    r = sol.report
+    print(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
+          + (f" ({r.message})" if r.message else ""), file=sys.stderr)
+    if args.render:
+        from .render import render_motion, save_frames
+        markers = det.markers() if det is not None else ()
+        imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
+        save_frames(imgs, out / "motion.mp4", fps=sol.motion.fps)
+    print(f"wrote {out}: motion.bvh, report.json, momentum.png" + (", motion.mp4" if args.render else ""),
+          file=sys.stderr)
+    return 0 if r.status == "converged" or not r.violated else 3
+
+
 def cmd_prior(args) -> int:
     from pose_prior import PoseStore, default_path
 
@@ -308,6 +340,18 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_prior)
 
+    s = sub.add_parser("synthesize", help="synthesize a physical motion from a sketch file or example")
+    s.add_argument("sketch", help="sketch file (.json/.toml) or an example's name (see 'examples')")
+    s.add_argument("-o", "--output", required=True, help="output folder")
+    s.add_argument("--character", help="preset or character file instead of the sketch's")
+    s.add_argument("--backend", choices=["torch", "casadi"], default="torch")
+    s.add_argument("--render", action="store_true", help="also write motion.mp4")
+    s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
+    s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
+    s.add_argument("--max-iterations", type=int, default=20)
+    s.add_argument("--quiet", action="store_true")
+    s.set_defaults(func=cmd_synthesize)
+
     s = sub.add_parser("examples", help="list the paper's examples (sketch files)")
     s.set_defaults(func=cmd_examples)
 
@@ -324,7 +368,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except (SketchmotionError, ValueError, OSError, LookupError, RuntimeError) as e:
+    except (SketchmotionError, ValueError, OSError, LookupError, RuntimeError, NotImplementedError) as e:
         print(f"sketchmotion {args.command}: error: {e}", file=sys.stderr)
         return 2
 

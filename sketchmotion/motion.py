@@ -99,10 +99,13 @@ class Motion:
 @dataclass(frozen=True)
 class Keyframe:
     """Values set at one frame: scalar DOFs by name ('pelvis:ty', 'l_shank:rx') and whole
-    quaternion joints as 'body:quat' -> [w, x, y, z]."""
+    quaternion joints as 'body:quat' -> [w, x, y, z]. A ``hard`` keyframe is a constraint of the
+    synthesis; a soft one (the default: the paper's sketch only guides, eq. 12 constrains the
+    environment, transition poses and momentum) is a weighted objective term."""
 
     frame: int
     values: dict[str, Any]
+    hard: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -179,7 +182,7 @@ class Sketch:
         kfs = []
         for k in self.keyframes:
             vals = {n: (list(map(float, v)) if n.endswith(":quat") else float(v)) for n, v in k.values.items()}
-            kfs.append({"frame": int(k.frame), "values": vals})
+            kfs.append({"frame": int(k.frame), "values": vals, **({"hard": True} if k.hard else {})})
         d = {"format": SKETCH_FORMAT, "version": SKETCH_VERSION, "name": self.name,
              "character": char, "fps": self.fps, "frames": int(self.n_frames), "keyframes": kfs}
         if self.parts:
@@ -228,7 +231,9 @@ def _check_keyframe(ch: Character, n_frames: int, k: Keyframe) -> Keyframe:
         if not _finite(v):
             raise SketchError(f"keyframe {k.frame}: {name!r} must be a finite number, got {v!r}")
         out[name] = float(v)
-    return Keyframe(int(k.frame), out)
+    if not isinstance(k.hard, bool):
+        raise SketchError(f"keyframe {k.frame}: 'hard' must be true or false, got {k.hard!r}")
+    return Keyframe(int(k.frame), out, k.hard)
 
 
 def _finite(x) -> bool:
@@ -279,7 +284,7 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
     for i, k in enumerate(kfs):
         if not isinstance(k, dict) or "frame" not in k or "values" not in k:
             fail(f"keyframes[{i}]", "expected {'frame': N, 'values': {...}}")
-        keyframes.append(Keyframe(k["frame"], k["values"]))
+        keyframes.append(Keyframe(k["frame"], k["values"], k.get("hard", False)))
     parts = data.get("parts", [])
     if not isinstance(parts, list):
         fail("parts", "expected a list of body names")

@@ -14,7 +14,8 @@ def test_examples_are_sketch_files():
     assert {"broad-jump", "twist-jumps"} <= set(example_names())
     bj = load_sketch(example_path("broad-jump"))
     # as in the paper: only the root translation keyframed at takeoff, peak and landing
-    assert [k.frame for k in bj.keyframes] == [15, 23, 31]
+    assert [k.frame for k in bj.keyframes] == [25, 33, 41]
+    assert not any(k.hard for k in bj.keyframes)          # the sketch guides; eq. 12 constrains physics
     assert all(set(k.values) == {"pelvis:tx", "pelvis:ty", "pelvis:tz"} for k in bj.keyframes)
     tj = load_sketch(example_path("twist-jumps"))
     q = tj.interpolate().q
@@ -26,12 +27,14 @@ def test_broad_jump_problem_structure():
     pb = build_problem(load_sketch(example_path("broad-jump")))
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
     kinds = {type(t).__name__ for t in pb.equalities}
-    assert {"Keyframe", "ContactPoint", "FlightCOM", "FlightAngularMomentum", "GroundMomentum"} <= kinds
+    assert {"ContactPoint", "FlightCOM", "FlightMomentum", "FlightAngularMomentum", "GroundMomentum"} <= kinds
+    assert {type(o).__name__ for o in pb.objectives} >= {"Keyframe", "CurveShape", "Objective"}
     assert pb.n_params == 6 + 3 + 2 * (12 + 12)
-    assert pb.n_variables == 46 * 51 + pb.n_params
+    assert pb.n_variables == 60 * 51 + pb.n_params
     ev = evaluate(pb, torch.tensor(pb.q_sketch), torch.tensor(pb.initial_params))
     v = ev.max_violation()
-    assert v["keyframe"] < 1e-12 and v["contact"] < 1e-12          # the sketch meets its own keys and contacts
+    assert v["contact"] < 2e-6             # the sketch meets its own contacts (lifted onto y = 0)
+    assert float(ev.objectives["keyframe:25"]) < 1e-12             # and its keyframes
     assert v["flight_com"] > 1e-3                                  # but it is not ballistic
     assert v["clearance"] < 1e-5
 
@@ -90,6 +93,8 @@ def test_ground_curve_is_c1_with_the_given_end_slopes():
     np.testing.assert_allclose(S[0].numpy(), p[0].numpy(), atol=1e-12)
     np.testing.assert_allclose(S[-1].numpy(), p[3].numpy(), atol=1e-9)
     np.testing.assert_allclose(S[200].numpy(), p[1].numpy(), atol=1e-9)   # the knots at 1/3 and 2/3
+    S2 = curve(t, 0.0, 0.6, p, torch.zeros(3, dtype=torch.float64), m_in, (0.0, 0.6, 0.93, 1.0))
+    np.testing.assert_allclose(S2[360].numpy(), p[1].numpy(), atol=1e-9)  # knots anywhere inside
     dS = np.gradient(S[:, 1].numpy(), t.numpy(), edge_order=2)
     assert dS[-1] == pytest.approx(-716.1, rel=0.02) and abs(dS[0]) < 5
     jumps = np.abs(np.diff(dS))
@@ -155,7 +160,7 @@ def test_quaternion_norm_and_row_scales():
     pb = build_problem(load_sketch(example_path("broad-jump")))
     q = torch.tensor(pb.q_sketch)
     ev = evaluate(pb, q, torch.tensor(pb.initial_params))
-    assert ev.equalities["quaternion_norm"].shape == (46 * 8,)
+    assert ev.equalities["quaternion_norm"].shape == (60 * 8,)
     assert ev.equalities["quaternion_norm"].abs().max() < 1e-12        # the sketch's quaternions are unit
     q2 = q.clone()
     q2[5, 3:7] *= 1.1
@@ -167,7 +172,7 @@ def test_quaternion_norm_and_row_scales():
     off = 0
     for t in pb.equalities:
         block = s[off:off + sizes[t.name]]
-        expect = M if t.name.startswith("ground_linear") else 0.1 * M if "angmom" in t.name or "angular" in t.name \
+        expect = M if t.name.startswith(("ground_linear", "flight_momentum")) else 0.1 * M if "angmom" in t.name or "angular" in t.name \
             else 1.0
         assert np.all(block == expect), t.name
         off += sizes[t.name]

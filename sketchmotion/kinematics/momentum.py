@@ -53,10 +53,15 @@ def momentum(ch: Character, q: torch.Tensor, qdot: torch.Tensor) -> Momentum:
 def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
     """Momentum of a sampled motion q (T, n) at ``fps``: body COM velocities and rotation rates
     by finite differences of the world transforms (:func:`time_derivative`, O(h^2))."""
+    return momentum_of_states(ch, world_states_by_level(ch, q), fps)
+
+
+def momentum_of_states(ch: Character, st: BodyStates, fps: float) -> Momentum:
+    """:func:`motion_momentum` from body states in level order (:func:`world_states_by_level`),
+    for callers that also need the transforms (one forward-kinematics pass for both)."""
     tb = tables(ch)
-    st = world_states_by_level(ch, q)                       # bodies in level order
     R = st.R
-    cb = st.p + (R @ tb.coms_by_level.to(q.dtype)[..., None])[..., 0]
+    cb = st.p + (R @ tb.coms_by_level.to(R.dtype)[..., None])[..., 0]
     return _assemble(tb.masses_by_level, tb.inertias_by_level, R, time_derivative(R, fps), cb,
                      time_derivative(cb, fps))
 
@@ -109,6 +114,10 @@ class _TimeDerivative(torch.autograd.Function):
     @staticmethod
     def backward(ctx, g):
         return _TimeDerivative.apply(g, ctx.h2, not ctx.transpose), None, None
+
+    @staticmethod
+    def jvp(ctx, dx, _h2, _transpose):                 # forward mode: D is linear
+        return _TimeDerivative.apply(dx, ctx.h2, ctx.transpose)
 
 
 def time_derivative(x: torch.Tensor, fps: float) -> torch.Tensor:

@@ -2,20 +2,34 @@
 keyframes, momentum terms per stage, objective terms with default weights."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import torch
 
 from ..detect import Detection, detect
 from ..detect.geometry import surface_samples
-from ..kinematics import forward_kinematics, motion_momentum
+from ..kinematics import forward_kinematics, motion_momentum, tables
 from ..motion import Sketch
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
+from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+                    GroundClearance,
                     GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
 
-# objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair.
+# objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair;
+# soft keyframes per squared m or rad.
 # Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
 # angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
-DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0}
+DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0,
+                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0}
+
+
+# Knot times (fractions of a ground stage) of figure 6's curve. Between two flights the paper's
+# even thirds; a takeoff from rest stores momentum late and peaks just before leaving the ground
+# (the push of a countermovement jump lasts about a third of a second); a landing into rest
+# absorbs at once and settles. Even thirds there would hold the peak momentum for the stage's
+# last third, a rise no planted leg can make.
+KNOTS = {(True, True): (0.0, 1 / 3, 2 / 3, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
+         (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
 
 
 def sole_points(body, tol: float = 0.01) -> np.ndarray:
@@ -34,16 +48,54 @@ def _triangle(pts: np.ndarray) -> np.ndarray:
     return pts[[i, j, int(np.argmax(area))]]
 
 
-def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None) -> Problem:
+def heel_toe_roll(ch, detection: Detection, frames: int) -> list:
+    """Support contacts with the heel-toe roll of a jump that a rigid sketch cannot show: a flat
+    foot contact that ends at a takeoff (starts at a landing) while its toes stay planted ends
+    ``frames`` earlier (starts later), so the foot pivots about the toe joint instead of taking
+    off flat-footed with locked knees."""
+    flights = [s for s in detection.stages if s.kind == "flight"]
+    takeoffs, landings = {s.first - 1 for s in flights}, {s.last + 1 for s in flights}
+    out = []
+    for c in detection.contacts:
+        b = ch.body(c.body)
+        toes = [d for d in detection.contacts if d.support and d.category == "positional"
+                and ch.body(d.body).segment == "toes" and ch.body(d.body).parent == c.body]
+        if c.support and c.category == "positional" and b.segment == "foot" and frames > 0:
+            first, last = c.first, c.last
+            if c.last in takeoffs and any(d.last == c.last for d in toes):
+                last = c.last - frames
+            if c.first in landings and any(d.first == c.first for d in toes):
+                first = c.first + frames
+            if last - first >= 1:
+                out.append(replace(c, first=first, last=last))
+            continue
+        out.append(c)
+    return out
+
+
+def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
+                  roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
     at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
-    with their shape conditions, ground clearance of the soles, and the objective terms."""
+    with their shape conditions, ground clearance of the soles, and the objective terms.
+    ``roll`` (s) is the heel-toe roll at takeoffs and landings (:func:`heel_toe_roll`).
+    ``transition_poses`` maps frame -> pose (n,) (section 5: from the pose prior and IK, or the
+    user): the joints below the root follow it at that frame, weighted by ``weights['transition']``
+    per rad^2 (the root's place and heading stay the contacts' and momentum's to decide).
+    ``shape`` says whether the curves' shape conditions are 'hard' inequalities or 'soft'
+    penalties (the default: with knots at fixed times the conditions can exclude every motion a
+    planted foot can make, while the momentum equalities themselves stay hard)."""
+    if shape not in ("hard", "soft"):
+        raise ValueError(f"shape must be 'hard' or 'soft', got {shape!r}")
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
     motion = sketch.interpolate()
     ch, fps = motion.character, motion.fps
     if detection is None:
         detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0)
+    contacts = heel_toe_roll(ch, detection, int(round(roll * fps)))
     lo, hi = ch.dof_bounds()
+    quat = tables(ch).quat_cols.numpy().reshape(-1)
+    lo[quat], hi[quat] = -np.inf, np.inf      # |q| = 1 is a constraint; +-1 bounds would pin w = 1
     pb = Problem(ch, fps, motion.q.copy(), lo, hi,
                  stages=[(s.kind, s.first, s.last) for s in detection.stages])
     # keyframes: every value a keyframe sets, quaternions as the interpolated (sign-continuous) ones
@@ -58,13 +110,15 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             else:
                 dofs.append(ch.dof_index(name))
                 vals.append(float(v))
-        pb.equalities.append(Keyframe(f"keyframe:{k.frame}", (k.frame,) * len(dofs), tuple(dofs), tuple(vals)))
+        term = Keyframe(f"keyframe:{k.frame}", (k.frame,) * len(dofs), tuple(dofs), tuple(vals), hard=k.hard,
+                        weight=1.0 if k.hard else w["keyframe"])
+        (pb.equalities if k.hard else pb.objectives).append(term)
     # positional contacts that support the body: their points stay where the sketch put them
     with torch.no_grad():
         fk = forward_kinematics(ch, motion.tensor())
         mom = motion_momentum(ch, motion.tensor(), fps)
     R, p = fk.R.numpy(), fk.p.numpy()
-    for c in detection.contacts:
+    for c in contacts:
         if c.category != "positional" or not c.support:
             continue
         b = ch.body_index(c.body)
@@ -78,6 +132,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             pts = np.asarray(c.local_point)[None]
         for k, x in enumerate(pts):
             world = R[c.first, b] @ x + p[c.first, b]
+            world[1] = max(world[1], 0.0)     # on the floor, not a hair below it (clearance holds too)
             pb.equalities.append(ContactPoint(f"contact:{c.body}:{c.first}:{k}", b, tuple(map(float, x)),
                                               tuple(map(float, world)), tuple(range(c.first, c.last + 1))))
     # momentum per stage (section 6)
@@ -86,22 +141,44 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     for i, s in enumerate(st):
         frames = tuple(range(s.first, s.last + 1))
         if s.kind == "flight":
-            pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, pb.add_param(f"flight{i}.com", 6)))
-            pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", frames,
-                                                       pb.add_param(f"flight{i}.L", 3), scale=0.1 * M))
+            com = pb.add_param(f"flight{i}.com", 6)
+            pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, com))
+            # momentum is continuous into the neighbouring ground frames (C1 curves, section 6.2)
+            ends = tuple(f for f in (s.first - 1, s.last + 1) if 0 <= f < motion.n_frames)
+            if ends:
+                pb.equalities.append(FlightMomentum(f"flight_momentum:{i}", ends, s.first, com, scale=M))
+            pb.equalities.append(FlightAngularMomentum(
+                f"flight_angmom:{i}", tuple(range(max(s.first - 1, 0), min(s.last + 2, motion.n_frames))),
+                pb.add_param(f"flight{i}.L", 3), scale=0.1 * M))
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
+            knots = KNOTS[(flight_in, flight_out)]
             for qty, slope in (("linear", M * GRAVITY), ("angular", np.zeros(3))):
                 name = pb.add_param(f"ground{i}.{qty}", 12)
                 pb.equalities.append(GroundMomentum(
                     f"ground_{qty}:{i}", frames, qty, name,
                     tuple(map(float, slope if flight_in else np.zeros(3))),
                     tuple(map(float, slope if flight_out else np.zeros(3))),
-                    scale=M if qty == "linear" else 0.1 * M))
+                    scale=M if qty == "linear" else 0.1 * M, knots=knots))
                 if flight_in or flight_out:
-                    pb.inequalities.append(CurveShape(f"curve_shape:{i}:{qty}", name))
+                    term = CurveShape(f"curve_shape:{i}:{qty}", name, scale=M if qty == "linear" else 0.1 * M,
+                                      weight=w["curve_shape"])
+                    (pb.inequalities if shape == "hard" else pb.objectives).append(term)
     pb.equalities.append(QuaternionNorm("quaternion_norm"))
+    joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
+    for f, pose in sorted((transition_poses or {}).items()):
+        pose = np.asarray(pose, dtype=np.float64)
+        if not 0 <= int(f) < motion.n_frames or pose.shape != (ch.n_dofs,) or not np.all(np.isfinite(pose)):
+            raise ValueError(f"transition pose at frame {f}: need a frame in 0..{motion.n_frames - 1} and "
+                             f"{ch.n_dofs} finite numbers")
+        pose = pose.copy()
+        for cols in tables(ch).quat_cols.numpy():         # the sign nearest the sketch's quaternion
+            if pose[cols] @ motion.q[int(f), cols] < 0:
+                pose[cols] = -pose[cols]
+        pb.objectives.append(Keyframe(f"transition:{int(f)}", (int(f),) * len(joint_dofs), tuple(joint_dofs),
+                                      tuple(float(pose[d]) for d in joint_dofs), hard=False,
+                                      weight=w["transition"]))
     for name in ch.bodies_of("foot", "toes"):
         b = ch.body_index(name)
         pb.inequalities.append(GroundClearance(f"clearance:{name}", b,

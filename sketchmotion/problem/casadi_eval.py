@@ -13,8 +13,9 @@ import numpy as np
 
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm)
+from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+                    GroundClearance,
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
 
 def _frame_functions(ch):
@@ -79,11 +80,15 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             pp = par(t.param)
             tau = _dm(((np.asarray(f) - f[0]) / pb.fps)[None])
             r = ca.vec(C[:, f] - (pp[0:3] @ ca.DM.ones(1, len(f)) + pp[3:6] @ tau + 0.5 * g @ tau ** 2))
+        elif isinstance(t, FlightMomentum):
+            tau = _dm(((np.asarray(f) - t.first) / pb.fps)[None])
+            M = float(tables(ch).total_mass)
+            r = ca.vec(Lin[:, f] - M * (par(t.param)[3:6] @ ca.DM.ones(1, len(f)) + g @ tau))
         elif isinstance(t, FlightAngularMomentum):
             r = ca.vec(Ang[:, f] - par(t.param) @ ca.DM.ones(1, len(f)))
         elif isinstance(t, GroundMomentum):
             knots = ca.reshape(par(t.param), 3, 4)                      # columns p1..p4
-            H, h_in, h_out = _curve_basis(np.asarray(f) / pb.fps, f[0] / pb.fps, f[-1] / pb.fps)
+            H, h_in, h_out = curve_basis(np.asarray(f) / pb.fps, f[0] / pb.fps, f[-1] / pb.fps, t.knots)
             val = Lin if t.quantity == "linear" else Ang
             S = knots @ _dm(H) + _dm(np.asarray(t.slope_in)[:, None] * h_in[None]) \
                 + _dm(np.asarray(t.slope_out)[:, None] * h_out[None])
@@ -100,16 +105,18 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             ys = ca.vertcat(*[_body_point(R9, p3, t.body, x)[1, :] for x in t.points])   # (K, T)
             ineqs.append(ca.vec(ys - t.floor))
         elif isinstance(t, CurveShape):
-            k = par(t.param)
-            p1, p2, p3_, p4 = k[0:3], k[3:6], k[6:9], k[9:12]
-            ineqs.append(ca.vertcat(p1 - p2, (p1 - p2) - (p3_ - p4), -(p2 - p4) * (p3_ - p4)))
+            ineqs.append(_curve_shape(par(t.param)))
         else:
             raise NotImplementedError(f"the CasADi backend does not support the inequality term {type(t).__name__}")
     obj = 0
     qs = _dm(pb.q_sketch.T)
     md = casadi_functions(ch)["mass_displacement"]
     for o in pb.objectives:
-        if o.kind == "mass_displacement":
+        if isinstance(o, Keyframe):                                   # a soft keyframe
+            v = ca.sumsqr(ca.vertcat(*[Q[d, fr] - val for fr, d, val in zip(o.frames, o.dofs, o.values)]))
+        elif isinstance(o, CurveShape):
+            v = ca.sumsqr(ca.fmin(_curve_shape(par(o.param)) / _dm(o.units()), 0))
+        elif o.kind == "mass_displacement":
             v = ca.sum2(md.map(T - 1)(Q[:, 1:], Q[:, :-1]))
         elif o.kind == "dof_velocity":
             d = list(o.dofs)
@@ -128,26 +135,12 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
                        ["q", "params"], ["equalities", "inequalities", "objective"])
 
 
+def _curve_shape(k):
+    p1, p2, p3, p4 = k[0:3], k[3:6], k[6:9], k[9:12]
+    return ca.vertcat(p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4))
+
+
 def _body_point(R9: ca.MX, p3: ca.MX, body: int, x) -> ca.MX:
     """World positions (3, T) of the body-frame point x: R x + p with R stored column-major."""
     R = R9[9 * body:9 * body + 9, :]
     return x[0] * R[0:3, :] + x[1] * R[3:6, :] + x[2] * R[6:9, :] + p3[3 * body:3 * body + 3, :]
-
-
-def _curve_basis(t: np.ndarray, t0: float, t1: float):
-    """Figure 6's curve as S(t) = knots @ H + slope_in h_in + slope_out h_out (the Hermite weights
-    of :func:`.torch_eval.curve`): H (4, F), h_in, h_out (F,)."""
-    knots = [t0 + j * (t1 - t0) / 3 for j in range(4)]
-    H = np.zeros((4, len(t)))
-    h_in, h_out = np.zeros(len(t)), np.zeros(len(t))
-    seg = np.clip(np.floor((t - t0) / (t1 - t0) * 3).astype(int), 0, 2)
-    for i, (ti, j) in enumerate(zip(t, seg)):
-        dt = knots[j + 1] - knots[j]
-        s = (ti - knots[j]) / dt
-        H[j, i] += 2 * s ** 3 - 3 * s ** 2 + 1
-        H[j + 1, i] += -2 * s ** 3 + 3 * s ** 2
-        if j == 0:
-            h_in[i] = (s ** 3 - 2 * s ** 2 + s) * dt
-        if j == 2:
-            h_out[i] = (s ** 3 - s ** 2) * dt
-    return H, h_in, h_out

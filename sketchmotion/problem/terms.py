@@ -22,7 +22,8 @@ GRAVITY = np.array([0.0, -9.81, 0.0])
 
 @dataclass(frozen=True)
 class Keyframe:
-    """q[frame, dof] = value for each (frame, dof, value); soft keyframes become objective terms."""
+    """q[frame, dof] = value for each (frame, dof, value). Listed among the equalities it is hard;
+    listed among the objectives it is soft: ``weight`` times the squared differences."""
     name: str
     frames: tuple[int, ...]
     dofs: tuple[int, ...]
@@ -51,6 +52,19 @@ class FlightCOM:
 
 
 @dataclass(frozen=True)
+class FlightMomentum:
+    """Linear momentum ``P(q_t) = M (v0 + g (t - t_first))`` at ``frames`` next to the flight
+    that starts at ``first`` (parameter ``param`` as :class:`FlightCOM`'s): the value half of the
+    C1 continuity between a flight and its neighbouring ground curves (without it the takeoff
+    impulse could hide between two frames)."""
+    name: str
+    frames: tuple[int, ...]
+    first: int
+    param: str
+    scale: float = 1.0
+
+
+@dataclass(frozen=True)
 class FlightAngularMomentum:
     """Constant angular momentum about the COM over ``frames``; parameter ``param`` = L (3).
     ``scale`` (kg m^2/s) divides the residual for solvers (see :func:`row_scales`)."""
@@ -63,8 +77,8 @@ class FlightAngularMomentum:
 @dataclass(frozen=True)
 class GroundMomentum:
     """Linear (``quantity='linear'``) or angular momentum over a constrained stage follows the
-    curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the stage's start, 1/3, 2/3
-    and end, flat at p2 and p3, with end slopes ``slope_in``/``slope_out`` (M g next to flight for
+    curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the fractions ``knots`` of
+    the stage (the paper's figure: start, 1/3, 2/3, end), flat at p2 and p3, with end slopes ``slope_in``/``slope_out`` (M g next to flight for
     linear momentum, 0 for angular, 0 at the ends of the motion). ``param`` = (p1..p4) x 3."""
     name: str
     frames: tuple[int, ...]
@@ -73,6 +87,7 @@ class GroundMomentum:
     slope_in: tuple[float, float, float]
     slope_out: tuple[float, float, float]
     scale: float = 1.0
+    knots: tuple[float, float, float, float] = (0.0, 1 / 3, 2 / 3, 1.0)
 
 
 @dataclass(frozen=True)
@@ -94,9 +109,17 @@ class GroundClearance:
 @dataclass(frozen=True)
 class CurveShape:
     """The shape inequalities of a :class:`GroundMomentum` curve, per component: p2 < p1,
-    d1 = p1 - p2 > d2 = p3 - p4, and p2, p3 on opposite sides of p4."""
+    d1 = p1 - p2 > d2 = p3 - p4, and p2, p3 on opposite sides of p4. ``scale`` is the curve's
+    momentum unit (the first six rows are divided by it for solvers, the products by its square).
+    Listed among the inequalities it is hard; among the objectives it is soft: ``weight`` times
+    the squared shortfalls in those units (the default: see ``build_problem``)."""
     name: str
     param: str
+    scale: float = 1.0
+    weight: float = 1.0
+
+    def units(self) -> np.ndarray:
+        return np.repeat([self.scale, self.scale, self.scale ** 2], 3)
 
 
 @dataclass(frozen=True)
@@ -153,9 +176,42 @@ class Problem:
         return np.concatenate([np.full(sizes[t.name], getattr(t, "scale", 1.0)) for t in self.equalities]) \
             if self.equalities else np.zeros(0)
 
+    def inequality_scales(self, sizes: dict[str, int]) -> np.ndarray:
+        """Per inequality row, its unit (as :meth:`row_scales`): metres for clearances, the curve's
+        momentum unit for the first two shape conditions and its square for the third."""
+        out = []
+        for t in self.inequalities:
+            if isinstance(t, CurveShape):
+                out.append(t.units())
+            else:
+                out.append(np.ones(sizes[t.name]))
+        return np.concatenate(out) if out else np.zeros(0)
+
     def summary(self) -> dict:
         count = lambda terms: {type(t).__name__: sum(type(u) is type(t) for u in terms) for t in terms}  # noqa
         return {"frames": self.n_frames, "dofs": self.q_sketch.shape[1], "variables": self.n_variables,
                 "parameters": self.n_params, "equalities": count(self.equalities),
-                "inequalities": count(self.inequalities), "objectives": [o.kind for o in self.objectives],
+                "inequalities": count(self.inequalities), "objectives": [getattr(o, "kind", "soft_keyframe") for o in self.objectives],
                 "stages": [(k, a, b) for k, a, b in self.stages]}
+
+
+def curve_basis(t: np.ndarray, t0: float, t1: float, fractions=(0.0, 1 / 3, 2 / 3, 1.0)):
+    """Figure 6's curve as a linear map of its knot values and end slopes: at times t (F,),
+    ``S(t) = H.T @ knots + h_in slope_in + h_out slope_out`` with H (4, F), h_in, h_out (F,):
+    a C1 piecewise cubic Hermite through knots at t0 + fractions (t1 - t0), flat at the two
+    inner knots (the extremes p2, p3) and with the given slopes at the ends."""
+    t = np.asarray(t, dtype=np.float64)
+    knots = [t0 + f * (t1 - t0) for f in fractions]
+    H = np.zeros((4, len(t)))
+    h_in, h_out = np.zeros(len(t)), np.zeros(len(t))
+    seg = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, 2)
+    for i, (ti, j) in enumerate(zip(t, seg)):
+        dt = knots[j + 1] - knots[j]
+        s = (ti - knots[j]) / dt
+        H[j, i] += 2 * s ** 3 - 3 * s ** 2 + 1
+        H[j + 1, i] += -2 * s ** 3 + 3 * s ** 2
+        if j == 0:
+            h_in[i] = (s ** 3 - 2 * s ** 2 + s) * dt
+        if j == 2:
+            h_out[i] = (s ** 3 - s ** 2) * dt
+    return H, h_in, h_out

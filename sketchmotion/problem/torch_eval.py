@@ -6,18 +6,23 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..kinematics import forward_kinematics, mass_displacement, motion_momentum
-from ..kinematics import tables
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm)
+from ..kinematics import BodyStates, displacement_residuals, momentum_of_states, tables, world_states_by_level
+from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+                    GroundClearance,
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
 
 @dataclass
 class Evaluation:
-    """Residuals of every equality (== 0), values of every inequality (>= 0), objective terms."""
+    """Residuals of every equality (== 0), values of every inequality (>= 0), and every
+    objective term as a residual vector (``residuals``) whose squares sum to its value."""
     equalities: dict
     inequalities: dict
-    objectives: dict
+    residuals: dict
+
+    @property
+    def objectives(self) -> dict:
+        return {k: (r * r).sum() for k, r in self.residuals.items()}
 
     @property
     def objective(self) -> torch.Tensor:
@@ -39,32 +44,28 @@ def param(problem: Problem, params: torch.Tensor, name: str) -> torch.Tensor:
     return params[off:off + size]
 
 
-def curve(t: torch.Tensor, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: torch.Tensor):
-    """Figure 6's curve at times t (F,): C1 piecewise cubic Hermite through p (4, 3) at
-    t0 + (0, 1/3, 2/3, 1) (t1 - t0), slopes m_in, 0, 0, m_out."""
-    knots = [t0 + k * (t1 - t0) / 3 for k in range(4)]
-    slopes = [m_in, torch.zeros_like(m_in), torch.zeros_like(m_in), m_out]
-    seg = torch.clamp(((t - t0) / (t1 - t0) * 3).floor().long(), 0, 2)
-    out = torch.zeros((len(t), 3), dtype=p.dtype)
-    for k in range(3):
-        mask = seg == k
-        if not mask.any():
-            continue
-        dt = knots[k + 1] - knots[k]
-        s = ((t[mask] - knots[k]) / dt)[:, None]
-        h00, h10 = 2 * s ** 3 - 3 * s ** 2 + 1, s ** 3 - 2 * s ** 2 + s
-        h01, h11 = -2 * s ** 3 + 3 * s ** 2, s ** 3 - s ** 2
-        out[mask] = h00 * p[k] + h10 * dt * slopes[k] + h01 * p[k + 1] + h11 * dt * slopes[k + 1]
-    return out
+def curve(t, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: torch.Tensor,
+          fractions=(0.0, 1 / 3, 2 / 3, 1.0)) -> torch.Tensor:
+    """Figure 6's curve (:func:`~.terms.curve_basis`) at times t (F,) for knot values p (4, 3) and
+    end slopes m_in, m_out (3,): (F, 3)."""
+    H, h_in, h_out = (torch.as_tensor(a, dtype=p.dtype) for a in curve_basis(np.asarray(t), t0, t1, fractions))
+    return H.T @ p + h_in[:, None] * m_in + h_out[:, None] * m_out
+
+
+def curve_shape(knots: torch.Tensor) -> torch.Tensor:
+    """The shape conditions (>= 0) of a curve's knot values (12,): p1 - p2, d1 - d2 and
+    -(p2 - p4)(p3 - p4) per component."""
+    p1, p2, p3, p4 = knots.reshape(4, 3)
+    return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
 
 
 def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluation:
     """All terms of ``problem`` at poses q (T, n) and parameters (n_params,)."""
     ch, fps = problem.character, problem.fps
-    fk = forward_kinematics(ch, q)
-    mom = motion_momentum(ch, q, fps)
-    T = q.shape[0]
-    times = torch.arange(T, dtype=q.dtype) / fps
+    st = world_states_by_level(ch, q)                 # one FK pass for transforms and momentum
+    perm = tables(ch).perm
+    fk = BodyStates(st.R[:, perm], st.p[:, perm])
+    mom = momentum_of_states(ch, st, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     for t in problem.equalities:
@@ -76,14 +77,19 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluat
             r = (fk.R[f, t.body] @ loc + fk.p[f, t.body] - torch.as_tensor(t.world, dtype=q.dtype)).reshape(-1)
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
-            tau = (times[f] - times[f[0]])[:, None]
+            tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]
             r = (mom.com[f] - (c0 + v0 * tau + 0.5 * g * tau ** 2)).reshape(-1)
+        elif isinstance(t, FlightMomentum):
+            v0 = param(problem, params, t.param)[3:6]
+            tau = torch.as_tensor((np.asarray(t.frames) - t.first) / fps, dtype=q.dtype)[:, None]
+            r = (mom.linear[f] - ch.total_mass * (v0 + g * tau)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, GroundMomentum):
             p = param(problem, params, t.param).reshape(4, 3)
-            S = curve(times[f], float(times[f[0]]), float(times[f[-1]]), p,
-                      torch.as_tensor(t.slope_in, dtype=q.dtype), torch.as_tensor(t.slope_out, dtype=q.dtype))
+            S = curve(np.asarray(t.frames) / fps, t.frames[0] / fps, t.frames[-1] / fps, p,
+                      torch.as_tensor(t.slope_in, dtype=q.dtype), torch.as_tensor(t.slope_out, dtype=q.dtype),
+                      t.knots)
             value = mom.linear if t.quantity == "linear" else mom.angular
             r = (value[f] - S).reshape(-1)
         elif isinstance(t, QuaternionNorm):
@@ -98,25 +104,28 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluat
             y = torch.einsum("tj,kj->tk", fk.R[:, t.body, 1], pts) + fk.p[:, t.body, 1:2]
             ineq[t.name] = (y - t.floor).reshape(-1)
         elif isinstance(t, CurveShape):
-            p1, p2, p3, p4 = param(problem, params, t.param).reshape(4, 3)
-            ineq[t.name] = torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
+            ineq[t.name] = curve_shape(param(problem, params, t.param))
         else:
             raise NotImplementedError(f"the torch evaluator does not know the inequality term {type(t).__name__}")
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
     for o in problem.objectives:
-        if o.kind == "mass_displacement":
-            v = mass_displacement(ch, q[1:], q[:-1]).sum()
+        if isinstance(o, Keyframe):                                   # a soft keyframe
+            r = q[torch.as_tensor(o.frames), torch.as_tensor(o.dofs)] - torch.as_tensor(o.values, dtype=q.dtype)
+        elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
+            r = torch.clamp(curve_shape(param(problem, params, o.param)) / torch.as_tensor(o.units()), max=0.0)
+        elif o.kind == "mass_displacement":
+            r = displacement_residuals(ch, BodyStates(fk.R[1:], fk.p[1:]), BodyStates(fk.R[:-1], fk.p[:-1]))
         elif o.kind == "dof_velocity":
             d = torch.as_tensor(o.dofs, dtype=torch.long)
-            v = ((q[1:, d] - q[:-1, d]) ** 2).sum()
+            r = q[1:, d] - q[:-1, d]
         elif o.kind == "sketch":
             d = torch.as_tensor(o.dofs, dtype=torch.long)
-            v = ((q[:, d] - qs[:, d]) ** 2).sum()
+            r = q[:, d] - qs[:, d]
         elif o.kind == "static_balance":
             f = torch.as_tensor(o.frames, dtype=torch.long)
             tgt = torch.as_tensor(o.target, dtype=q.dtype)
-            v = ((mom.com[f][:, [0, 2]] - tgt[[0, 2]]) ** 2).sum()
+            r = mom.com[f][:, [0, 2]] - tgt[[0, 2]]
         else:
             raise NotImplementedError(f"the torch evaluator does not know the objective {o.kind!r}")
-        obj[o.name] = o.weight * v
+        obj[o.name] = (float(np.sqrt(o.weight)) * r).reshape(-1)
     return Evaluation(eq, ineq, obj)

@@ -1,0 +1,117 @@
+"""What a solve returns: the motion, the solver's report, and physical quality measures computed
+from the motion by the kinematics module (not from the solver's own bookkeeping)."""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from ..kinematics import forward_kinematics, motion_momentum
+from ..motion import Motion
+from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem
+
+# statuses: converged | max_iterations | infeasible | interrupted | stopped (by a callback)
+STATUSES = ("converged", "max_iterations", "infeasible", "interrupted", "stopped")
+
+
+@dataclass
+class SolveReport:
+    """How a solve went: ``status`` (one of :data:`STATUSES`), iterations, wall seconds, final
+    objective (total and per term), max violation per term kind (physical units), the term kinds
+    above tolerance, and the per-iteration history (objective, violation, penalty, step)."""
+    backend: str
+    status: str
+    iterations: int
+    seconds: float
+    objective: float
+    objective_terms: dict
+    violations: dict
+    violated: list
+    tolerances: dict
+    rows: dict = field(default_factory=dict)
+    history: list = field(default_factory=list)
+    message: str = ""
+    stationarity: float = float("nan")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class Solution:
+    """A synthesized motion, the problem it solves, the final parameters and the solve report."""
+    motion: Motion
+    problem: Problem
+    params: np.ndarray
+    report: SolveReport
+    state: dict | None = None          # the solver's continuation state, for warm starts
+    detection: object = None
+
+    def quality(self) -> dict:
+        return quality(self.problem, self.motion.q)
+
+    def report_dict(self) -> dict:
+        """The content of ``report.json``."""
+        pb, r = self.problem, self.report
+        summary = pb.summary()
+        return {"frames": pb.n_frames, "fps": pb.fps, "dofs": int(pb.q_sketch.shape[1]),
+                "variables": pb.n_variables,
+                "constraints": {**r.rows, "equalities": summary["equalities"],
+                                "inequalities": summary["inequalities"]},
+                "stages": [{"kind": k, "first": a, "last": b} for k, a, b in pb.stages],
+                "backend": r.backend, "solve_seconds": r.seconds, "iterations": r.iterations,
+                "status": r.status, "message": r.message, "objective": r.objective,
+                "objective_terms": r.objective_terms, "max_violation": r.violations, "violated": r.violated,
+                **self.quality()}
+
+    def save_report(self, path) -> Path:
+        path = Path(path)
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        tmp.write_text(json.dumps(self.report_dict(), indent=1))
+        tmp.replace(path)
+        return path
+
+
+def quality(pb: Problem, q) -> dict:
+    """Physical checks of poses q (T, n) against the problem, from the kinematics module:
+    flight COM acceleration error (m/s^2, second differences inside flights), angular momentum drift
+    (relative to its mean magnitude, absolute in kg m^2/s when that is below 1), foot slide
+    during positional contacts (m), penetration of the sole points below the floor (m), and
+    the worst joint-limit excess (rad or m)."""
+    ch = pb.character
+    qt = torch.as_tensor(np.array(q, dtype=np.float64))
+    with torch.no_grad():
+        mom = motion_momentum(ch, qt, pb.fps)
+        fk = forward_kinematics(ch, qt)
+    C, L = mom.com.numpy(), mom.angular.numpy()
+    acc_err, drift = 0.0, 0.0
+    for kind, a, b in pb.stages:
+        if kind != "flight":
+            continue
+        f = np.arange(a + 1, b)              # second differences whose three frames all fly
+        if len(f):
+            acc = (C[f + 1] - 2 * C[f] + C[f - 1]) * pb.fps ** 2
+            acc_err = max(acc_err, float(np.abs(acc - GRAVITY).max()))
+        Ls = L[a:b + 1]
+        mag = float(np.linalg.norm(Ls.mean(axis=0)))
+        dev = float(np.linalg.norm(Ls - Ls.mean(axis=0), axis=1).max())
+        drift = max(drift, dev / mag if mag >= 1.0 else dev)
+    R, p = fk.R.numpy(), fk.p.numpy()
+    slide = 0.0
+    for t in pb.equalities:
+        if isinstance(t, ContactPoint):
+            f = np.asarray(t.frames)
+            x = R[f, t.body] @ np.asarray(t.local) + p[f, t.body]
+            slide = max(slide, float(np.linalg.norm(x - x[0], axis=1).max()))
+    pen = 0.0
+    for t in pb.inequalities:
+        if isinstance(t, GroundClearance):
+            y = np.einsum("tj,kj->tk", R[:, t.body, 1], np.asarray(t.points)) + p[:, t.body, 1:2]
+            pen = max(pen, float((t.floor - y).max()))
+    qn = qt.numpy()
+    limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max()))
+    return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
+            "contact_slide": slide, "penetration": max(pen, 0.0), "joint_limit_excess": limit}

@@ -1,0 +1,354 @@
+"""The torch solver: augmented-Lagrangian continuation with Levenberg-Marquardt / Gauss-Newton
+steps on exact sparse Jacobians (:mod:`.residuals`), then a feasibility projection; float64.
+
+Phase 1 minimizes, for a continuation stage with multipliers lambda (equalities c = 0), nu
+(inequalities g >= 0, Powell-Hestenes-Rockafellar form) and penalty mu,
+
+    Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2.
+
+Each step solves the Gauss-Newton system in its equivalent KKT form
+
+    [ H + delta D    J_c^T  ] [ dz ]   [ -(grad f + J_c^T lambda) ]
+    [ J_c           -I / mu ] [ y  ] = [ -c                        ]
+
+(H = J^T W J over objective and active inequality rows; SuperLU), which stays well conditioned
+as mu grows. delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
+predicted decrease. Every few steps the multipliers are updated (first order) when the
+violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints' curvature
+(multiplier times second derivatives), so phase 1 converges linearly near the end; phase 2
+therefore projects the iterate onto the constraints (Levenberg-Marquardt on |c|^2 +
+|min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to the
+tolerances. DOF bounds (joint limits) are kept by projection throughout; bound variables that
+the gradient pushes outwards are frozen.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import torch
+
+from ..problem import Problem, evaluate
+from .report import SolveReport
+from ..kinematics import tables
+from .residuals import Residuals
+
+# physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
+# curve shape's third row is a product of momenta). The flight COM tolerance keeps second
+# differences of the COM within 1e-4 m/s^2 of g at 30 fps.
+DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "flight_angmom": 1e-6,
+                      "ground_linear": 1e-5, "ground_angular": 1e-6, "quaternion_norm": 1e-9,
+                      "clearance": 1e-5, "curve_shape": 1e-3}
+
+
+@dataclass
+class SolveOptions:
+    """Knobs of :func:`solve_torch`. ``callback(info: dict)`` is called after every iteration
+    (return True to stop); ``progress`` shows a tqdm bar."""
+    max_iterations: int = 20
+    tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
+    rel_gain: float = 1e-4
+    handover: float = 1e-2
+    mu0: float = 1e4
+    mu_max: float = 1e6
+    inner_iterations: int = 3
+    damping: float = 1e-3
+    feasibility: float = 1e-11
+    restoration_steps: int = 30
+    progress: bool = True
+    callback: Callable | None = None
+
+
+def _initial_z(res: Residuals, problem: Problem, q0, params0) -> torch.Tensor:
+    q = np.array(problem.q_sketch if q0 is None else q0, dtype=np.float64)
+    p = np.array(getattr(problem, "initial_params", np.zeros(problem.n_params)) if params0 is None else params0,
+                 dtype=np.float64)
+    if q.shape != problem.q_sketch.shape or p.shape != (problem.n_params,):
+        raise ValueError(f"warm start must be q {problem.q_sketch.shape} and params ({problem.n_params},), "
+                         f"got {q.shape} and {p.shape}")
+    return res.join(q, p)
+
+
+class _Solver:
+    """One solve's fixed data: the residual map, the step space and the bounds.
+
+    Steps live in the tangent space: quaternion joints move by rotation vectors
+    (q <- q * exp(w / 2), 3 numbers instead of 4, unit length kept exactly), every other
+    variable by plain addition. The Jacobian maps to it through P (N x N'), 4x3 blocks
+    E(q) = d(q * (0, w / 2)) / dw for the quaternions, identity elsewhere."""
+
+    def __init__(self, problem: Problem, opt: "SolveOptions", state: dict):
+        self.pb, self.opt = problem, opt
+        self.res = res = Residuals(problem)
+        self.me, self.mi = res.me, res.mi
+        self.nu = np.array(state.get("nu", np.zeros(self.mi)), dtype=np.float64)
+        lo = np.concatenate([np.tile(problem.lower, res.T), np.full(problem.n_params, -np.inf)])
+        hi = np.concatenate([np.tile(problem.upper, res.T), np.full(problem.n_params, np.inf)])
+        qc = tables(problem.character).quat_cols.numpy()                     # (J, 4)
+        self.quat = (np.arange(res.T)[:, None, None] * res.n + qc[None]).reshape(-1, 4)   # (T J, 4) z indices
+        is_q = np.zeros(res.N, bool)
+        is_q[self.quat.reshape(-1)] = True
+        self.keep = np.flatnonzero(~is_q)
+        self.nk, self.nb = len(self.keep), len(self.quat)
+        self.Nt = self.nk + 3 * self.nb
+        self.lo = np.concatenate([lo[self.keep], np.full(3 * self.nb, -np.inf)])     # in step space
+        self.hi = np.concatenate([hi[self.keep], np.full(3 * self.nb, np.inf)])
+        self.z_lo, self.z_hi = lo, hi
+
+    def split(self, vals):
+        v = vals.numpy() if isinstance(vals, torch.Tensor) else vals
+        return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
+
+    def violation(self, vals) -> float:
+        c, g, _ = self.split(vals)
+        return max(float(np.abs(c).max(initial=0.0)), float((-g).max(initial=0.0)))
+
+    def infeasibility(self, vals) -> float:
+        c, g, _ = self.split(vals)
+        return float(0.5 * (c @ c) + 0.5 * np.sum(np.minimum(0.0, g) ** 2))
+
+    def start(self, z: np.ndarray) -> np.ndarray:
+        """z clipped to the bounds, quaternions normalized."""
+        z = np.clip(z, self.z_lo, self.z_hi)
+        qs = z[self.quat]
+        z[self.quat] = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+        return z
+
+    def P(self, z: np.ndarray) -> sp.csr_matrix:
+        w, x, y, zz = z[self.quat].T
+        E = 0.5 * np.stack([np.stack([-x, -y, -zz], 1), np.stack([w, -zz, y], 1),
+                            np.stack([zz, w, -x], 1), np.stack([-y, x, w], 1)], 1)   # (nb, 4, 3)
+        rows = np.concatenate([self.keep, np.repeat(self.quat, 3, axis=1).reshape(-1)])
+        cols = np.concatenate([np.arange(self.nk),
+                               (self.nk + 3 * np.arange(self.nb)[:, None, None] + np.arange(3)[None, None]
+                                + np.zeros((1, 4, 1), int)).reshape(-1)])
+        vals = np.concatenate([np.ones(self.nk), E.reshape(-1)])
+        return sp.csr_matrix((vals, (rows, cols)), shape=(self.res.N, self.Nt))
+
+    def tangent_box(self, z: np.ndarray):
+        """Per step coordinate, how far it may move down / up before a bound."""
+        zk = z[self.keep]
+        return (np.concatenate([self.lo[:self.nk] - zk, self.lo[self.nk:]]),
+                np.concatenate([self.hi[:self.nk] - zk, self.hi[self.nk:]]))
+
+    def retract(self, z: np.ndarray, d: np.ndarray) -> np.ndarray:
+        out = z.copy()
+        out[self.keep] = np.clip(z[self.keep] + d[:self.nk], self.z_lo[self.keep], self.z_hi[self.keep])
+        v = d[self.nk:].reshape(-1, 3)
+        ang = np.linalg.norm(v, axis=1)
+        half = 0.5 * ang
+        sinc = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+        e = np.concatenate([np.cos(half)[:, None], sinc[:, None] * v], axis=1)      # exp(v / 2)
+        q = z[self.quat]
+        w1, x1, y1, z1 = q.T
+        w2, x2, y2, z2 = e.T
+        prod = np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], 1)
+        out[self.quat] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
+        return out
+
+    def linear(self, z: np.ndarray):
+        """Values, Jacobian in step space (m, N') and the linearization (for J^T W J)."""
+        lin = self.res.jacobian(torch.as_tensor(z))
+        P = self.P(z)
+        return lin, (lin.J @ P).tocsr(), P
+
+    def solve_step(self, H, grad, z, delta, Jc=None, c=None, mu=None):
+        """Damped (Levenberg-Marquardt) Gauss-Newton step in step space, with the equality
+        block [[H + delta D, Jc^T], [Jc, -I/mu]] when Jc is given, honouring the bounds by an
+        active set: coordinates pushed outwards at a bound, or whose step would cross one,
+        are fixed (at the bound) and the rest re-solved."""
+        down, up = self.tangent_box(z)
+        fixed = np.zeros(self.Nt, bool)
+        d_fix = np.zeros(self.Nt)
+        at_lo, at_hi = down >= -1e-15, up <= 1e-15
+        fixed |= (at_lo & (grad > 0)) | (at_hi & (grad < 0))
+        Dfull = np.maximum(H.diagonal(), 1e-12 * max(1.0, float(np.abs(H.diagonal()).max(initial=1.0))))
+        for _ in range(6):
+            free = ~fixed
+            Hf = H[free][:, free]
+            rhs = -grad[free] - (H[free][:, fixed] @ d_fix[fixed] if fixed.any() else 0.0)
+            A = Hf + sp.diags(delta * Dfull[free])
+            if Jc is not None:
+                Jf = Jc[:, free]
+                rc = -c - (Jc[:, fixed] @ d_fix[fixed] if fixed.any() else 0.0)
+                K = sp.bmat([[A, Jf.T], [Jf, sp.diags(np.full(Jc.shape[0], -1.0 / mu))]], format="csc")
+                sol = spla.splu(K, permc_spec="COLAMD").solve(np.concatenate([rhs, rc]))[:int(free.sum())]
+            else:
+                sol = spla.splu(A.tocsc(), permc_spec="COLAMD").solve(rhs)
+            d = d_fix.copy()
+            d[free] = sol
+            cross = free & ((d < down) | (d > up))
+            if not cross.any():
+                return d
+            fixed |= cross
+            d_fix[cross] = np.where(d[cross] < down[cross], down[cross], up[cross])
+        return np.clip(d, down, up)
+
+    def restore(self, z: np.ndarray, lin, steps: int, target: float, delta: float = 1e-8):
+        """Levenberg-Marquardt on |c|^2 + |min(0, g)|^2 (zero residual at a feasible point, so
+        Gauss-Newton converges fast) until the violation is below ``target``."""
+        me, mo = self.me, self.res.mo
+        P = self.P(z)
+        for _ in range(steps):
+            if self.violation(lin.values) <= target:
+                break
+            c, g, _ = self.split(lin.values)
+            act = g < 0
+            w = np.concatenate([np.ones(me), act.astype(float), np.zeros(mo)])
+            e = np.concatenate([c, np.where(act, g, 0.0), np.zeros(mo)])
+            Jt = (lin.J @ P).tocsr()
+            grad = Jt.T @ (w * e)
+            H = (P.T @ lin.gauss_newton(w) @ P).tocsc()
+            phi0 = self.infeasibility(lin.values)
+            ok = False
+            for _ in range(10):
+                d = self.solve_step(H, grad, z, delta)
+                zt = self.retract(z, d)
+                vt = self.res(torch.as_tensor(zt))
+                phi1 = self.infeasibility(vt)
+                pred = -(grad @ d + 0.5 * d @ (H @ d))
+                ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
+                if ratio > 1e-4 and np.isfinite(phi1):
+                    delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
+                    ok = True
+                    break
+                delta = max(delta * 10, 1e-8)
+            if not ok:
+                break
+            z = zt
+            lin = self.res.jacobian(torch.as_tensor(z))
+            P = self.P(z)
+        return z, lin
+
+
+def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions | None = None,
+                multipliers=None):
+    """Solve ``problem`` from q0 (default: the sketch) and params0 (default: fitted to the
+    sketch). Returns (q (T, n), params, SolveReport, state) — pass ``multipliers=state`` back
+    with a warm start to resume the continuation where it ended."""
+    opt = options or SolveOptions()
+    t_start = time.perf_counter()
+    state = multipliers or {}
+    S = _Solver(problem, opt, state)
+    res, me, mi = S.res, S.me, S.mi
+    lam = np.array(state.get("lambda", np.zeros(me)), dtype=np.float64)
+    mu = float(state.get("mu", opt.mu0))
+    nu = S.nu
+    tol = {**DEFAULT_TOLERANCES, **opt.tolerances}
+    z = S.start(_initial_z(res, problem, q0, params0).numpy())
+
+    def merit(vals):
+        c, g, r = S.split(vals)
+        return float(0.5 * (r @ r) + lam @ c + 0.5 * mu * (c @ c)
+                     + 0.5 * mu * np.sum(np.minimum(0.0, g - nu / mu) ** 2))
+
+    def kinds_of(z):
+        q, params = res.split_z(torch.as_tensor(z))
+        kinds = evaluate(problem, q, params).max_violation()
+        return kinds, sorted(k for k, v in kinds.items() if v > tol.get(k, 1e-6))
+
+    bar = None
+    if opt.progress:
+        from tqdm.auto import tqdm
+        bar = tqdm(total=opt.max_iterations, desc="synthesize (torch)", leave=False)
+    history, status, message = [], "max_iterations", ""
+    delta = opt.damping
+    it = inner = 0
+    stat, gains = np.inf, []
+    try:
+        lin = res.jacobian(torch.as_tensor(z))
+        if not multipliers:              # phase 0: start from the sketch projected onto the constraints
+            z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
+        viol_ref = max(S.violation(lin.values), 1e-8)
+        while it < opt.max_iterations:
+            it += 1
+            c, g, r = S.split(lin.values)
+            ge = g - nu / mu
+            act = ge < 0
+            P = S.P(z)
+            Jt = (lin.J @ P).tocsr()
+            Jc = Jt[:me]
+            w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
+            e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
+            grad_f = Jt.T @ (w * e)
+            grad = grad_f + Jc.T @ (lam + mu * c)                   # gradient of Phi
+            down, up = S.tangent_box(z)
+            pushed = ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
+            stat = float(np.abs(np.where(pushed, 0.0, grad)).max(initial=0.0)) / \
+                (1.0 + float(np.abs(grad_f).max(initial=0.0)))
+            H = (P.T @ lin.gauss_newton(w) @ P).tocsc()
+            phi0 = merit(lin.values)
+            accepted = False
+            for _ in range(10):
+                d = S.solve_step(H, grad_f + Jc.T @ lam, z, delta, Jc, c, mu)
+                zt = S.retract(z, d)
+                Jd = Jc @ d
+                pred = -(grad @ d + 0.5 * (d @ (H @ d) + mu * (Jd @ Jd)))
+                vt = res(torch.as_tensor(zt))
+                phi1 = merit(vt)
+                ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
+                if ratio > 1e-4 and np.isfinite(phi1):
+                    accepted = True
+                    delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
+                    break
+                delta = max(delta * 10, 1e-8)
+            f_old = 0.5 * float(r @ r)
+            if accepted:
+                z = zt
+                lin = res.jacobian(torch.as_tensor(z))
+                inner += 1
+            viol = S.violation(lin.values)
+            if not accepted or inner >= opt.inner_iterations or viol <= 0.25 * viol_ref:
+                if viol <= 0.25 * viol_ref or mu >= opt.mu_max:
+                    c1, g1, _ = S.split(lin.values)
+                    lam = lam + mu * c1
+                    nu = np.maximum(0.0, nu - mu * g1)
+                    viol_ref = viol
+                else:
+                    mu = min(10 * mu, opt.mu_max)
+                inner = 0
+            r1 = S.split(lin.values)[2]
+            obj = float(r1 @ r1)
+            gains.append(abs(f_old - 0.5 * obj) / max(f_old, 1e-12))
+            kinds, bad = kinds_of(z)
+            info = {"iteration": it, "objective": obj, "violation": viol, "mu": mu, "delta": delta,
+                    "stationarity": stat, "violations": kinds, "seconds": time.perf_counter() - t_start}
+            history.append({k: v for k, v in info.items() if k != "violations"})
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(obj=f"{obj:.4g}", viol=f"{viol:.1e}", mu=f"{mu:.0e}")
+            if opt.callback is not None and opt.callback(info):
+                status = "stopped"
+                break
+            # near feasible and the objective settled: hand over to the projection
+            if viol <= opt.handover and len(gains) >= 3 and max(gains[-3:]) < opt.rel_gain:
+                status = "converged"
+                break
+        if status in ("converged", "max_iterations"):
+            S.nu = nu
+            z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
+            kinds, bad = kinds_of(z)
+            if bad:
+                status, message = "infeasible", "the projection onto the constraints failed: " + ", ".join(bad)
+    except KeyboardInterrupt:
+        status, message = "interrupted", "interrupted by the user (Ctrl-C); the last accepted iterate is returned"
+    finally:
+        if bar is not None:
+            bar.close()
+    q, params = res.split_z(torch.as_tensor(z))
+    ev = evaluate(problem, q, params)
+    kinds = ev.max_violation()
+    bad = sorted(k for k, v in kinds.items() if v > tol.get(k, 1e-6))
+    if status == "max_iterations" and not message:
+        message = f"stopped after {it} iterations" + (f"; above tolerance: {', '.join(bad)}" if bad else "")
+    report = SolveReport(backend="torch", status=status, iterations=it, seconds=time.perf_counter() - t_start,
+                         objective=float(ev.objective), objective_terms={k: float(v) for k, v in ev.objectives.items()},
+                         violations=kinds, violated=bad, tolerances=tol,
+                         rows={"equality_rows": me, "inequality_rows": mi, "objective_rows": res.mo},
+                         history=history, message=message, stationarity=stat)
+    return q.numpy().copy(), params.numpy().copy(), report, {"lambda": lam, "nu": nu, "mu": mu}

@@ -1,0 +1,90 @@
+"""End to end (paper, figure 2): sketch -> detection -> transition poses -> problem -> solve.
+
+:func:`synthesize` is the one call a script or notebook needs; the CLI's ``synthesize`` command
+wraps it and writes the files.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .detect import detect
+from .errors import SketchError
+from .motion import Motion, Sketch, load_sketch
+from .problem import build_problem
+from .solve import Solution, SolveOptions, solve_torch
+
+
+def resolve_sketch(sketch) -> Sketch:
+    """A :class:`Sketch` from a Sketch, an example's name or a sketch file path."""
+    if isinstance(sketch, Sketch):
+        return sketch
+    if isinstance(sketch, (str, os.PathLike)):
+        from .examples import example_names, example_path
+        if str(sketch) in example_names():
+            return load_sketch(example_path(str(sketch)))
+        if Path(sketch).exists():
+            return load_sketch(sketch)
+        raise SketchError(f"{sketch!s}: neither a sketch file nor an example ({', '.join(example_names())})")
+    raise TypeError(f"sketch must be a Sketch, an example name or a path, got {type(sketch).__name__}")
+
+
+def suggest_transition_poses(motion: Motion, detection, prior) -> dict[int, np.ndarray]:
+    """Takeoff and landing poses of every transition: the prior's mass points (section 5.1),
+    reached by IK with the supporting contacts held; frame -> pose."""
+    from .posing import TransitionEditor
+    from .transitions import transitions
+    out = {}
+    for tr in transitions(motion, detection):
+        ed = TransitionEditor(motion, detection, tr, prior)
+        for k, pose in enumerate(("takeoff", "landing")):
+            out[ed.frames[k]] = ed.apply_suggestion(pose).q
+    return out
+
+
+def synthesize(sketch, character=None, *, backend: str = "torch", prior="default", transition_poses=None,
+               weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
+               warm_start: Solution | None = None, progress: bool = True, callback=None) -> Solution:
+    """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
+
+    ``character`` overrides the sketch's; ``prior`` is a PosePrior, 'default' (the user's store,
+    seeded from the DeepMimic clips) or None (no transition poses unless given); ``transition_poses``
+    (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
+    same sketch) starts from its motion and continuation state. ``options`` tune the solver; a
+    ``callback(info)`` sees every iteration and may stop the solve by returning True."""
+    sk = resolve_sketch(sketch)
+    if character is not None:
+        sk = Sketch(character, sk.n_frames, sk.fps, sk.keyframes, sk.name, sk.parts)
+    if sk.n_frames < 4:
+        raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
+    motion = sk.interpolate()
+    detection = detect(motion, parts=list(sk.parts) or None, ground=0.0)
+    if not any(c.support for c in detection.contacts):
+        raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
+                          "check 'parts' and that the feet touch the floor in the keyframes")
+    if transition_poses is None and prior is not None:
+        if prior == "default":
+            from .prior import default_prior
+            prior = default_prior()
+        transition_poses = suggest_transition_poses(motion, detection, prior)
+    pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
+    opt = options or SolveOptions()
+    opt.progress = progress and opt.progress
+    if callback is not None:
+        opt.callback = callback
+    if backend == "torch":
+        q0 = p0 = state = None
+        if warm_start is not None:
+            if warm_start.motion.q.shape != pb.q_sketch.shape or len(warm_start.params) != pb.n_params:
+                raise ValueError("warm_start is a solution of a different problem (frames, DOFs or stages differ)")
+            q0, p0, state = warm_start.motion.q, warm_start.params, warm_start.state
+        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
+    elif backend == "casadi":
+        raise NotImplementedError("the CasADi/IPOPT backend evaluates the same problem "
+                                  "(sketchmotion.problem.casadi_eval) but has no solve driver yet; use backend='torch'")
+    else:
+        raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+    out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
+    return Solution(out, pb, params, report, state=state, detection=detection)

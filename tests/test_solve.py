@@ -1,0 +1,124 @@
+"""The torch solver: exact sparse Jacobians, and the broad jump solved to the physical tolerances
+(checked with the kinematics module, not the solver's bookkeeping)."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import sketchmotion as sm
+from sketchmotion import SketchError, load_sketch
+from sketchmotion.examples import example_path
+from sketchmotion.kinematics import body_points, motion_momentum
+from sketchmotion.motion import Keyframe, Sketch
+from sketchmotion.problem import ContactPoint, GroundClearance, build_problem
+from sketchmotion.solve import Residuals, SolveOptions, quality
+
+
+@pytest.fixture(scope="module")
+def short_problem():
+    """The broad jump's problem cut to its first 12 frames (small enough for a dense Jacobian)."""
+    sk = load_sketch(example_path("broad-jump"))
+    short = Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.9}),), parts=sk.parts)
+    return build_problem(short)
+
+
+def test_coloured_jacobian_equals_the_dense_one(short_problem):
+    R = Residuals(short_problem)
+    rng = np.random.default_rng(3)
+    z = R.join(short_problem.q_sketch + rng.normal(scale=0.05, size=short_problem.q_sketch.shape),
+               short_problem.initial_params + rng.normal(size=short_problem.n_params))
+    lin = R.jacobian(z)
+    dense = torch.autograd.functional.jacobian(R, z).numpy()
+    assert np.abs(lin.J.toarray() - dense).max() <= 1e-10 * np.abs(dense).max()
+    assert np.abs(lin.values.numpy() - R(z).numpy()).max() == 0.0
+    w = rng.uniform(0.0, 2.0, size=R.m)
+    H = lin.gauss_newton(w).toarray()
+    ref = dense.T @ (w[:, None] * dense)
+    assert np.abs(H - ref).max() <= 1e-10 * np.abs(ref).max()
+
+
+@pytest.fixture(scope="module")
+def broad_jump():
+    return sm.synthesize("broad-jump", progress=False)
+
+
+def test_broad_jump_meets_the_physical_tolerances(broad_jump):
+    sol = broad_jump
+    pb, q = sol.problem, sol.motion.q
+    ch = pb.character
+    qt = torch.tensor(q)
+    # positional constraints: every contact point stays where it was planted (<= 1 mm)
+    worst = 0.0
+    for t in pb.equalities:
+        if isinstance(t, ContactPoint):
+            x = body_points(ch, qt[list(t.frames)], t.body, [t.local])[:, 0].numpy()
+            worst = max(worst, float(np.linalg.norm(x - np.asarray(t.world), axis=1).max()))
+    assert worst <= 1e-3
+    # flight: COM acceleration (second differences) equals g, angular momentum is constant
+    mom = motion_momentum(ch, qt, pb.fps)
+    C, L = mom.com.numpy(), mom.angular.numpy()
+    (_, a, b), = [s for s in pb.stages if s[0] == "flight"]
+    acc = (C[a + 2:b + 1] - 2 * C[a + 1:b] + C[a:b - 1]) * pb.fps ** 2
+    assert np.abs(acc - [0.0, -9.81, 0.0]).max() <= 1e-3
+    Lf = L[a:b + 1]
+    drift = np.linalg.norm(Lf - Lf.mean(axis=0), axis=1).max()
+    assert drift <= max(1e-4 * np.linalg.norm(Lf.mean(axis=0)), 1e-4)
+    # joint limits and ground penetration
+    assert np.all(q >= pb.lower - 1e-12) and np.all(q <= pb.upper + 1e-12)
+    for t in pb.inequalities:
+        if isinstance(t, GroundClearance):
+            y = body_points(ch, qt, t.body, t.points)[..., 1].numpy()
+            assert y.min() >= -1e-3
+    # the quality block of report.json says the same
+    qual = sol.quality()
+    assert qual["flight_com_acceleration_error"] <= 1e-3 and qual["penetration"] <= 1e-3
+    assert not sol.report.violated
+
+
+def test_broad_jump_is_not_the_sketch(broad_jump):
+    sol = broad_jump
+    qs = sol.problem.q_sketch
+    # the sketch's pelvis flies a PCHIP arc; the solution's COM flies a parabola and the body moves
+    joints = slice(sol.problem.character.q_start[1], None)
+    assert np.abs(sol.motion.q[:, joints] - qs[:, joints]).max() > np.radians(20)
+    before = quality(sol.problem, qs)["flight_com_acceleration_error"]
+    assert before > 0.5 and sol.quality()["flight_com_acceleration_error"] <= 1e-3   # m/s^2
+
+
+def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
+    path = broad_jump.save_report(tmp_path / "report.json")
+    doc = json.loads(path.read_text())
+    for key in ("frames", "fps", "dofs", "variables", "constraints", "stages", "solve_seconds", "iterations",
+                "status", "objective", "objective_terms", "max_violation", "flight_com_acceleration_error",
+                "flight_angular_momentum_drift", "contact_slide", "penetration"):
+        assert key in doc, key
+    assert doc["frames"] == 60 and doc["dofs"] == 51
+    assert [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]
+    assert doc["constraints"]["equality_rows"] > 1000
+
+
+def test_a_sketch_without_ground_contact_is_refused():
+    ch = sm.preset("adult-male")
+    sk = Sketch(ch, 20, 30, (Keyframe(0, {"pelvis:ty": 3.0}), Keyframe(19, {"pelvis:ty": 3.2})))
+    with pytest.raises(SketchError, match="no contact with the ground"):
+        sm.synthesize(sk, progress=False, prior=None)
+
+
+def test_contradictory_hard_keyframe_is_reported_infeasible():
+    """The pelvis pinned 1.7 m up at the peak of a 0.5 s flight (whose parabola rises 0.27 m): a report
+    that names the terms in conflict, not a silent garbage motion."""
+    sk = load_sketch(example_path("broad-jump"))
+    keys = (sk.keyframes[0], Keyframe(33, {"pelvis:ty": 1.7}, hard=True), sk.keyframes[2])
+    bad = Sketch(sk.character, sk.n_frames, sk.fps, keys, parts=sk.parts)
+    sol = sm.synthesize(bad, progress=False, prior=None, options=SolveOptions(max_iterations=3, restoration_steps=8))
+    assert sol.report.status == "infeasible"
+    assert {"keyframe", "flight_com"} & set(sol.report.violated)
+    assert "keyframe" in sol.report.message or "flight_com" in sol.report.message
+
+
+def test_unknown_backend_and_missing_casadi_driver_are_clear():
+    with pytest.raises(ValueError, match="backend"):
+        sm.synthesize("broad-jump", backend="snopt", progress=False, prior=None)
+    with pytest.raises(NotImplementedError, match="CasADi"):
+        sm.synthesize("broad-jump", backend="casadi", progress=False, prior=None)
