@@ -19,14 +19,16 @@ $(STAMP): pyproject.toml constraints.txt
 setup: $(STAMP)
 
 demo: $(STAMP)
-	@test -f "$(DEMO_CLIP)" || { echo "demo clip $(DEMO_CLIP) not found: set DEMO_CLIP=path/to/clip.bvh"; exit 1; }
 	mkdir -p $(OUT)
-	$(BIN)/sketchmotion info $(DEMO_CLIP)
-	$(BIN)/sketchmotion physics $(DEMO_CLIP) --json -o $(OUT)/physics.json --plot $(OUT)/momentum.png
-	$(BIN)/sketchmotion detect $(DEMO_CLIP) --json $(OUT)/contacts.json --plot $(OUT)/stages.png
-	$(BIN)/sketchmotion export-character $(DEMO_CLIP) --format mjcf -o $(OUT)/character.xml
-	$(BIN)/sketchmotion render $(DEMO_CLIP) --frames 1:1441 --fps 30 --contacts -o $(OUT)/motion.mp4
-	@echo "demo written to $(OUT): physics.json, momentum.png, contacts.json, stages.png, character.xml, motion.mp4"
+	# the main job: the paper's broad jump from a 3-DOF sketch -> motion.bvh, report.json, momentum.png, motion.mp4
+	$(BIN)/sketchmotion synthesize broad-jump -o $(OUT) --render
+	# real data, when the shared mocap is present: physics and detected contacts of a CMU clip
+	@if [ -f "$(DEMO_CLIP)" ]; then \
+	  mkdir -p $(OUT)/mocap && \
+	  $(BIN)/sketchmotion physics $(DEMO_CLIP) --json -o $(OUT)/mocap/physics.json --plot $(OUT)/mocap/momentum.png && \
+	  $(BIN)/sketchmotion detect $(DEMO_CLIP) --json $(OUT)/mocap/contacts.json --plot $(OUT)/mocap/stages.png; \
+	else echo "($(DEMO_CLIP) not found: skipping the mocap part)"; fi
+	@echo "demo written to $(OUT): motion.bvh, report.json, momentum.png, motion.mp4 (+ mocap/)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -52,7 +52,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     ``character`` overrides the sketch's; ``prior`` is a PosePrior, 'default' (the user's store,
     seeded from the DeepMimic clips) or None (no transition poses unless given); ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
-    same sketch) starts from its motion and continuation state. ``options`` tune the solver; a
+    same sketch) starts from its motion and continuation state. ``options`` tune the solver
+    (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True."""
     sk = resolve_sketch(sketch)
     if character is not None:
@@ -70,20 +71,28 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
             prior = default_prior()
         transition_poses = suggest_transition_poses(motion, detection, prior)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
-    opt = options or SolveOptions()
-    opt.progress = progress and opt.progress
-    if callback is not None:
-        opt.callback = callback
+    # a warm start refines a nearby solution: a few steps, then the projection
+    opt = options or (SolveOptions(max_iterations=5) if warm_start is not None else SolveOptions())
+    if isinstance(opt, SolveOptions):
+        opt.progress = progress and opt.progress
+        if callback is not None:
+            opt.callback = callback
     if backend == "torch":
-        q0 = p0 = state = None
+        from .problem.initial import crouch_start
+        q0, p0, state = crouch_start(pb), None, None
         if warm_start is not None:
             if warm_start.motion.q.shape != pb.q_sketch.shape or len(warm_start.params) != pb.n_params:
                 raise ValueError("warm_start is a solution of a different problem (frames, DOFs or stages differ)")
             q0, p0, state = warm_start.motion.q, warm_start.params, warm_start.state
         q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
     elif backend == "casadi":
-        raise NotImplementedError("the CasADi/IPOPT backend evaluates the same problem "
-                                  "(sketchmotion.problem.casadi_eval) but has no solve driver yet; use backend='torch'")
+        from .problem.initial import crouch_start
+        from .solve.casadi_solver import IpoptOptions, solve_casadi
+        q0 = warm_start.motion.q if warm_start is not None else crouch_start(pb)
+        p0 = warm_start.params if warm_start is not None else None
+        ipopt = options if isinstance(options, IpoptOptions) else IpoptOptions()
+        q, params, report = solve_casadi(pb, q0, p0, ipopt)
+        state = None
     else:
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")

@@ -117,8 +117,21 @@ def test_contradictory_hard_keyframe_is_reported_infeasible():
     assert "keyframe" in sol.report.message or "flight_com" in sol.report.message
 
 
-def test_unknown_backend_and_missing_casadi_driver_are_clear():
+def test_unknown_backend_is_refused():
     with pytest.raises(ValueError, match="backend"):
         sm.synthesize("broad-jump", backend="snopt", progress=False, prior=None)
-    with pytest.raises(NotImplementedError, match="CasADi"):
-        sm.synthesize("broad-jump", backend="casadi", progress=False, prior=None)
+
+
+def test_callback_stops_and_ctrl_c_returns_the_last_iterate(short_problem):
+    from sketchmotion.solve import solve_torch
+    seen = []
+    q, _, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, callback=lambda i: seen.append(i)
+                                                                   or len(seen) >= 2))
+    assert rep.status == "stopped" and rep.iterations == 2 and len(rep.history) == 2
+    assert {"objective", "violation", "mu", "seconds"} <= set(seen[0])
+
+    def interrupt(info):
+        raise KeyboardInterrupt
+    q, _, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, callback=interrupt))
+    assert rep.status == "interrupted" and "Ctrl-C" in rep.message
+    assert q.shape == short_problem.q_sketch.shape and np.all(np.isfinite(q))

@@ -35,6 +35,7 @@ class SolveReport:
     history: list = field(default_factory=list)
     message: str = ""
     stationarity: float = float("nan")
+    projections: list = field(default_factory=list)   # feasibility projections: steps, seconds, violation
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -63,7 +64,7 @@ class Solution:
                                 "inequalities": summary["inequalities"]},
                 "stages": [{"kind": k, "first": a, "last": b} for k, a, b in pb.stages],
                 "backend": r.backend, "solve_seconds": r.seconds, "iterations": r.iterations,
-                "status": r.status, "message": r.message, "objective": r.objective,
+                "status": r.status, "message": r.message, "projections": r.projections, "objective": r.objective,
                 "objective_terms": r.objective_terms, "max_violation": r.violations, "violated": r.violated,
                 **self.quality()}
 

@@ -1,25 +1,20 @@
 """The torch solver: augmented-Lagrangian continuation with Levenberg-Marquardt / Gauss-Newton
-steps on exact sparse Jacobians (:mod:`.residuals`), then a feasibility projection; float64.
+steps on exact sparse Jacobians (:mod:`.residuals`), framed by feasibility projections; float64.
 
-Phase 1 minimizes, for a continuation stage with multipliers lambda (equalities c = 0), nu
+Phase 0 projects the start (the sketch, or a warm start) onto the constraints. Phase 1
+minimizes, for a continuation stage with multipliers lambda (equalities c = 0), nu
 (inequalities g >= 0, Powell-Hestenes-Rockafellar form) and penalty mu,
 
-    Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2.
+    Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2,
 
-Each step solves the Gauss-Newton system in its equivalent KKT form
-
-    [ H + delta D    J_c^T  ] [ dz ]   [ -(grad f + J_c^T lambda) ]
-    [ J_c           -I / mu ] [ y  ] = [ -c                        ]
-
-(H = J^T W J over objective and active inequality rows; SuperLU), which stays well conditioned
-as mu grows. delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
-predicted decrease. Every few steps the multipliers are updated (first order) when the
-violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints' curvature
-(multiplier times second derivatives), so phase 1 converges linearly near the end; phase 2
-therefore projects the iterate onto the constraints (Levenberg-Marquardt on |c|^2 +
-|min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to the
-tolerances. DOF bounds (joint limits) are kept by projection throughout; bound variables that
-the gradient pushes outwards are frozen.
+a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the block-banded
+Gauss-Newton matrix (SuperLU); delta is the Levenberg-Marquardt damping, adapted by the ratio
+of actual to predicted decrease. Every few steps the multipliers are updated (first order) when
+the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
+curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
+phase 2 therefore projects the iterate onto the constraints again (Levenberg-Marquardt on
+|c|^2 + |min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to
+the tolerances. DOF bounds (joint limits) hold throughout by an active set.
 """
 from __future__ import annotations
 
@@ -35,6 +30,7 @@ import torch
 from ..problem import Problem, evaluate
 from .report import SolveReport
 from ..kinematics import tables
+from ..rotations import quat_multiply
 from .residuals import Residuals
 
 # physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
@@ -86,6 +82,7 @@ class _Solver:
         self.res = res = Residuals(problem)
         self.me, self.mi = res.me, res.mi
         self.nu = np.array(state.get("nu", np.zeros(self.mi)), dtype=np.float64)
+        self.projections: list[dict] = []
         lo = np.concatenate([np.tile(problem.lower, res.T), np.full(problem.n_params, -np.inf)])
         hi = np.concatenate([np.tile(problem.upper, res.T), np.full(problem.n_params, np.inf)])
         qc = tables(problem.character).quat_cols.numpy()                     # (J, 4)
@@ -143,11 +140,7 @@ class _Solver:
         half = 0.5 * ang
         sinc = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
         e = np.concatenate([np.cos(half)[:, None], sinc[:, None] * v], axis=1)      # exp(v / 2)
-        q = z[self.quat]
-        w1, x1, y1, z1 = q.T
-        w2, x2, y2, z2 = e.T
-        prod = np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], 1)
+        prod = quat_multiply(z[self.quat], e)
         out[self.quat] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
         return out
 
@@ -157,31 +150,20 @@ class _Solver:
         P = self.P(z)
         return lin, (lin.J @ P).tocsr(), P
 
-    def solve_step(self, H, grad, z, delta, Jc=None, c=None, mu=None):
-        """Damped (Levenberg-Marquardt) Gauss-Newton step in step space, with the equality
-        block [[H + delta D, Jc^T], [Jc, -I/mu]] when Jc is given, honouring the bounds by an
-        active set: coordinates pushed outwards at a bound, or whose step would cross one,
-        are fixed (at the bound) and the rest re-solved."""
+    def solve_step(self, H, grad, z, delta):
+        """Damped (Levenberg-Marquardt) Gauss-Newton step (H + delta D) d = -grad in step space,
+        honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
+        step would cross one, are fixed (at the bound) and the rest re-solved."""
         down, up = self.tangent_box(z)
-        fixed = np.zeros(self.Nt, bool)
+        fixed = ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
         d_fix = np.zeros(self.Nt)
-        at_lo, at_hi = down >= -1e-15, up <= 1e-15
-        fixed |= (at_lo & (grad > 0)) | (at_hi & (grad < 0))
         Dfull = np.maximum(H.diagonal(), 1e-12 * max(1.0, float(np.abs(H.diagonal()).max(initial=1.0))))
         for _ in range(6):
             free = ~fixed
-            Hf = H[free][:, free]
             rhs = -grad[free] - (H[free][:, fixed] @ d_fix[fixed] if fixed.any() else 0.0)
-            A = Hf + sp.diags(delta * Dfull[free])
-            if Jc is not None:
-                Jf = Jc[:, free]
-                rc = -c - (Jc[:, fixed] @ d_fix[fixed] if fixed.any() else 0.0)
-                K = sp.bmat([[A, Jf.T], [Jf, sp.diags(np.full(Jc.shape[0], -1.0 / mu))]], format="csc")
-                sol = spla.splu(K, permc_spec="COLAMD").solve(np.concatenate([rhs, rc]))[:int(free.sum())]
-            else:
-                sol = spla.splu(A.tocsc(), permc_spec="COLAMD").solve(rhs)
+            A = (H[free][:, free] + sp.diags(delta * Dfull[free])).tocsc()
             d = d_fix.copy()
-            d[free] = sol
+            d[free] = spla.splu(A, permc_spec="COLAMD").solve(rhs)
             cross = free & ((d < down) | (d > up))
             if not cross.any():
                 return d
@@ -194,9 +176,11 @@ class _Solver:
         Gauss-Newton converges fast) until the violation is below ``target``."""
         me, mo = self.me, self.res.mo
         P = self.P(z)
+        t0, done = time.perf_counter(), 0
         for _ in range(steps):
             if self.violation(lin.values) <= target:
                 break
+            done += 1
             c, g, _ = self.split(lin.values)
             act = g < 0
             w = np.concatenate([np.ones(me), act.astype(float), np.zeros(mo)])
@@ -223,6 +207,8 @@ class _Solver:
             z = zt
             lin = self.res.jacobian(torch.as_tensor(z))
             P = self.P(z)
+        self.projections.append({"steps": done, "seconds": round(time.perf_counter() - t0, 3),
+                                 "violation": self.violation(lin.values)})
         return z, lin
 
 
@@ -281,14 +267,16 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             pushed = ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
             stat = float(np.abs(np.where(pushed, 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
-            H = (P.T @ lin.gauss_newton(w) @ P).tocsc()
+            # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
+            wc = w.copy()
+            wc[:me] = mu
+            H = (P.T @ lin.gauss_newton(wc) @ P).tocsc()
             phi0 = merit(lin.values)
             accepted = False
             for _ in range(10):
-                d = S.solve_step(H, grad_f + Jc.T @ lam, z, delta, Jc, c, mu)
+                d = S.solve_step(H, grad, z, delta)
                 zt = S.retract(z, d)
-                Jd = Jc @ d
-                pred = -(grad @ d + 0.5 * (d @ (H @ d) + mu * (Jd @ Jd)))
+                pred = -(grad @ d + 0.5 * (d @ (H @ d)))
                 vt = res(torch.as_tensor(zt))
                 phi1 = merit(vt)
                 ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
@@ -350,5 +338,5 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
                          objective=float(ev.objective), objective_terms={k: float(v) for k, v in ev.objectives.items()},
                          violations=kinds, violated=bad, tolerances=tol,
                          rows={"equality_rows": me, "inequality_rows": mi, "objective_rows": res.mo},
-                         history=history, message=message, stationarity=stat)
+                         history=history, message=message, stationarity=stat, projections=S.projections)
     return q.numpy().copy(), params.numpy().copy(), report, {"lambda": lam, "nu": nu, "mu": mu}

@@ -1,0 +1,71 @@
+"""Synthesis benchmarks (torch solver): every example, a warm-started re-solve after changing one
+keyframe, and the growth with motion length (1x, 2x, 4x the broad jump as a sequence of jumps).
+
+Prints one table; targets (issue 4): broad jump < 10 s, warm re-solve < 2 s, time ~ linear in
+frames. The physical measures come from the kinematics module (Solution.quality)."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import sketchmotion as sm
+from sketchmotion.examples import example_names
+from sketchmotion.motion import Keyframe, Sketch
+from sketchmotion.synthesis import resolve_sketch
+
+PRIOR = None if os.environ.get("BENCH_NO_PRIOR") else "default"
+
+
+def jumps(n: int) -> Sketch:
+    """n broad jumps in a row: each the example's takeoff / peak / landing keys, 35 frames apart."""
+    bj = resolve_sketch("broad-jump")
+    keys = []
+    for j in range(n):
+        for k in bj.keyframes:
+            v = dict(k.values)
+            v["pelvis:tz"] = v["pelvis:tz"] + 1.2 * j
+            keys.append(Keyframe(k.frame + 35 * j, v))
+    return Sketch(bj.character, bj.n_frames + 35 * (n - 1), bj.fps, tuple(keys), f"{n}x broad jump", bj.parts)
+
+
+def row(name, sol, seconds):
+    r, pb = sol.report, sol.problem
+    q = sol.quality()
+    viol = max(r.violations.values()) if r.violations else 0.0
+    rows = r.rows.get("equality_rows", 0) + r.rows.get("inequality_rows", 0)
+    print(f"{name:<22} {pb.n_frames:6d} {pb.q_sketch.shape[1]:5d} {pb.n_variables:7d} {rows:7d} {r.iterations:5d} "
+          f"{seconds:8.1f} {viol:10.2e} {q['flight_com_acceleration_error']:9.1e} {r.status}")
+    sys.stdout.flush()
+
+
+def main():
+    print(f"torch {__import__('torch').__version__}, {os.cpu_count()} cores; times include detection, "
+          "transition poses (prior + IK) and the solve")
+    print(f"{'example':<22} {'frames':>6} {'dofs':>5} {'vars':>7} {'constr':>7} {'iters':>5} {'seconds':>8} "
+          f"{'max viol':>10} {'acc err':>9} status")
+    first = None
+    for name in example_names():
+        t = time.perf_counter()
+        sol = sm.synthesize(name, prior=PRIOR, progress=False)
+        row(name, sol, time.perf_counter() - t)
+        if name == "broad-jump":
+            first = sol
+    # warm start: the peak keyframe 3 cm higher, from the previous solution
+    bj = resolve_sketch("broad-jump")
+    keys = list(bj.keyframes)
+    v = dict(keys[1].values)
+    v["pelvis:ty"] += 0.03
+    keys[1] = Keyframe(keys[1].frame, v)
+    changed = Sketch(bj.character, bj.n_frames, bj.fps, tuple(keys), bj.name, bj.parts)
+    t = time.perf_counter()
+    sol = sm.synthesize(changed, prior=PRIOR, progress=False, warm_start=first)
+    row("broad-jump warm +3cm", sol, time.perf_counter() - t)
+    for n in (2, 4):
+        t = time.perf_counter()
+        sol = sm.synthesize(jumps(n), prior=PRIOR, progress=False)
+        row(f"{n}x broad jump", sol, time.perf_counter() - t)
+
+
+if __name__ == "__main__":
+    main()

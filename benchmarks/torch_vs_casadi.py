@@ -1,0 +1,51 @@
+"""Torch solver against IPOPT (CasADi, MUMPS) on the same problems, same machine, one run.
+
+For each problem: iterations, wall seconds, objective and the largest violation of both, and the
+time ratio torch / IPOPT. IPOPT runs with a limited-memory Hessian and an iteration cap (its exact
+Hessian on these problems takes minutes to build); a capped run is marked max_iterations, so
+compare objectives only where both converged."""
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+from sketchmotion import load_sketch
+from sketchmotion.examples import example_path
+from sketchmotion.motion import Keyframe, Sketch
+from sketchmotion.problem import build_problem
+from sketchmotion.problem.initial import crouch_start
+from sketchmotion.solve import SolveOptions, solve_torch
+from sketchmotion.solve.casadi_solver import IpoptOptions, solve_casadi
+
+CAP = int(os.environ.get("IPOPT_ITER", "300"))
+
+
+def problems():
+    sk = load_sketch(example_path("broad-jump"))
+    yield "standing 12 frames", build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),),
+                                                     parts=sk.parts))
+    if not os.environ.get("QUICK"):
+        yield "broad-jump (no prior)", build_problem(sk)
+
+
+def main():
+    print(f"{os.cpu_count()} cores; IPOPT limited-memory Hessian, at most {CAP} iterations")
+    print(f"{'problem':<24} {'vars':>6} | {'torch it':>8} {'s':>6} {'objective':>10} {'viol':>8} | "
+          f"{'ipopt it':>8} {'s':>6} {'objective':>10} {'viol':>8} | {'ratio':>5}")
+    for name, pb in problems():
+        t = time.perf_counter()
+        _, _, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions(progress=False))
+        tt = time.perf_counter() - t
+        t = time.perf_counter()
+        _, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=CAP))
+        tc = time.perf_counter() - t
+        vt, vc = max(rt.violations.values()), max(rc.violations.values())
+        print(f"{name:<24} {pb.n_variables:6d} | {rt.iterations:8d} {tt:6.1f} {rt.objective:10.4g} {vt:8.1e} | "
+              f"{rc.iterations:8d} {tc:6.1f} {rc.objective:10.4g} {vc:8.1e} | {tt / tc:5.2f}  "
+              f"({rt.status} / {rc.status})")
+        sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,69 @@
+"""The starting point of a solve: the sketch with the crouches a jump needs (a documented
+heuristic, like the paper's suggested transition poses: it only picks the basin the solver
+descends into; the momentum constraints decide the motion).
+
+A sketch that only translates the root has straight legs throughout, and from there the
+nearest way to launch is a flail of the arms in the last frames. Real takeoffs store momentum
+in a countermovement: the hips, knees and ankles flex, then extend. So in every ground stage
+next to a flight the legs of the start are flexed by a smooth bump that peaks at the curve's
+storing knot (figure 6's p2), and the root is lowered by the legs' shortening.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..rotations import quat_multiply
+from .terms import GroundMomentum, Problem
+
+HIP, KNEE, ANKLE = np.radians(50.0), np.radians(75.0), np.radians(-25.0)   # flat foot: ankle = hip - knee
+
+
+def _bump(s: np.ndarray, a: float, peak: float, b: float) -> np.ndarray:
+    """0 outside [a, b], 1 at ``peak``, smooth (sin^2) in between."""
+    out = np.zeros_like(s)
+    up = (s >= a) & (s <= peak)
+    down = (s > peak) & (s <= b)
+    out[up] = np.sin(0.5 * np.pi * (s[up] - a) / (peak - a)) ** 2
+    out[down] = np.cos(0.5 * np.pi * (s[down] - peak) / (b - peak)) ** 2
+    return out
+
+
+def crouch_start(pb: Problem, depth: float = 1.0) -> np.ndarray:
+    """q (T, n): the problem's sketch with countermovement and landing crouches in the legs."""
+    ch = pb.character
+    q = pb.q_sketch.copy()
+    T = q.shape[0]
+    flex = np.zeros(T)
+    for t in pb.equalities:
+        if not (isinstance(t, GroundMomentum) and t.quantity == "linear"):
+            continue
+        f = np.asarray(t.frames, dtype=np.float64)
+        s = (f - f[0]) / max(f[-1] - f[0], 1.0)
+        takeoff, landing = any(t.slope_out), any(t.slope_in)
+        bump = np.zeros(len(f))
+        if takeoff:
+            bump = np.maximum(bump, _bump(s, max(t.knots[1] - 0.35, 0.0), t.knots[1], min(t.knots[2] + 0.03, 1.0)))
+        if landing:
+            bump = np.maximum(bump, _bump(s, 0.0, t.knots[2], min(t.knots[2] + 0.4, 1.0)))
+        flex[t.frames[0]:t.frames[-1] + 1] = np.maximum(flex[t.frames[0]:t.frames[-1] + 1], depth * bump)
+    if not flex.any():
+        return q
+    for side in ("left", "right"):
+        thighs, shanks, feet = (ch.bodies_of(seg, side=side) for seg in ("thigh", "shank", "foot"))
+        if not (thighs and shanks and feet):
+            continue
+        th, sh, ft = ch.body(thighs[0]), ch.body(shanks[0]), ch.body(feet[0])
+        if th.joint.type != "ball" or sh.joint.type != "euler" or "x" not in sh.joint.axes:
+            continue
+        i = ch.q_start[ch.body_index(th.name)]
+        half = -0.5 * HIP * flex                                   # hip flexion: thigh forward (-x)
+        rot = np.stack([np.cos(half), np.sin(half), 0 * half, 0 * half], axis=1)
+        q[:, i:i + 4] = quat_multiply(q[:, i:i + 4], rot)
+        q[:, ch.dof_index(f"{sh.name}:rx")] += KNEE * flex
+        if ft.joint.type == "euler" and "x" in ft.joint.axes:
+            q[:, ch.dof_index(f"{ft.name}:rx")] += ANKLE * flex
+        thigh_len = float(np.linalg.norm(sh.offset))
+        shank_len = float(np.linalg.norm(ft.offset))
+    drop = thigh_len * (1 - np.cos(HIP * flex)) + shank_len * (1 - np.cos((KNEE - HIP) * flex))
+    q[:, 1] -= drop
+    return np.clip(q, pb.lower, pb.upper)

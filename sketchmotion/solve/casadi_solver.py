@@ -1,0 +1,81 @@
+"""The CasADi backend's solve: IPOPT (MUMPS) on the same :class:`~sketchmotion.problem.Problem`
+that the torch solver sees, through :func:`~sketchmotion.problem.casadi_eval.casadi_problem_function`
+(exact constraints: equalities as g = 0, inequalities as g >= 0, joint limits as bounds on x;
+the momentum parameters are NLP variables). Exact first derivatives; the Hessian exact or
+limited-memory (L-BFGS). The residual scales of the torch solver scale IPOPT's rows too.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+import torch
+
+from ..problem import Problem, evaluate
+from ..problem.casadi_eval import casadi_problem_function
+from .report import SolveReport
+from .torch_solver import DEFAULT_TOLERANCES
+
+_STATUS = {"Solve_Succeeded": "converged", "Solved_To_Acceptable_Level": "converged",
+           "Maximum_Iterations_Exceeded": "max_iterations", "Maximum_CpuTime_Exceeded": "max_iterations",
+           "Infeasible_Problem_Detected": "infeasible", "User_Requested_Stop": "stopped"}
+
+
+@dataclass
+class IpoptOptions:
+    """``hessian``: 'limited-memory' or 'exact'; ``tol``: IPOPT's overall tolerance;
+    ``max_seconds``: IPOPT's CPU-time limit."""
+    max_iterations: int = 500
+    hessian: str = "limited-memory"
+    tol: float = 1e-8
+    max_seconds: float = 600.0
+    print_level: int = 0
+
+
+def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None):
+    """IPOPT from q0 (default: the sketch) and params0 (default: fitted to the sketch). Returns
+    (q, params, SolveReport) with the report in the torch solver's shape."""
+    opt = options or IpoptOptions()
+    if opt.hessian not in ("limited-memory", "exact"):
+        raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {opt.hessian!r}")
+    t_start = time.perf_counter()
+    F = casadi_problem_function(pb)
+    T, n, P = pb.n_frames, pb.character.n_dofs, pb.n_params
+    X = ca.MX.sym("x", n * T + P)
+    eq, ineq, obj = F(ca.reshape(X[:n * T], n, T), X[n * T:])
+    ev0 = evaluate(pb, torch.as_tensor(pb.q_sketch), torch.zeros(P, dtype=torch.float64))
+    scale = pb.row_scales({k: v.numel() for k, v in ev0.equalities.items()})
+    iscale = pb.inequality_scales({k: v.numel() for k, v in ev0.inequalities.items()})
+    g = ca.vertcat(eq / ca.DM(scale), ineq / ca.DM(iscale)) if iscale.size else eq / ca.DM(scale)
+    solver = ca.nlpsol("ipopt", "ipopt", {"x": X, "f": obj, "g": g},
+                       {"expand": True, "print_time": False, "ipopt.print_level": opt.print_level,
+                        "ipopt.max_iter": opt.max_iterations, "ipopt.tol": opt.tol,
+                        "ipopt.max_cpu_time": opt.max_seconds, "ipopt.hessian_approximation": opt.hessian,
+                        "ipopt.linear_solver": "mumps"})
+    lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
+    ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
+    q = np.array(pb.q_sketch if q0 is None else q0, dtype=np.float64)
+    p = np.array(getattr(pb, "initial_params", np.zeros(P)) if params0 is None else params0, dtype=np.float64)
+    x0 = np.clip(np.concatenate([q.reshape(-1), p]), lbx, ubx)
+    neq, nin = eq.shape[0], ineq.shape[0]
+    t_solve = time.perf_counter()
+    sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(neq + nin), ubg=np.r_[np.zeros(neq), np.full(nin, 1e20)])
+    st = solver.stats()
+    x = np.asarray(sol["x"]).ravel()
+    q, params = x[:n * T].reshape(T, n).copy(), x[n * T:].copy()
+    ev = evaluate(pb, torch.as_tensor(q), torch.as_tensor(params))
+    kinds = ev.max_violation()
+    bad = sorted(k for k, v in kinds.items() if v > DEFAULT_TOLERANCES.get(k, 1e-6))
+    status = _STATUS.get(st["return_status"], "infeasible" if bad else "max_iterations")
+    if status == "converged" and bad:
+        status = "infeasible"
+    report = SolveReport(backend="casadi", status=status, iterations=int(st["iter_count"]),
+                         seconds=time.perf_counter() - t_start, objective=float(ev.objective),
+                         objective_terms={k: float(v) for k, v in ev.objectives.items()}, violations=kinds,
+                         violated=bad, tolerances=dict(DEFAULT_TOLERANCES),
+                         rows={"equality_rows": int(neq), "inequality_rows": int(nin), "objective_rows": 0},
+                         message=f"IPOPT {st['return_status']} ({opt.hessian} Hessian; "
+                                 f"{time.perf_counter() - t_solve:.1f} s in IPOPT, the rest building)")
+    return q, params, report
