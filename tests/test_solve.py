@@ -86,6 +86,26 @@ def test_broad_jump_is_not_the_sketch(broad_jump):
     assert before > 0.5 and sol.quality()["flight_com_acceleration_error"] <= 1e-3   # m/s^2
 
 
+def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
+    """Not the sketch: the legs flex before takeoff and on landing (the sketch's are straight), and
+    the ground-stage angular momentum follows figure 6's pattern with p2 below p1."""
+    sol = broad_jump
+    pb, q, qs = sol.problem, sol.motion.q, sol.problem.q_sketch
+    ch = pb.character
+    (_, a0, b0), (_, a1, b1), (_, a2, b2) = pb.stages
+    for side in ("l", "r"):
+        knee = ch.dof_index(f"{side}_shank:rx")
+        before = np.degrees(q[a0:b0 + 1, knee].max() - qs[a0:b0 + 1, knee].max())
+        after = np.degrees(q[a2:b2 + 1, knee].max() - qs[a2:b2 + 1, knee].max())
+        assert before >= 20 and after >= 20, (side, before, after)
+    # the takeoff stage's angular-momentum knots: the storing dip p2 lies below p1 in the
+    # sagittal (x) component, and the shape conditions hold to a small fraction of the unit
+    off, _ = pb.params["ground0.angular"]
+    p1, p2, p3, p4 = sol.params[off:off + 12].reshape(4, 3)
+    assert p2[0] <= p1[0] + 1e-3 * 0.1 * ch.total_mass
+    assert sol.report.objective_terms["curve_shape:0:angular"] < 0.05
+
+
 def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
     path = broad_jump.save_report(tmp_path / "report.json")
     doc = json.loads(path.read_text())

@@ -53,7 +53,7 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
                        {"expand": True, "print_time": False, "ipopt.print_level": opt.print_level,
                         "ipopt.max_iter": opt.max_iterations, "ipopt.tol": opt.tol,
                         "ipopt.max_cpu_time": opt.max_seconds, "ipopt.hessian_approximation": opt.hessian,
-                        "ipopt.linear_solver": "mumps"})
+                        "ipopt.linear_solver": "mumps", "ipopt.sb": "yes"})
     lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
     ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
     q = np.array(pb.q_sketch if q0 is None else q0, dtype=np.float64)

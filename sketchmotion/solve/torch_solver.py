@@ -45,13 +45,13 @@ DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "fl
 class SolveOptions:
     """Knobs of :func:`solve_torch`. ``callback(info: dict)`` is called after every iteration
     (return True to stop); ``progress`` shows a tqdm bar."""
-    max_iterations: int = 20
+    max_iterations: int = 40
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     rel_gain: float = 1e-4
     handover: float = 1e-2
-    mu0: float = 1e4
-    mu_max: float = 1e6
-    inner_iterations: int = 3
+    mu0: float = 10.0
+    mu_max: float = 1e3
+    inner_iterations: int = 5
     damping: float = 1e-3
     feasibility: float = 1e-11
     restoration_steps: int = 30
