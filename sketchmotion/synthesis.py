@@ -31,9 +31,10 @@ def resolve_sketch(sketch) -> Sketch:
     raise TypeError(f"sketch must be a Sketch, an example name or a path, got {type(sketch).__name__}")
 
 
-def suggest_transition_poses(motion: Motion, detection, prior) -> dict[int, np.ndarray]:
+def suggest_transition_poses(motion: Motion, detection, prior, used: list | None = None) -> dict[int, np.ndarray]:
     """Takeoff and landing poses of every transition: the prior's mass points (section 5.1),
-    reached by IK with the supporting contacts held; frame -> pose."""
+    reached by IK with the supporting contacts held; frame -> pose. ``used`` collects, per
+    transition, the prior's examples behind the suggestion (ids, similarity weights)."""
     from .posing import TransitionEditor
     from .transitions import transitions
     out = {}
@@ -41,16 +42,22 @@ def suggest_transition_poses(motion: Motion, detection, prior) -> dict[int, np.n
         ed = TransitionEditor(motion, detection, tr, prior)
         for k, pose in enumerate(("takeoff", "landing")):
             out[ed.frames[k]] = ed.apply_suggestion(pose).q
+        if used is not None and ed.suggestion is not None:
+            used.append({"takeoff": ed.frames[0], "landing": ed.frames[1],
+                         "examples": [int(i) for i in ed.suggestion.neighbours],
+                         "weights": [round(float(w), 4) for w in ed.suggestion.weights]})
     return out
 
 
-def synthesize(sketch, character=None, *, backend: str = "torch", prior="default", transition_poses=None,
+def synthesize(sketch, character=None, *, backend: str = "torch", prior="default", use_prior: bool = True,
+               transition_poses=None,
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, progress: bool = True, callback=None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` overrides the sketch's; ``prior`` is a PosePrior, 'default' (the user's store,
-    seeded from the DeepMimic clips) or None (no transition poses unless given); ``transition_poses``
+    seeded from the DeepMimic clips) or None; ``use_prior=False`` (or prior=None) means no
+    transition poses unless given; the examples used are in ``report.prior_examples``; ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
     same sketch) starts from its motion and continuation state. ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
@@ -65,11 +72,12 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     if not any(c.support for c in detection.contacts):
         raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
                           "check 'parts' and that the feet touch the floor in the keyframes")
-    if transition_poses is None and prior is not None:
-        if prior == "default":
+    used: list = []
+    if transition_poses is None and prior is not None and use_prior:
+        if isinstance(prior, str) and prior == "default":
             from .prior import default_prior
             prior = default_prior()
-        transition_poses = suggest_transition_poses(motion, detection, prior)
+        transition_poses = suggest_transition_poses(motion, detection, prior, used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
     # a warm start refines a nearby solution: a few steps, then the projection
     opt = options or (SolveOptions(max_iterations=5) if warm_start is not None else SolveOptions())
@@ -95,5 +103,6 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         state = None
     else:
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+    report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
     return Solution(out, pb, params, report, state=state, detection=detection)

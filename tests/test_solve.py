@@ -116,6 +116,8 @@ def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
     assert doc["frames"] == 60 and doc["dofs"] == 51
     assert [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]
     assert doc["constraints"]["equality_rows"] > 1000
+    (used,) = doc["prior_examples"]                     # one transition, suggested by the seed prior
+    assert used["takeoff"] == 25 and used["landing"] == 41 and len(used["examples"]) == 3
 
 
 def test_a_sketch_without_ground_contact_is_refused():
@@ -155,3 +157,19 @@ def test_callback_stops_and_ctrl_c_returns_the_last_iterate(short_problem):
     q, _, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, callback=interrupt))
     assert rep.status == "interrupted" and "Ctrl-C" in rep.message
     assert q.shape == short_problem.q_sketch.shape and np.all(np.isfinite(q))
+
+
+def test_cli_synthesize_writes_the_files(tmp_path, capsys):
+    from sketchmotion.cli import main
+    from sketchmotion.io import load_bvh
+    sk = load_sketch(example_path("broad-jump"))
+    Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),), "crouch", sk.parts).save(tmp_path / "s.json")
+    out = tmp_path / "out"
+    assert main(["synthesize", str(tmp_path / "s.json"), "-o", str(out), "--no-prior", "--quiet"]) == 0
+    doc = json.loads((out / "report.json").read_text())
+    assert doc["frames"] == 12 and doc["max_violation"]["contact"] < 1e-5
+    assert (out / "momentum.png").stat().st_size > 10_000
+    clip = load_bvh(out / "motion.bvh", character=sk.character)
+    assert clip.motion.n_frames == 12
+    assert main(["synthesize", str(tmp_path / "missing.json"), "-o", str(out)]) == 2
+    assert "neither a sketch file nor an example" in capsys.readouterr().err

@@ -36,6 +36,7 @@ class SolveReport:
     message: str = ""
     stationarity: float = float("nan")
     projections: list = field(default_factory=list)   # feasibility projections: steps, seconds, violation
+    prior_examples: list = field(default_factory=list)  # per transition: the pose prior's examples used
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -64,7 +65,8 @@ class Solution:
                                 "inequalities": summary["inequalities"]},
                 "stages": [{"kind": k, "first": a, "last": b} for k, a, b in pb.stages],
                 "backend": r.backend, "solve_seconds": r.seconds, "iterations": r.iterations,
-                "status": r.status, "message": r.message, "projections": r.projections, "objective": r.objective,
+                "status": r.status, "message": r.message, "projections": r.projections, "prior_examples": r.prior_examples,
+                "objective": r.objective,
                 "objective_terms": r.objective_terms, "max_violation": r.violations, "violated": r.violated,
                 **self.quality()}
 
