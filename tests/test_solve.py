@@ -173,3 +173,22 @@ def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     assert clip.motion.n_frames == 12
     assert main(["synthesize", str(tmp_path / "missing.json"), "-o", str(out)]) == 2
     assert "neither a sketch file nor an example" in capsys.readouterr().err
+
+
+def test_warm_start_after_changing_one_keyframe(broad_jump):
+    """The peak keyframe 3 cm higher, re-solved from the previous solution: feasible again, in a
+    few steps, and the pelvis follows the key upwards."""
+    sk = load_sketch(example_path("broad-jump"))
+    keys = list(sk.keyframes)
+    v = dict(keys[1].values)
+    v["pelvis:ty"] += 0.03
+    keys[1] = Keyframe(keys[1].frame, v)
+    changed = Sketch(sk.character, sk.n_frames, sk.fps, tuple(keys), sk.name, sk.parts)
+    sol = sm.synthesize(changed, warm_start=broad_jump, progress=False)
+    assert not sol.report.violated and sol.report.iterations <= 5
+    assert sol.quality()["flight_com_acceleration_error"] <= 1e-3
+    peak = keys[1].frame
+    assert sol.motion.q[peak, 1] > broad_jump.motion.q[peak, 1]
+    with pytest.raises(ValueError, match="different problem"):
+        sm.synthesize(Sketch(sk.character, 50, sk.fps, sk.keyframes[:1], parts=sk.parts),
+                      warm_start=broad_jump, progress=False, prior=None)
