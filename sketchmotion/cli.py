@@ -189,8 +189,15 @@ def cmd_synthesize(args) -> int:
     if args.prior_store and not args.no_prior:
         from .prior import default_prior
         prior = default_prior(args.prior_store)
-    sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior,
-                     options=SolveOptions(max_iterations=args.max_iterations), progress=not args.quiet)
+    options = None
+    if args.max_iterations is not None:
+        if args.backend == "casadi":
+            from .solve.casadi_solver import IpoptOptions
+            options = IpoptOptions(max_iterations=args.max_iterations)
+        else:
+            options = SolveOptions(max_iterations=args.max_iterations)
+    sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
+                     progress=not args.quiet)
     write_bvh(sol.motion, out / "motion.bvh")
     sol.save_report(out / "report.json")
     det = sol.detection
@@ -348,7 +355,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--render", action="store_true", help="also write motion.mp4")
     s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
-    s.add_argument("--max-iterations", type=int, default=20)
+    s.add_argument("--max-iterations", type=int, help="solver iterations (default: the backend's)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
 

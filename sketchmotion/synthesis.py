@@ -6,6 +6,7 @@ wraps it and writes the files.
 from __future__ import annotations
 
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from .detect import detect
 from .errors import SketchError
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
+from .problem.initial import crouch_start
 from .solve import Solution, SolveOptions, solve_torch
 
 
@@ -62,6 +64,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     same sketch) starts from its motion and continuation state. ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True."""
+    if backend not in ("torch", "casadi"):
+        raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
     sk = resolve_sketch(sketch)
     if character is not None:
         sk = Sketch(character, sk.n_frames, sk.fps, sk.keyframes, sk.name, sk.parts)
@@ -79,30 +83,21 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
             prior = default_prior()
         transition_poses = suggest_transition_poses(motion, detection, prior, used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
-    # a warm start refines a nearby solution: a few steps, then the projection
-    opt = options or (SolveOptions(max_iterations=5) if warm_start is not None else SolveOptions())
-    if isinstance(opt, SolveOptions):
-        opt.progress = progress and opt.progress
-        if callback is not None:
-            opt.callback = callback
-    if backend == "torch":
-        from .problem.initial import crouch_start
+    if warm_start is None:
         q0, p0, state = crouch_start(pb), None, None
-        if warm_start is not None:
-            if warm_start.motion.q.shape != pb.q_sketch.shape or len(warm_start.params) != pb.n_params:
-                raise ValueError("warm_start is a solution of a different problem (frames, DOFs or stages differ)")
-            q0, p0, state = warm_start.motion.q, warm_start.params, warm_start.state
-        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
-    elif backend == "casadi":
-        from .problem.initial import crouch_start
-        from .solve.casadi_solver import IpoptOptions, solve_casadi
-        q0 = warm_start.motion.q if warm_start is not None else crouch_start(pb)
-        p0 = warm_start.params if warm_start is not None else None
-        ipopt = options if isinstance(options, IpoptOptions) else IpoptOptions()
-        q, params, report = solve_casadi(pb, q0, p0, ipopt)
-        state = None
+    elif warm_start.motion.q.shape != pb.q_sketch.shape or len(warm_start.params) != pb.n_params:
+        raise ValueError("warm_start is a solution of a different problem (frames, DOFs or stages differ)")
     else:
-        raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+        q0, p0, state = warm_start.motion.q, warm_start.params, warm_start.state
+    if backend == "torch":
+        # a warm start refines a nearby solution: a few steps, then the projection
+        opt = options or (SolveOptions(max_iterations=5) if warm_start is not None else SolveOptions())
+        opt = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
+        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
+    else:
+        from .solve.casadi_solver import IpoptOptions, solve_casadi
+        q, params, report = solve_casadi(pb, q0, p0, options if isinstance(options, IpoptOptions) else None)
+        state = None
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
     return Solution(out, pb, params, report, state=state, detection=detection)

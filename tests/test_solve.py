@@ -192,3 +192,34 @@ def test_warm_start_after_changing_one_keyframe(broad_jump):
     with pytest.raises(ValueError, match="different problem"):
         sm.synthesize(Sketch(sk.character, 50, sk.fps, sk.keyframes[:1], parts=sk.parts),
                       warm_start=broad_jump, progress=False, prior=None)
+
+
+def test_crouched_start_flexes_every_leg_and_lowers_the_root():
+    """The start's countermovement: at the takeoff stage's storing knot (figure 6's p2) the hips,
+    knees and ankles are flexed by the full bump and the root sinks; far from it nothing moves.
+    The three-legged creature's middle leg crouches like the other two."""
+    from sketchmotion.problem.initial import ANKLE, HIP, KNEE, crouch_start
+    pb = build_problem(load_sketch(example_path("broad-jump")))
+    q = crouch_start(pb)
+    qs = pb.q_sketch
+    ch = pb.character
+    (_, a0, b0) = pb.stages[0]
+    dip = a0 + round(0.6 * (b0 - a0))
+    for side in ("l", "r"):
+        assert q[dip, ch.dof_index(f"{side}_shank:rx")] - qs[dip, ch.dof_index(f"{side}_shank:rx")] == \
+            pytest.approx(KNEE, abs=np.radians(3))
+        assert q[dip, ch.dof_index(f"{side}_foot:rx")] - qs[dip, ch.dof_index(f"{side}_foot:rx")] == \
+            pytest.approx(ANKLE, abs=np.radians(3))
+    i = ch.q_start[ch.body_index("l_thigh")]
+    assert 2 * np.arcsin(-q[dip, i + 1]) == pytest.approx(HIP, abs=np.radians(3))
+    assert qs[dip, 1] - q[dip, 1] > 0.1                                # the root sinks
+    np.testing.assert_array_equal(q[:3], qs[:3])                      # standing at the start
+    tri = sm.preset("three-legged")
+    y0 = tri.default_q()[1]
+    jump = (Keyframe(25, {"pelvis:ty": y0, "pelvis:tz": 0.0}), Keyframe(33, {"pelvis:ty": y0 + 0.3, "pelvis:tz": 0.6}),
+            Keyframe(41, {"pelvis:ty": y0, "pelvis:tz": 1.2}))
+    pb3 = build_problem(Sketch(tri, 60, 30, jump))
+    assert [k for k, _, _ in pb3.stages] == ["ground", "flight", "ground"]
+    q3 = crouch_start(pb3)
+    knees = [tri.dof_index(f"{p}_shank:rx") for p in "lrm"]
+    assert np.all(np.abs(q3 - pb3.q_sketch)[:, knees].max(axis=0) > np.radians(30))

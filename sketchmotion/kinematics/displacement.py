@@ -3,8 +3,9 @@
 ``D = sum_i  integral over body i of |W_i^a x - W_i^b x|^2 dm``, in closed form from each body's
 mass, first moment ``m c`` and second moment ``S = integral x x^T dm`` (body frame):
 with ``A = R^a - R^b`` and ``b = p^a - p^b``, ``D_i = tr(A S A^T) + 2 b^T A m c + m |b|^2``.
-Equivalently ``D_i = m |A c + b|^2 + |A L|_F^2`` with ``L L^T = S - m c c^T`` (the covariance
-of the body's mass about its COM): the residual form that Gauss-Newton solvers want.
+Here it is computed as ``D_i = m |A c + b|^2 + |A L|_F^2`` with ``L L^T = S - m c c^T`` (the
+covariance of the body's mass about its COM): a sum of squares, the residual form Gauss-Newton
+solvers want (the CasADi twin keeps the trace form, so their agreement checks both).
 """
 from __future__ import annotations
 
@@ -19,17 +20,8 @@ from .fk import BodyStates, forward_kinematics, tables
 
 def mass_displacement(ch: Character, qa: torch.Tensor, qb: torch.Tensor) -> torch.Tensor:
     """Mass displacement (T,) in kg m^2 between poses qa (T, n) and qb (T, n)."""
-    tb = tables(ch)
-    dt = qa.dtype
-    fa, fb = forward_kinematics(ch, qa), forward_kinematics(ch, qb)
-    A = fa.R - fb.R
-    b = fa.p - fb.p
-    S = tb.second_moments.to(dt)
-    mc = tb.masses.to(dt)[:, None] * tb.coms.to(dt)
-    quad = torch.einsum("tbij,bjk,tbik->t", A, S, A)
-    cross = 2 * torch.einsum("tbi,tbij,bj->t", b, A, mc)
-    trans = torch.einsum("b,tbi->t", tb.masses.to(dt), b * b)
-    return quad + cross + trans
+    r = displacement_residuals(ch, forward_kinematics(ch, qa), forward_kinematics(ch, qb))
+    return (r * r).sum(dim=1)
 
 
 _factors: "weakref.WeakKeyDictionary[Character, tuple]" = weakref.WeakKeyDictionary()
@@ -48,13 +40,9 @@ def _displacement_factors(ch: Character):
     return f
 
 
-def mass_displacement_residuals(ch: Character, qa: torch.Tensor, qb: torch.Tensor) -> torch.Tensor:
-    """Residuals (T, 12 B) whose squares sum, per row, to :func:`mass_displacement`."""
-    return displacement_residuals(ch, forward_kinematics(ch, qa), forward_kinematics(ch, qb))
-
-
 def displacement_residuals(ch: Character, fa: BodyStates, fb: BodyStates) -> torch.Tensor:
-    """:func:`mass_displacement_residuals` from the body states of both poses."""
+    """Residuals (T, 12 B) whose squares sum, per row, to the mass displacement between the
+    body states fa and fb (T frames each)."""
     tb = tables(ch)
     dt = fa.p.dtype
     sm, L = (x.to(dt) for x in _displacement_factors(ch))

@@ -2,9 +2,9 @@
 from .build import DEFAULT_WEIGHTS, build_problem, initial_params, sole_points
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum, GroundClearance,
                     GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
-from .torch_eval import Evaluation, curve, evaluate
+from .torch_eval import Evaluation, curve, evaluate, term_sizes
 
 __all__ = ["DEFAULT_WEIGHTS", "GRAVITY", "ContactPoint", "CurveShape", "Evaluation", "FlightAngularMomentum",
            "FlightCOM", "FlightMomentum", "GroundClearance", "GroundMomentum", "Keyframe", "Objective", "Problem", "QuaternionNorm",
            "build_problem",
-           "curve", "evaluate", "initial_params", "sole_points"]
+           "curve", "evaluate", "initial_params", "sole_points", "term_sizes"]

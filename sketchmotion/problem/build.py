@@ -57,10 +57,9 @@ def heel_toe_roll(ch, detection: Detection, frames: int) -> list:
     takeoffs, landings = {s.first - 1 for s in flights}, {s.last + 1 for s in flights}
     out = []
     for c in detection.contacts:
-        b = ch.body(c.body)
-        toes = [d for d in detection.contacts if d.support and d.category == "positional"
-                and ch.body(d.body).segment == "toes" and ch.body(d.body).parent == c.body]
-        if c.support and c.category == "positional" and b.segment == "foot" and frames > 0:
+        if c.support and c.category == "positional" and ch.body(c.body).segment == "foot" and frames > 0:
+            toes = [d for d in detection.contacts if d.support and d.category == "positional"
+                    and ch.body(d.body).segment == "toes" and ch.body(d.body).parent == c.body]
             first, last = c.first, c.last
             if c.last in takeoffs and any(d.last == c.last for d in toes):
                 last = c.last - frames

@@ -48,12 +48,12 @@ def crouch_start(pb: Problem, depth: float = 1.0) -> np.ndarray:
         flex[t.frames[0]:t.frames[-1] + 1] = np.maximum(flex[t.frames[0]:t.frames[-1] + 1], depth * bump)
     if not flex.any():
         return q
-    for side in ("left", "right"):
-        thighs, shanks, feet = (ch.bodies_of(seg, side=side) for seg in ("thigh", "shank", "foot"))
-        if not (thighs and shanks and feet):
-            continue
-        th, sh, ft = ch.body(thighs[0]), ch.body(shanks[0]), ch.body(feet[0])
-        if th.joint.type != "ball" or sh.joint.type != "euler" or "x" not in sh.joint.axes:
+    drop = np.zeros(T)
+    child = lambda parent, seg: next((b for b in ch.bodies if b.parent == parent and b.segment == seg), None)  # noqa
+    for th in (ch.body(name) for name in ch.bodies_of("thigh")):      # every leg: thigh -> shank -> foot
+        sh = child(th.name, "shank")
+        ft = child(sh.name, "foot") if sh is not None else None
+        if ft is None or th.joint.type != "ball" or sh.joint.type != "euler" or "x" not in sh.joint.axes:
             continue
         i = ch.q_start[ch.body_index(th.name)]
         half = -0.5 * HIP * flex                                   # hip flexion: thigh forward (-x)
@@ -62,8 +62,7 @@ def crouch_start(pb: Problem, depth: float = 1.0) -> np.ndarray:
         q[:, ch.dof_index(f"{sh.name}:rx")] += KNEE * flex
         if ft.joint.type == "euler" and "x" in ft.joint.axes:
             q[:, ch.dof_index(f"{ft.name}:rx")] += ANKLE * flex
-        thigh_len = float(np.linalg.norm(sh.offset))
-        shank_len = float(np.linalg.norm(ft.offset))
-    drop = thigh_len * (1 - np.cos(HIP * flex)) + shank_len * (1 - np.cos((KNEE - HIP) * flex))
-    q[:, 1] -= drop
+        thigh, shank = float(np.linalg.norm(sh.offset)), float(np.linalg.norm(ft.offset))
+        drop = np.maximum(drop, thigh * (1 - np.cos(HIP * flex)) + shank * (1 - np.cos((KNEE - HIP) * flex)))
+    q[:, 1] -= drop                                  # the root sinks by the legs' shortening
     return np.clip(q, pb.lower, pb.upper)

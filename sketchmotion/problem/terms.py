@@ -150,6 +150,7 @@ class Problem:
     inequalities: list = field(default_factory=list)
     objectives: list = field(default_factory=list)
     stages: list = field(default_factory=list)
+    initial_params: np.ndarray | None = None      # parameters fitted to the sketch (the builder's)
 
     @property
     def n_frames(self) -> int:
@@ -162,6 +163,17 @@ class Problem:
     @property
     def n_variables(self) -> int:
         return self.q_sketch.size + self.n_params
+
+    def start_point(self, q0=None, params0=None) -> tuple[np.ndarray, np.ndarray]:
+        """A solver's start: q0 (default: the sketch) and params0 (default: ``initial_params``,
+        else zeros), checked against the problem's shapes."""
+        q = np.array(self.q_sketch if q0 is None else q0, dtype=np.float64)
+        default = self.initial_params if self.initial_params is not None else np.zeros(self.n_params)
+        p = np.array(default if params0 is None else params0, dtype=np.float64)
+        if q.shape != self.q_sketch.shape or p.shape != (self.n_params,):
+            raise ValueError(f"a start needs q {self.q_sketch.shape} and params ({self.n_params},), "
+                             f"got {q.shape} and {p.shape}")
+        return q, p
 
     def add_param(self, name: str, size: int) -> str:
         if name in self.params:

@@ -129,3 +129,10 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluat
             raise NotImplementedError(f"the torch evaluator does not know the objective {o.kind!r}")
         obj[o.name] = (float(np.sqrt(o.weight)) * r).reshape(-1)
     return Evaluation(eq, ineq, obj)
+
+
+def term_sizes(problem: Problem) -> tuple[dict, dict, dict]:
+    """Rows per term name: equalities, inequalities, objective residuals (from one evaluation)."""
+    ev = evaluate(problem, torch.as_tensor(problem.q_sketch), torch.zeros(problem.n_params, dtype=torch.float64))
+    size = lambda d: {k: v.numel() for k, v in d.items()}  # noqa: E731
+    return size(ev.equalities), size(ev.inequalities), size(ev.residuals)

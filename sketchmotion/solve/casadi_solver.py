@@ -13,9 +13,9 @@ import casadi as ca
 import numpy as np
 import torch
 
-from ..problem import Problem, evaluate
+from ..problem import Problem, evaluate, term_sizes
 from ..problem.casadi_eval import casadi_problem_function
-from .report import SolveReport
+from .report import SolveReport, violated
 from .torch_solver import DEFAULT_TOLERANCES
 
 _STATUS = {"Solve_Succeeded": "converged", "Solved_To_Acceptable_Level": "converged",
@@ -45,9 +45,8 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
     T, n, P = pb.n_frames, pb.character.n_dofs, pb.n_params
     X = ca.MX.sym("x", n * T + P)
     eq, ineq, obj = F(ca.reshape(X[:n * T], n, T), X[n * T:])
-    ev0 = evaluate(pb, torch.as_tensor(pb.q_sketch), torch.zeros(P, dtype=torch.float64))
-    scale = pb.row_scales({k: v.numel() for k, v in ev0.equalities.items()})
-    iscale = pb.inequality_scales({k: v.numel() for k, v in ev0.inequalities.items()})
+    eq_sizes, ineq_sizes, _ = term_sizes(pb)
+    scale, iscale = pb.row_scales(eq_sizes), pb.inequality_scales(ineq_sizes)
     g = ca.vertcat(eq / ca.DM(scale), ineq / ca.DM(iscale)) if iscale.size else eq / ca.DM(scale)
     solver = ca.nlpsol("ipopt", "ipopt", {"x": X, "f": obj, "g": g},
                        {"expand": True, "print_time": False, "ipopt.print_level": opt.print_level,
@@ -56,8 +55,7 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
                         "ipopt.linear_solver": "mumps", "ipopt.sb": "yes"})
     lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
     ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
-    q = np.array(pb.q_sketch if q0 is None else q0, dtype=np.float64)
-    p = np.array(getattr(pb, "initial_params", np.zeros(P)) if params0 is None else params0, dtype=np.float64)
+    q, p = pb.start_point(q0, params0)
     x0 = np.clip(np.concatenate([q.reshape(-1), p]), lbx, ubx)
     neq, nin = eq.shape[0], ineq.shape[0]
     t_solve = time.perf_counter()
@@ -67,7 +65,7 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
     q, params = x[:n * T].reshape(T, n).copy(), x[n * T:].copy()
     ev = evaluate(pb, torch.as_tensor(q), torch.as_tensor(params))
     kinds = ev.max_violation()
-    bad = sorted(k for k, v in kinds.items() if v > DEFAULT_TOLERANCES.get(k, 1e-6))
+    bad = violated(kinds, DEFAULT_TOLERANCES)
     status = _STATUS.get(st["return_status"], "infeasible" if bad else "max_iterations")
     if status == "converged" and bad:
         status = "infeasible"

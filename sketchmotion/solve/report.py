@@ -17,6 +17,11 @@ from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem
 STATUSES = ("converged", "max_iterations", "infeasible", "interrupted", "stopped")
 
 
+def violated(kinds: dict, tolerances: dict) -> list[str]:
+    """The term kinds whose max violation is above their tolerance (1e-6 when none is given)."""
+    return sorted(k for k, v in kinds.items() if v > tolerances.get(k, 1e-6))
+
+
 @dataclass
 class SolveReport:
     """How a solve went: ``status`` (one of :data:`STATUSES`), iterations, wall seconds, final
@@ -117,4 +122,4 @@ def quality(pb: Problem, q) -> dict:
     qn = qt.numpy()
     limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max()))
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
-            "contact_slide": slide, "penetration": max(pen, 0.0), "joint_limit_excess": limit}
+            "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit}

@@ -13,11 +13,10 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from ..problem import Keyframe, Problem, evaluate
-from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
-                             GroundClearance,
-                             GroundMomentum, QuaternionNorm)
+from ..problem import Keyframe, Problem, evaluate, term_sizes
 from ..kinematics import tables
+from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+                             GroundClearance, GroundMomentum, QuaternionNorm)
 
 
 class Residuals:
@@ -31,10 +30,7 @@ class Residuals:
             raise ValueError(f"a spacetime problem needs at least 3 frames, got {self.T}")
         self.nq = self.T * self.n
         self.N = self.nq + pb.n_params
-        ev = evaluate(pb, torch.as_tensor(pb.q_sketch), torch.zeros(pb.n_params, dtype=torch.float64))
-        self.eq_sizes = {k: v.numel() for k, v in ev.equalities.items()}
-        self.ineq_sizes = {k: v.numel() for k, v in ev.inequalities.items()}
-        self.obj_sizes = {k: v.numel() for k, v in ev.residuals.items()}
+        self.eq_sizes, self.ineq_sizes, self.obj_sizes = term_sizes(pb)
         self.eq_scale = torch.as_tensor(pb.row_scales(self.eq_sizes))
         self.ineq_scale = torch.as_tensor(pb.inequality_scales(self.ineq_sizes))
         self.me, self.mi = int(sum(self.eq_sizes.values())), int(sum(self.ineq_sizes.values()))
@@ -126,21 +122,17 @@ class Residuals:
             raise AssertionError(f"row layout has {len(a)} rows, the evaluator {sum(sizes)}")
         return a, po, ps
 
-    def _build_gn_pattern(self, anchor, psize):
-        """Index tables for J^T W J: rows grouped by window (padded), the frame blocks each
-        window's colour blocks land in, the CSR layout of the q-q part, the parameter rows."""
+    def _build_gn_pattern(self, w, psize):
+        """Index tables for J^T W J: rows grouped by window start w (padded), the frame blocks
+        each window's colour blocks land in, the CSR layout of the q-q part, the parameter rows."""
         T, n = self.T, self.n
-        w = np.clip(anchor - 1, 0, T - 3)
         counts = np.bincount(w, minlength=T - 2)
         order = np.argsort(w, kind="stable")
-        width = int(counts.max())
-        pad = np.full((T - 2, width), self.m, dtype=np.int64)          # index m = a zero row
         start = np.concatenate([[0], np.cumsum(counts)])
-        for k in range(T - 2):
-            pad[k, :counts[k]] = order[start[k]:start[k + 1]]
+        pad = np.full((T - 2, int(counts.max())), self.m, dtype=np.int64)     # index m = a zero row
+        pad[w[order], np.arange(self.m) - start[w[order]]] = order
         self._pad = torch.as_tensor(pad)
-        ww = np.arange(T - 2)[:, None]
-        fk = ww + (np.arange(3)[None] - ww) % 3                           # (T-2, 3) frame of colour k
+        fk = _colour_frames(np.arange(T - 2))                               # (T-2, 3) frame of colour k
         blk = fk[:, :, None] * 5 + (fk[:, None, :] - fk[:, :, None] + 2)  # block (f, f'-f+2)
         self._blk = torch.as_tensor(blk.reshape(-1))
         # CSR of the q-q part from the (T, 5, n, n) block store
@@ -168,9 +160,9 @@ class Residuals:
             seeds[3 * n + np.arange(size), self.nq + off + np.arange(size)] = 1.0
         self._seeds = torch.as_tensor(seeds)
         # q entries: for each row, the frames w..w+2 of its window, every DOF
-        w = np.clip(anchor - 1, 0, T - 3)
+        w = np.clip(anchor - 1, 0, T - 3)                                   # window start of each row
         k = np.arange(3)
-        frames = w[:, None] + (k[None] - w[:, None]) % 3                    # (m, 3): frame of colour k
+        frames = _colour_frames(w)                                          # (m, 3): frame of colour k
         rows_q = np.repeat(np.arange(self.m), 3 * n)
         cols_q = (frames[:, :, None] * n + np.arange(n)).reshape(-1)
         colour_q = np.tile((k[:, None] * n + np.arange(n)).reshape(-1), self.m)
@@ -187,7 +179,12 @@ class Residuals:
         self._row, self._colour = rows[order], colour[order]
         self._indices = cols[order]
         self._indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.m))])
-        self._build_gn_pattern(anchor, psize)
+        self._build_gn_pattern(w, psize)
+
+
+def _colour_frames(w: np.ndarray) -> np.ndarray:
+    """(len(w), 3): in the window of frames w..w+2, the frame whose index mod 3 is k."""
+    return w[:, None] + (np.arange(3)[None] - w[:, None]) % 3
 
 
 class Linearization:

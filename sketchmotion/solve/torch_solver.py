@@ -27,10 +27,10 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import torch
 
-from ..problem import Problem, evaluate
-from .report import SolveReport
 from ..kinematics import tables
+from ..problem import Problem, evaluate
 from ..rotations import quat_multiply
+from .report import SolveReport, violated
 from .residuals import Residuals
 
 # physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
@@ -59,16 +59,6 @@ class SolveOptions:
     callback: Callable | None = None
 
 
-def _initial_z(res: Residuals, problem: Problem, q0, params0) -> torch.Tensor:
-    q = np.array(problem.q_sketch if q0 is None else q0, dtype=np.float64)
-    p = np.array(getattr(problem, "initial_params", np.zeros(problem.n_params)) if params0 is None else params0,
-                 dtype=np.float64)
-    if q.shape != problem.q_sketch.shape or p.shape != (problem.n_params,):
-        raise ValueError(f"warm start must be q {problem.q_sketch.shape} and params ({problem.n_params},), "
-                         f"got {q.shape} and {p.shape}")
-    return res.join(q, p)
-
-
 class _Solver:
     """One solve's fixed data: the residual map, the step space and the bounds.
 
@@ -77,11 +67,9 @@ class _Solver:
     variable by plain addition. The Jacobian maps to it through P (N x N'), 4x3 blocks
     E(q) = d(q * (0, w / 2)) / dw for the quaternions, identity elsewhere."""
 
-    def __init__(self, problem: Problem, opt: "SolveOptions", state: dict):
-        self.pb, self.opt = problem, opt
+    def __init__(self, problem: Problem):
         self.res = res = Residuals(problem)
         self.me, self.mi = res.me, res.mi
-        self.nu = np.array(state.get("nu", np.zeros(self.mi)), dtype=np.float64)
         self.projections: list[dict] = []
         lo = np.concatenate([np.tile(problem.lower, res.T), np.full(problem.n_params, -np.inf)])
         hi = np.concatenate([np.tile(problem.upper, res.T), np.full(problem.n_params, np.inf)])
@@ -97,8 +85,7 @@ class _Solver:
         self.z_lo, self.z_hi = lo, hi
 
     def split(self, vals):
-        v = vals.numpy() if isinstance(vals, torch.Tensor) else vals
-        return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
+        return self.res.split(vals.numpy() if isinstance(vals, torch.Tensor) else vals)
 
     def violation(self, vals) -> float:
         c, g, _ = self.split(vals)
@@ -144,18 +131,33 @@ class _Solver:
         out[self.quat] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
         return out
 
-    def linear(self, z: np.ndarray):
-        """Values, Jacobian in step space (m, N') and the linearization (for J^T W J)."""
-        lin = self.res.jacobian(torch.as_tensor(z))
-        P = self.P(z)
-        return lin, (lin.J @ P).tocsr(), P
+    def pushed_out(self, z: np.ndarray, grad: np.ndarray) -> np.ndarray:
+        """Step coordinates at a bound that the descent direction -grad pushes outwards."""
+        down, up = self.tangent_box(z)
+        return ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
+
+    def damped_step(self, H, grad, z, delta, merit, phi0):
+        """Levenberg-Marquardt trials: solve, retract, accept when the actual decrease of
+        ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by 10.
+        Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
+        for _ in range(10):
+            d = self.solve_step(H, grad, z, delta)
+            zt = self.retract(z, d)
+            vt = self.res(torch.as_tensor(zt))
+            phi1 = merit(vt)
+            pred = -(grad @ d + 0.5 * d @ (H @ d))
+            ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
+            if ratio > 1e-4 and np.isfinite(phi1):
+                return True, zt, vt, ratio, delta
+            delta = max(delta * 10, 1e-8)
+        return False, z, None, -1.0, delta
 
     def solve_step(self, H, grad, z, delta):
         """Damped (Levenberg-Marquardt) Gauss-Newton step (H + delta D) d = -grad in step space,
         honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
         step would cross one, are fixed (at the bound) and the rest re-solved."""
         down, up = self.tangent_box(z)
-        fixed = ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
+        fixed = self.pushed_out(z, grad)
         d_fix = np.zeros(self.Nt)
         Dfull = np.maximum(H.diagonal(), 1e-12 * max(1.0, float(np.abs(H.diagonal()).max(initial=1.0))))
         for _ in range(6):
@@ -188,22 +190,11 @@ class _Solver:
             Jt = (lin.J @ P).tocsr()
             grad = Jt.T @ (w * e)
             H = (P.T @ lin.gauss_newton(w) @ P).tocsc()
-            phi0 = self.infeasibility(lin.values)
-            ok = False
-            for _ in range(10):
-                d = self.solve_step(H, grad, z, delta)
-                zt = self.retract(z, d)
-                vt = self.res(torch.as_tensor(zt))
-                phi1 = self.infeasibility(vt)
-                pred = -(grad @ d + 0.5 * d @ (H @ d))
-                ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
-                if ratio > 1e-4 and np.isfinite(phi1):
-                    delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
-                    ok = True
-                    break
-                delta = max(delta * 10, 1e-8)
+            ok, zt, _, ratio, delta = self.damped_step(H, grad, z, delta, self.infeasibility,
+                                                       self.infeasibility(lin.values))
             if not ok:
                 break
+            delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
             z = zt
             lin = self.res.jacobian(torch.as_tensor(z))
             P = self.P(z)
@@ -220,13 +211,13 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     opt = options or SolveOptions()
     t_start = time.perf_counter()
     state = multipliers or {}
-    S = _Solver(problem, opt, state)
+    S = _Solver(problem)
     res, me, mi = S.res, S.me, S.mi
     lam = np.array(state.get("lambda", np.zeros(me)), dtype=np.float64)
+    nu = np.array(state.get("nu", np.zeros(mi)), dtype=np.float64)
     mu = float(state.get("mu", opt.mu0))
-    nu = S.nu
     tol = {**DEFAULT_TOLERANCES, **opt.tolerances}
-    z = S.start(_initial_z(res, problem, q0, params0).numpy())
+    z = S.start(res.join(*problem.start_point(q0, params0)).numpy())
 
     def merit(vals):
         c, g, r = S.split(vals)
@@ -236,7 +227,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     def kinds_of(z):
         q, params = res.split_z(torch.as_tensor(z))
         kinds = evaluate(problem, q, params).max_violation()
-        return kinds, sorted(k for k, v in kinds.items() if v > tol.get(k, 1e-6))
+        return kinds, violated(kinds, tol)
 
     bar = None
     if opt.progress:
@@ -263,30 +254,16 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
             grad_f = Jt.T @ (w * e)
             grad = grad_f + Jc.T @ (lam + mu * c)                   # gradient of Phi
-            down, up = S.tangent_box(z)
-            pushed = ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
-            stat = float(np.abs(np.where(pushed, 0.0, grad)).max(initial=0.0)) / \
+            stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
             wc = w.copy()
             wc[:me] = mu
             H = (P.T @ lin.gauss_newton(wc) @ P).tocsc()
-            phi0 = merit(lin.values)
-            accepted = False
-            for _ in range(10):
-                d = S.solve_step(H, grad, z, delta)
-                zt = S.retract(z, d)
-                pred = -(grad @ d + 0.5 * (d @ (H @ d)))
-                vt = res(torch.as_tensor(zt))
-                phi1 = merit(vt)
-                ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
-                if ratio > 1e-4 and np.isfinite(phi1):
-                    accepted = True
-                    delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
-                    break
-                delta = max(delta * 10, 1e-8)
+            accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, merit(lin.values))
             f_old = 0.5 * float(r @ r)
             if accepted:
+                delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
                 z = zt
                 lin = res.jacobian(torch.as_tensor(z))
                 inner += 1
@@ -318,7 +295,6 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
                 status = "converged"
                 break
         if status in ("converged", "max_iterations"):
-            S.nu = nu
             z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
             kinds, bad = kinds_of(z)
             if bad:
@@ -331,7 +307,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     q, params = res.split_z(torch.as_tensor(z))
     ev = evaluate(problem, q, params)
     kinds = ev.max_violation()
-    bad = sorted(k for k, v in kinds.items() if v > tol.get(k, 1e-6))
+    bad = violated(kinds, tol)
     if status == "max_iterations" and not message:
         message = f"stopped after {it} iterations" + (f"; above tolerance: {', '.join(bad)}" if bad else "")
     report = SolveReport(backend="torch", status=status, iterations=it, seconds=time.perf_counter() - t_start,
