@@ -1,5 +1,5 @@
 """Pose-prior benchmarks: suggest() on a 10,000-example store, building the seed database, and
-leave-one-out mass-point error of the KNN against the database-mean baseline."""
+leave-one-out mass-point error of the KNN against the database-mean and sketch-pose baselines."""
 from __future__ import annotations
 
 import sys
@@ -43,23 +43,33 @@ def main():
         except ImportError as e:          # pragma: no cover
             print(f"seed: skipped ({e})")
             return
-        sources = [DEEPMIMIC] + ([str(MOCAP)] if MOCAP.is_dir() else [])
-        seed = PoseStore(Path(d) / "seed.sqlite")
-        t = time.perf_counter()
-        counts = build_seed(sources, seed, progress=False)
-        t_seed = time.perf_counter() - t
-        dm = sum(v for k, v in counts.items() if k.startswith("deepmimic:"))
         print()
-        print(f"seed database from {', '.join(sources)}: {sum(counts.values())} transitions "
-              f"({dm} from the DeepMimic clips) from {len(counts)} clips in {t_seed:.1f} s")
-        prior = PosePrior(seed)
-        _, _, Y = seed.arrays_since(0)
-        knn = prior.leave_one_out(3)
-        n = len(Y)
-        mean = [np.linalg.norm((Y.sum(0) - Y[i]) / (n - 1) - Y[i], axis=-1).mean() for i in range(n)]
-        print(f"leave-one-out mean mass-point error: KNN (k=3) {100 * knn.mean():.1f} cm, "
-              f"database mean {100 * np.mean(mean):.1f} cm  (n = {n})")
-        seed.close()
+        print("leave-one-out mean mass-point error (cm, mean over the six mass points), k = 3")
+        print(f"{'seed':<28} {'held out':<10} {'n':>4} {'KNN':>6} {'db mean':>8} {'sketch pose':>12} {'(n sketch)':>10}")
+        seeds = {"deepmimic (default)": [DEEPMIMIC]}
+        if MOCAP.is_dir():
+            seeds["deepmimic + shared mocap"] = [DEEPMIMIC, str(MOCAP)]
+        for title, sources in seeds.items():
+            seed = PoseStore(Path(d) / f"seed{len(sources)}.sqlite")
+            t = time.perf_counter()
+            counts = build_seed(sources, seed, progress=False)
+            t_seed = time.perf_counter() - t
+            prior = PosePrior(seed)
+            labels = [e.label for e in seed.examples()]
+            for held, groups in (("example", None), ("clip", labels)):
+                r = prior.leave_one_out(3, groups)
+                has = ~np.isnan(r["sketch_pose"])
+                print(f"{title:<28} {held:<10} {len(labels):4d} {100 * r['knn'].mean():6.1f} "
+                      f"{100 * r['database_mean'].mean():8.1f} {100 * r['sketch_pose'][has].mean():12.1f} {has.sum():10d}")
+                if has.sum() < len(labels):
+                    print(f"{'':<28} {'  (subset)':<10} {has.sum():4d} {100 * r['knn'][has].mean():6.1f} "
+                          f"{100 * r['database_mean'][has].mean():8.1f}")
+            print(f"  built from {', '.join(sources)}: {sum(counts.values())} transitions from {len(counts)} clips "
+                  f"in {t_seed:.1f} s")
+            seed.close()
+        print("sketch pose: the skeleton's standing zero pose at takeoff and landing (a sketch that keys only the")
+        print("root, like the broad jump); known for the DeepMimic character, not for BVH rigs (their zero pose is")
+        print("a T-pose or lies on its side). 'clip': examples of the held-out one's clip are left out too.")
 
 
 if __name__ == "__main__":

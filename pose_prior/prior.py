@@ -122,12 +122,38 @@ class PosePrior:
             skeleton, take, land = ex.skeleton, ex.takeoff_pose, ex.landing_pose
         return Suggestion(mp, tuple(int(i) for i in self._ids[idx]), dist, w, skeleton, take, land)
 
-    def leave_one_out(self, k: int = 3) -> np.ndarray:
-        """Mass-point error (m, mean over the six points) of each example predicted from the others."""
-        nn = NearestNeighbors(algorithm="kd_tree").fit(self._x)
-        d, i = nn.kneighbors(self._x, n_neighbors=min(k + 1, len(self._x)))
-        d, i = d[:, 1:], i[:, 1:]
-        w = 1.0 / (d + _EPS)
+    def leave_one_out(self, k: int = 3, groups=None) -> dict[str, np.ndarray]:
+        """Mass-point error (m, mean over the six points) of each example predicted from the others:
+        ``knn`` (k nearest, as :meth:`suggest`), and the two baselines ``database_mean`` (the mean
+        of the other examples) and ``sketch_pose`` (the skeleton's default standing pose for both
+        the takeoff and the landing, i.e. a sketch that keys only the root; nan where the
+        example's default is unknown). With ``groups`` (one label per example, e.g. the clip), the
+        examples sharing the held-out one's label are left out too (leave-one-clip-out)."""
+        n = len(self._x)
+        if n < 2:
+            raise LookupError(f"leave-one-out needs at least 2 examples, the prior has {n}")
+        g = np.arange(n) if groups is None else np.asarray(groups)
+        if len(g) != n:
+            raise ValueError(f"groups has {len(g)} labels for {n} examples")
+        kk = min(k, n - 1)
+        i = np.zeros((n, kk), int)
+        d = np.zeros((n, kk))
+        mean = np.zeros_like(self._y)
+        total, count = self._y.sum(axis=0), np.zeros(n)
+        for a in range(0, n, 1024):                      # blocks of rows: memory O(1024 n), not O(n^2)
+            r = slice(a, min(a + 1024, n))
+            same = g[r, None] == g[None, :]
+            D = np.where(same, np.inf, np.linalg.norm(self._x[r, None] - self._x[None], axis=-1))
+            i[r] = np.argsort(D, axis=1, kind="stable")[:, :kk]
+            d[r] = np.take_along_axis(D, i[r], axis=1)
+            count[r] = (~same).sum(axis=1)
+            mean[r] = total - np.einsum("rn,npij->rpij", same.astype(float), self._y)
+        if (count == 0).any():
+            raise ValueError("a group holds the whole database: nothing left to predict it from")
+        mean /= count[:, None, None, None]
+        w = np.where(np.isfinite(d), 1.0 / (d + _EPS), 0.0)
         w /= w.sum(axis=1, keepdims=True)
-        pred = np.einsum("nk,nkpij->npij", w, self._y[i])
-        return np.linalg.norm(pred - self._y, axis=-1).mean(axis=(1, 2))
+        err = lambda pred: np.linalg.norm(pred - self._y, axis=-1).mean(axis=(1, 2))  # noqa: E731
+        sketch = np.broadcast_to(self._defaults[:, None], self._y.shape)
+        return {"knn": err(np.einsum("nk,nkpij->npij", w, self._y[i])), "database_mean": err(mean),
+                "sketch_pose": err(sketch)}

@@ -6,6 +6,8 @@ their end sites."""
 import numpy as np
 import torch
 
+WINDOW_S = 4.0     # seconds over which a marker's resting height is measured
+
 from sketchmotion.kinematics import forward_kinematics
 
 
@@ -20,10 +22,21 @@ def reference_flight(character, motion) -> np.ndarray:
             markers += [np.einsum("tij,j->ti", R[:, i], np.asarray(s)) + P[:, i] for _, s in b.sites]
     X = np.stack(markers, axis=1)                          # (T, K, 3)
     height = X[..., 1]
-    rest = np.percentile(height, 5, axis=0)
+    rest = _rolling_low(height, int(round(WINDOW_S * motion.fps)))
     speed = np.linalg.norm(np.gradient(X, 1.0 / motion.fps, axis=0), axis=-1)
     contact = (height < rest + 0.03) & (speed < 0.5)
     return ~contact.any(axis=1)
+
+
+def _rolling_low(h: np.ndarray, w: int) -> np.ndarray:
+    """The 5th-percentile height of each marker over a centred window of w frames (clipped at the ends)."""
+    T = len(h)
+    if T <= w:
+        return np.broadcast_to(np.percentile(h, 5, axis=0), h.shape)
+    win = np.lib.stride_tricks.sliding_window_view(h, w, axis=0)   # (T-w+1, K, w)
+    low = np.percentile(win, 5, axis=-1)
+    a = w // 2
+    return np.concatenate([np.repeat(low[:1], a, 0), low, np.repeat(low[-1:], T - len(low) - a, 0)])
 
 
 def f1_score(pred: np.ndarray, ref: np.ndarray) -> float:

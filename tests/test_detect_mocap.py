@@ -9,11 +9,12 @@ from sketchmotion.cli import main
 from sketchmotion.detect import detect
 from sketchmotion.io.bvh import load_bvh
 
-# clips whose flight stages the detector must reproduce (F1 of 'in flight' frames); the dance
-# clips with pirouettes and the jogging clip are reported by benchmarks/detection.py
+# clips whose flight stages the detector must reproduce (F1 of 'in flight' frames); the small
+# jetes with pirouettes, the cartwheel and the jogging clip are reported by
+# benchmarks/detection_bench.py
 F1_AT_LEAST = {
     "cmu_01_01_forward_jumps": 0.9, "sfu_0005_2FeetJump001": 0.9, "sfu_0005_JumpRope001": 0.9,
-    "cmu_05_05_jete_en_tournant_ccrig": 0.9,
+    "cmu_05_05_jete_en_tournant_ccrig": 0.9, "cmu_05_17_grand_jete_en_tournant_ccrig": 0.9,
     "bandai1_run_normal_001": 0.85, "bandai2_run_normal_001": 0.9, "bandai1_dash_active_001": 0.9,
     "bandai1_dash_normal_001": 0.85,
 }

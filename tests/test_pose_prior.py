@@ -51,6 +51,39 @@ def test_knn_matches_brute_force_and_interpolates(rng, tmp_path):
         np.testing.assert_allclose(exact.mass_points, Y[42], atol=1e-6)
 
 
+def test_leave_one_out_against_brute_force_and_its_baselines(rng):
+    X = BOUNDS[:, 0] + rng.random((40, 11)) * (BOUNDS[:, 1] - BOUNDS[:, 0])
+    Y = rng.normal(size=(40, 2, 3, 3))
+    D = rng.normal(size=(40, 3, 3))
+    D[::2] = np.nan                                       # half the skeletons without a known default
+    groups = np.repeat(np.arange(10), 4)
+    pr = PosePrior()
+    pr.add_arrays(X, Y, D)
+    r = pr.leave_one_out(3)
+    rc = pr.leave_one_out(3, groups)
+    Xs = scale(X)
+    for i in (0, 7, 39):
+        for res, keep in ((r, np.arange(40) != i), (rc, groups != groups[i])):
+            d = np.linalg.norm(Xs - Xs[i], axis=1)
+            d[~keep] = np.inf
+            best = np.argsort(d)[:3]
+            w = 1 / (d[best] + 1e-9)
+            pred = np.einsum("k,kpij->pij", w / w.sum(), Y[best])
+            assert res["knn"][i] == pytest.approx(np.linalg.norm(pred - Y[i], axis=-1).mean(), rel=1e-12)
+            mean = Y[keep].mean(axis=0)
+            assert res["database_mean"][i] == pytest.approx(np.linalg.norm(mean - Y[i], axis=-1).mean(), rel=1e-12)
+    assert np.isnan(r["sketch_pose"][::2]).all()
+    assert r["sketch_pose"][1] == pytest.approx(np.linalg.norm(D[1][None] - Y[1], axis=-1).mean())
+    # a held-out example is never its own neighbour: a duplicate of it elsewhere predicts it exactly
+    pr2 = PosePrior()
+    pr2.add_arrays(np.vstack([X, X[:1]]), np.concatenate([Y, Y[:1]]))
+    assert pr2.leave_one_out(1)["knn"][0] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(ValueError, match="labels"):
+        pr.leave_one_out(3, groups[:5])
+    with pytest.raises(ValueError, match="whole database"):
+        pr.leave_one_out(3, np.zeros(40))
+
+
 def test_incremental_index_equals_rebuilt(rng, tmp_path):
     st = PoseStore(tmp_path / "s.sqlite")
     pr = PosePrior(st)

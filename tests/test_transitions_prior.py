@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import MOCAP, needs_mocap
 from sketchmotion import Motion, preset
 from sketchmotion.cli import main
 from sketchmotion.detect import detect
@@ -99,3 +100,21 @@ def test_seed_database_and_cli(tmp_path, capsys):
     s = pr.suggest(ex.features)
     assert s.neighbours[0] == ex.id and s.skeleton == "deepmimic-humanoid3d"
     assert main(["prior", "info", "--store", str(tmp_path / "none.sqlite")]) == 2
+
+
+@needs_mocap
+def test_leave_one_out_knn_beats_both_baselines(tmp_path):
+    """On the seed from DeepMimic and the shared mocap, the KNN suggestion's mass points are closer
+    to the held-out transition's than the database mean and the sketch's standing pose (where
+    the skeleton's standing pose is known)."""
+    _deepmimic()
+    from pose_prior import PosePrior, PoseStore
+    from sketchmotion.prior import DEEPMIMIC, build_seed
+    with PoseStore(tmp_path / "seed.sqlite") as st:
+        build_seed([DEEPMIMIC, str(MOCAP)], st, progress=False)
+        r = PosePrior(st).leave_one_out(3)
+        has = ~np.isnan(r["sketch_pose"])
+        assert len(r["knn"]) >= 100 and has.sum() >= 10
+        assert r["knn"].mean() < 0.9 * r["database_mean"].mean()
+        assert r["knn"][has].mean() < r["sketch_pose"][has].mean()
+        assert r["knn"][has].mean() < r["database_mean"][has].mean()

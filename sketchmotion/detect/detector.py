@@ -133,9 +133,15 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
                                     _t(local[r.candidate]), None, _t(r.point), _t(axis), r.residual))
 
     hold = max(n, int(round(min_hold * motion.fps)))
-    contacts = [_with_support(c, bodies, floor, support_tol, hold) for c in contacts]
-    contacts.sort(key=lambda c: (c.first, c.body))
-    stages = _stages(contacts, bodies, T, floor, support_tol)
+    low = _lowest(R, p, samples)
+    lows = [float(np.median(low[c.first:c.last + 1, parts.index(c.body)])) for c in contacts]
+    if ground == "auto":
+        floor = _contact_floor(contacts, lows, bodies, floor)
+    elevated = [floor is not None and h - floor > support_tol for h in lows]
+    contacts = [_with_support(c, bodies, up, hold) for c, up in zip(contacts, elevated)]
+    order = sorted(range(len(contacts)), key=lambda i: (contacts[i].first, contacts[i].body))
+    contacts, elevated = [contacts[i] for i in order], [elevated[i] for i in order]
+    stages = _stages(contacts, elevated, bodies, T)
     params = {"parts": parts, "n": int(n), "e": float(e), "e_used": e_used, "ground": floor,
               "support_tol": support_tol, "min_hold": min_hold, "smooth": smooth, "noise_tol": noise_tol, "jitter_m": jitter}
     return Detection(tuple(contacts), tuple(stages), T, motion.fps, params)
@@ -230,26 +236,26 @@ def _plane_at_lowest(run, body, Rs, ps, samples, residual=None) -> Contact:
                    _t(low), _t(_UP), run.residual if residual is None else residual)
 
 
-def _with_support(c: Contact, bodies, floor, tol, hold) -> Contact:
+def _with_support(c: Contact, bodies, elevated: bool, hold) -> Contact:
+    """Whether a contact holds the body up: on the floor, or a hand gripping long enough (a bar)."""
     seg = next(b.segment for b in bodies if b.name == c.body)
-    on_floor = floor is None or c.world_point[1] - floor <= tol
-    support = on_floor or (seg == "hand" and c.last - c.first + 1 >= hold)
+    support = not elevated or (seg == "hand" and c.last - c.first + 1 >= hold)
     return replace(c, support=bool(support))
 
 
-def _stages(contacts, bodies, T, floor, tol) -> list[Stage]:
+def _stages(contacts, elevated, bodies, T) -> list[Stage]:
     seg = {b.name: b.segment for b in bodies}
     feet = np.zeros(T, bool)
     hands_floor = np.zeros(T, bool)
     hands_up = np.zeros(T, bool)
     who: list[set] = [set() for _ in range(T)]
-    for c in contacts:
+    for c, up in zip(contacts, elevated):
         if not c.support:
             continue
         sl = slice(c.first, c.last + 1)
         if seg[c.body] in ("foot", "toes"):
             feet[sl] = True
-        elif floor is None or c.world_point[1] - floor <= tol:
+        elif not up:
             hands_floor[sl] = True
         else:
             hands_up[sl] = True
@@ -268,13 +274,30 @@ def _stages(contacts, bodies, T, floor, tol) -> list[Stage]:
     return stages
 
 
+def _lowest(R, p, samples) -> np.ndarray:
+    """Height (T, P) of each part's lowest geometry point in every frame."""
+    return np.stack([(np.einsum("tij,pj->tpi", R[:, k], s) + p[:, k, None])[..., 1].min(axis=1)
+                     for k, s in enumerate(samples)], axis=1)
+
+
 def _floor(R, p, samples) -> float:
-    """Floor height: a low percentile of the lowest geometry point over the frames."""
-    lows = []
-    for k, s in enumerate(samples):
-        w = np.einsum("tij,pj->tpi", R[:, k], s) + p[:, k, None]
-        lows.append(w[..., 1].min(axis=1))
-    return float(np.percentile(np.min(lows, axis=0), 2))
+    """First floor estimate: a low percentile of the lowest geometry point over the frames."""
+    return float(np.percentile(_lowest(R, p, samples).min(axis=1), 2))
+
+
+def _contact_floor(contacts, lows, bodies, fallback: float) -> float:
+    """Floor height from where the feet rest: the duration-weighted 25th percentile of the lowest
+    geometry point of the foot contacts. Geometry alone misleads on real rigs: a pointed foot's
+    capsule dips below the floor that a flat foot stands on (ballet relevés put the 2nd percentile
+    of the lowest point 5-7 cm under the stance height of CMU's Character Creator rigs)."""
+    seg = {b.name: b.segment for b in bodies}
+    h = np.array([lo for c, lo in zip(contacts, lows) if seg[c.body] in ("foot", "toes")])
+    w = np.array([c.last - c.first + 1 for c in contacts if seg[c.body] in ("foot", "toes")], float)
+    if not len(h):
+        return fallback
+    o = np.argsort(h)
+    cw = np.cumsum(w[o])
+    return float(h[o][np.searchsorted(cw, 0.25 * cw[-1])])
 
 
 def _jitter(p) -> float:
