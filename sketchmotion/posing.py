@@ -14,7 +14,7 @@ from pose_prior import Example, PosePrior
 from .detect.result import Detection
 from .ik import IKResult, solve_mass_point_ik
 from .motion import Motion
-from .transitions import Transition, group_coms, support_contacts
+from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
 
 POSE_INDEX = {"takeoff": 0, "landing": 1}
 
@@ -31,7 +31,8 @@ class TransitionEditor:
         self.targets = transition.mass_points.copy()
         self.suggestion = None
         if prior is not None and len(prior):
-            self.suggestion = prior.suggest(transition.features)
+            # neighbours learned on other skeletons are rescaled to this one (equation 7)
+            self.suggestion = prior.suggest(transition.features, default=known_default_mass_points(motion.character))
             self.targets = self.suggestion.mass_points.copy()
 
     def _frame(self, k: int) -> np.ndarray:

@@ -13,7 +13,7 @@ from pose_prior import Example, PosePrior, PoseStore, default_path
 
 from .detect import detect
 from .motion import Motion
-from .transitions import default_mass_points, transitions
+from .transitions import known_default_mass_points, transitions
 
 DEEPMIMIC = "deepmimic"
 
@@ -22,8 +22,9 @@ def examples_from_motion(motion: Motion, source: str = "mocap", label: str = "")
     """One example per transition (flight between two constrained stages) of the motion."""
     det = detect(motion)
     meta = {"clip": motion.name, "fps": motion.fps}
-    if not motion.character.name.startswith("bvh:"):   # a BVH hierarchy's zero pose need not stand
-        meta["default_mass_points"] = default_mass_points(motion.character).tolist()
+    default = known_default_mass_points(motion.character)      # a BVH rig's zero pose need not stand
+    if default is not None:
+        meta["default_mass_points"] = default.tolist()
     out = []
     for tr in transitions(motion, det):
         out.append(Example(tr.features, tr.mass_points, source, label or motion.name, motion.character.name,

@@ -157,3 +157,20 @@ def default_mass_points(ch: Character) -> np.ndarray:
         lows.append(w[np.argmin(w[:, 1])])
     support = np.mean(lows, axis=0) if lows else np.array([p[0, 0], 0.0, p[0, 2]])
     return (group_coms(ch, q)[0] - support) @ _frame(facing(ch, q)[0]).T
+
+
+def known_default_mass_points(ch: Character) -> np.ndarray | None:
+    """:func:`default_mass_points` when the character's zero pose is a standing pose (legs and
+    arms hang down within 20 degrees), else None: a BVH rig's zero pose is often a T-pose, or lies
+    on its side, and equation 7 needs a standing default."""
+    with torch.no_grad():
+        p = forward_kinematics(ch, torch.as_tensor(ch.default_q()[None])).p.numpy()[0]
+    limbs = [(a, b) for side in ("left", "right", "middle") for root, end in (("thigh", "foot"), ("upper_arm", "hand"))
+             for a in ch.bodies_of(root, side=side)[:1] for b in ch.bodies_of(end, side=side)[:1]]
+    if not any(a in ch.bodies_of("thigh") for a, _ in limbs):
+        return None
+    for a, b in limbs:
+        v = p[ch.body_index(b)] - p[ch.body_index(a)]
+        if -v[1] < np.cos(np.radians(20.0)) * np.linalg.norm(v):
+            return None
+    return default_mass_points(ch)

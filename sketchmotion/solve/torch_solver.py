@@ -1,14 +1,14 @@
 """The torch solver: augmented-Lagrangian continuation with Levenberg-Marquardt / Gauss-Newton
 steps on exact sparse Jacobians (:mod:`.residuals`), framed by feasibility projections; float64.
 
-Phase 0 projects the start (the sketch, or a warm start) onto the constraints. Phase 1
+Phase 0 (off by default, ``project_start``) projects the start onto the constraints. Phase 1
 minimizes, for a continuation stage with multipliers lambda (equalities c = 0), nu
 (inequalities g >= 0, Powell-Hestenes-Rockafellar form) and penalty mu,
 
     Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2,
 
 a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the block-banded
-Gauss-Newton matrix (SuperLU); delta is the Levenberg-Marquardt damping, adapted by the ratio
+Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters, :mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio
 of actual to predicted decrease. Every few steps the multipliers are updated (first order) when
 the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
@@ -24,13 +24,13 @@ from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import torch
 
 from ..kinematics import tables
 from ..problem import Problem, evaluate
 from ..rotations import quat_multiply
 from .report import SolveReport, violated
+from .linear import BandedSystem
 from .residuals import Residuals
 
 # physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
@@ -55,6 +55,10 @@ class SolveOptions:
     damping: float = 1e-3
     feasibility: float = 1e-11
     restoration_steps: int = 30
+    # Projecting the start first costs a third of the broad jump's solve and buys nothing: the
+    # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
+    # ends higher (36.2 vs 33.0, benchmarks/synthesis_bench.py); phase 2 projects at the end.
+    project_start: bool = False
     progress: bool = True
     callback: Callable | None = None
 
@@ -83,6 +87,8 @@ class _Solver:
         self.lo = np.concatenate([lo[self.keep], np.full(3 * self.nb, -np.inf)])     # in step space
         self.hi = np.concatenate([hi[self.keep], np.full(3 * self.nb, np.inf)])
         self.z_lo, self.z_hi = lo, hi
+        frame_of_z = np.where(np.arange(res.N) < res.nq, np.arange(res.N) // res.n, -1)
+        self.frame = np.concatenate([frame_of_z[self.keep], np.repeat(frame_of_z[self.quat[:, 0]], 3)])
 
     def split(self, vals):
         return self.res.split(vals.numpy() if isinstance(vals, torch.Tensor) else vals)
@@ -140,8 +146,9 @@ class _Solver:
         """Levenberg-Marquardt trials: solve, retract, accept when the actual decrease of
         ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by 10.
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
+        system = BandedSystem(H, self.frame)
         for _ in range(10):
-            d = self.solve_step(H, grad, z, delta)
+            d = self.solve_step(system, grad, z, delta)
             zt = self.retract(z, d)
             vt = self.res(torch.as_tensor(zt))
             phi1 = merit(vt)
@@ -152,20 +159,20 @@ class _Solver:
             delta = max(delta * 10, 1e-8)
         return False, z, None, -1.0, delta
 
-    def solve_step(self, H, grad, z, delta):
+    def solve_step(self, system: BandedSystem, grad, z, delta):
         """Damped (Levenberg-Marquardt) Gauss-Newton step (H + delta D) d = -grad in step space,
         honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
         step would cross one, are fixed (at the bound) and the rest re-solved."""
+        H = system.H
         down, up = self.tangent_box(z)
         fixed = self.pushed_out(z, grad)
         d_fix = np.zeros(self.Nt)
-        Dfull = np.maximum(H.diagonal(), 1e-12 * max(1.0, float(np.abs(H.diagonal()).max(initial=1.0))))
+        diag = H.diagonal()
+        damping = delta * np.maximum(diag, 1e-12 * max(1.0, float(np.abs(diag).max(initial=1.0))))
         for _ in range(6):
             free = ~fixed
-            rhs = -grad[free] - (H[free][:, fixed] @ d_fix[fixed] if fixed.any() else 0.0)
-            A = (H[free][:, free] + sp.diags(delta * Dfull[free])).tocsc()
-            d = d_fix.copy()
-            d[free] = spla.splu(A, permc_spec="COLAMD").solve(rhs)
+            d = system.solve(-grad - H @ d_fix, damping, fixed)
+            d[fixed] = d_fix[fixed]
             cross = free & ((d < down) | (d > up))
             if not cross.any():
                 return d
@@ -239,7 +246,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     stat, gains = np.inf, []
     try:
         lin = res.jacobian(torch.as_tensor(z))
-        if not multipliers:              # phase 0: start from the sketch projected onto the constraints
+        if opt.project_start and not multipliers:    # phase 0: the start projected onto the constraints
             z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
         viol_ref = max(S.violation(lin.values), 1e-8)
         while it < opt.max_iterations:

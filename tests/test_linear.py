@@ -1,0 +1,57 @@
+"""The banded Cholesky + Schur complement solve of the Gauss-Newton step (solve/linear.py)."""
+import numpy as np
+import scipy.sparse as sp
+
+from sketchmotion.solve.linear import BandedSystem
+
+
+def _gauss_newton_like(rng, T=12, n=5, p=4):
+    """J^T J + delta I for rows coupling 3 consecutive frames, some rows touching the parameters;
+    coordinates shuffled so that they are not in frame order."""
+    rows = []
+    for t in range(T - 2):
+        for _ in range(2 * n):
+            r = np.zeros(T * n + p)
+            r[t * n:(t + 3) * n] = rng.normal(size=3 * n)
+            if rng.random() < 0.3:
+                r[T * n:] = rng.normal(size=p)
+            rows.append(r)
+    J = np.array(rows)
+    H = J.T @ J + 1e-3 * np.eye(T * n + p)
+    frame = np.r_[np.repeat(np.arange(T), n), -np.ones(p, int)]
+    shuffle = rng.permutation(T * n + p)
+    return H[shuffle][:, shuffle], frame[shuffle]
+
+
+def _reference(H, damping, fixed, b):
+    free = ~fixed
+    x = np.zeros(len(b))
+    x[free] = np.linalg.solve(H[free][:, free] + np.diag(damping[free]), b[free])
+    return x
+
+
+def test_banded_schur_solve_equals_dense_solve():
+    rng = np.random.default_rng(3)
+    H, frame = _gauss_newton_like(rng)
+    b = rng.normal(size=len(H))
+    system = BandedSystem(sp.csc_matrix(H), frame)
+    none = np.zeros(len(H), bool)
+    damping = 0.1 * rng.random(len(H))
+    for fixed in (none, rng.random(len(H)) < 0.2, frame < 0):       # no bounds, an active set, all parameters held
+        np.testing.assert_allclose(system.solve(b, damping, fixed), _reference(H, damping, fixed, b),
+                                   rtol=1e-9, atol=1e-12)
+    q = frame >= 0                                                  # no parameters at all
+    Hq = H[q][:, q]
+    np.testing.assert_allclose(BandedSystem(sp.csc_matrix(Hq), frame[q]).solve(b[q], damping[q], none[q]),
+                               np.linalg.solve(Hq + np.diag(damping[q]), b[q]), rtol=1e-9, atol=1e-12)
+
+
+def test_indefinite_matrix_falls_back_on_lu():
+    rng = np.random.default_rng(4)
+    H, frame = _gauss_newton_like(rng)
+    H = H - (np.linalg.eigvalsh(H).max() / 2) * np.eye(len(H))     # indefinite
+    b = rng.normal(size=len(H))
+    fixed = np.zeros(len(H), bool)
+    fixed[:3] = True
+    x = BandedSystem(sp.csc_matrix(H), frame).solve(b, np.zeros(len(H)), fixed)
+    np.testing.assert_allclose(x, _reference(H, np.zeros(len(H)), fixed, b), rtol=1e-7, atol=1e-9)
