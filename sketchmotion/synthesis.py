@@ -61,7 +61,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     seeded from the DeepMimic clips) or None; ``use_prior=False`` (or prior=None) means no
     transition poses unless given; the examples used are in ``report.prior_examples``; ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
-    same sketch) starts from its motion and continuation state. ``options`` tune the solver
+    same sketch) starts from its motion and continuation state, and keeps its transition poses
+    when the stages are unchanged (pass ``transition_poses`` to override). ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True."""
     if backend not in ("torch", "casadi"):
@@ -77,7 +78,11 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
                           "check 'parts' and that the feet touch the floor in the keyframes")
     used: list = []
-    if transition_poses is None and prior is not None and use_prior:
+    if (transition_poses is None and warm_start is not None and warm_start.transition_poses
+            and _same_transitions(warm_start.detection, detection)):
+        # an edit of the same motion: keep the poses the previous solve was given (no new IK)
+        transition_poses, used = dict(warm_start.transition_poses), list(warm_start.report.prior_examples)
+    elif transition_poses is None and prior is not None and use_prior:
         if isinstance(prior, str) and prior == "default":
             from .prior import default_prior
             prior = default_prior()
@@ -100,4 +105,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         state = None
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
-    return Solution(out, pb, params, report, state=state, detection=detection)
+    return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)
+
+
+def _same_transitions(a, b) -> bool:
+    """Whether two detections have the same stages (kinds and frames)."""
+    return a is not None and [(s.kind, s.first, s.last) for s in a.stages] == [(s.kind, s.first, s.last) for s in b.stages]

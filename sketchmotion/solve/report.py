@@ -56,6 +56,7 @@ class Solution:
     report: SolveReport
     state: dict | None = None          # the solver's continuation state, for warm starts
     detection: object = None
+    transition_poses: dict | None = None   # frame -> pose the solve was given (prior + IK, or the caller's)
 
     def quality(self) -> dict:
         return quality(self.problem, self.motion.q)
