@@ -1,5 +1,6 @@
 """Synthesis benchmarks (torch solver): every example, a warm-started re-solve after changing one
-keyframe, and the growth with motion length (1x, 2x, 4x the broad jump as a sequence of jumps).
+keyframe, and the growth with motion length (1x, 2x, 4x the broad jump as a sequence of jumps;
+16x with BENCH_16X=1).
 
 Prints one table; targets (issue 4): broad jump < 10 s, warm re-solve < 2 s, time ~ linear in
 frames. The physical measures come from the kinematics module (Solution.quality)."""
@@ -61,7 +62,7 @@ def main():
     t = time.perf_counter()
     sol = sm.synthesize(changed, prior=PRIOR, progress=False, warm_start=first)
     row("broad-jump warm +3cm", sol, time.perf_counter() - t)
-    for n in (2, 4):
+    for n in (2, 4) + ((16,) if os.environ.get("BENCH_16X") else ()):   # 16x: about 10 minutes
         t = time.perf_counter()
         sol = sm.synthesize(jumps(n), prior=PRIOR, progress=False)
         row(f"{n}x broad jump", sol, time.perf_counter() - t)

@@ -1,9 +1,11 @@
 """Torch solver against IPOPT (CasADi, MUMPS) on the same problems, same machine, one run.
 
 For each problem: iterations, wall seconds, objective and the largest violation of both, and the
-time ratio torch / IPOPT. IPOPT runs with a limited-memory Hessian and an iteration cap (its exact
-Hessian on these problems takes minutes to build); a capped run is marked max_iterations, so
-compare objectives only where both converged."""
+time ratio torch / IPOPT. IPOPT runs with a limited-memory Hessian and an iteration cap on every
+problem, and with the exact Hessian on the small one (on the broad jump, building the exact
+Hessian's expression takes minutes: set IPOPT_EXACT_ALL=1); a capped run is marked
+max_iterations, so compare objectives only where both converged. IPOPT's seconds include
+building the CasADi functions."""
 from __future__ import annotations
 
 import os
@@ -22,29 +24,33 @@ CAP = int(os.environ.get("IPOPT_ITER", "300"))
 
 
 def problems():
+    """(name, problem, IPOPT Hessians to run)."""
     sk = load_sketch(example_path("broad-jump"))
     yield "standing 12 frames", build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),),
-                                                     parts=sk.parts))
+                                                     parts=sk.parts)), ("limited-memory", "exact")
     if not os.environ.get("QUICK"):
-        yield "broad-jump (no prior)", build_problem(sk)
+        yield "broad-jump (no prior)", build_problem(sk), \
+            ("limited-memory", "exact") if os.environ.get("IPOPT_EXACT_ALL") else ("limited-memory",)
 
 
 def main():
-    print(f"{os.cpu_count()} cores; IPOPT limited-memory Hessian, at most {CAP} iterations")
+    print(f"{os.cpu_count()} cores; IPOPT at most {CAP} iterations")
     print(f"{'problem':<24} {'vars':>6} | {'torch it':>8} {'s':>6} {'objective':>10} {'viol':>8} | "
-          f"{'ipopt it':>8} {'s':>6} {'objective':>10} {'viol':>8} | {'ratio':>5}")
-    for name, pb in problems():
+          f"{'IPOPT Hessian':<14} {'it':>4} {'s':>6} {'objective':>10} {'viol':>8} | {'ratio':>5}")
+    for name, pb, hessians in problems():
         t = time.perf_counter()
         _, _, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions(progress=False))
         tt = time.perf_counter() - t
-        t = time.perf_counter()
-        _, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=CAP))
-        tc = time.perf_counter() - t
-        vt, vc = max(rt.violations.values()), max(rc.violations.values())
-        print(f"{name:<24} {pb.n_variables:6d} | {rt.iterations:8d} {tt:6.1f} {rt.objective:10.4g} {vt:8.1e} | "
-              f"{rc.iterations:8d} {tc:6.1f} {rc.objective:10.4g} {vc:8.1e} | {tt / tc:5.2f}  "
-              f"({rt.status} / {rc.status})")
-        sys.stdout.flush()
+        vt = max(rt.violations.values())
+        for hess in hessians:
+            t = time.perf_counter()
+            _, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=CAP, hessian=hess))
+            tc = time.perf_counter() - t
+            vc = max(rc.violations.values())
+            print(f"{name:<24} {pb.n_variables:6d} | {rt.iterations:8d} {tt:6.1f} {rt.objective:10.4g} {vt:8.1e} | "
+                  f"{hess:<14} {rc.iterations:4d} {tc:6.1f} {rc.objective:10.4g} {vc:8.1e} | {tt / tc:5.2f}  "
+                  f"({rt.status} / {rc.status})")
+            sys.stdout.flush()
 
 
 if __name__ == "__main__":

@@ -1,8 +1,10 @@
 """An independent 'in flight' reference for motion-capture clips, from foot-marker heights and
 speeds only (no constraint detection): a foot marker is in contact when it is within 3 cm of its
-own resting height (its 5th-percentile height over the clip) and slower than 0.5 m/s; a frame is
-in flight when no foot marker is in contact. Markers: the origins of the foot and toe joints and
-their end sites."""
+own resting height (its 5th-percentile height over the surrounding 4 s) and slower than 0.5 m/s;
+a frame is in flight when no foot marker is in contact. Markers: the origins of the foot and toe
+joints and their end sites. The resting height is local because captures drift: in CMU 05_17 the
+dancer stands still on one foot for two seconds 5 cm above where that foot rests later, which a
+clip-wide percentile called flight."""
 import numpy as np
 import torch
 

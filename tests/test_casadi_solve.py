@@ -34,3 +34,30 @@ def test_ipopt_runs_on_the_same_problem_and_reports_like_torch(short):
 def test_bad_hessian_option_is_refused(short):
     with pytest.raises(ValueError, match="hessian"):
         solve_casadi(short, options=IpoptOptions(hessian="bfgs"))
+
+
+def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
+    """The small problem (12 frames of the adult standing with a raised pelvis key): the torch
+    solver and IPOPT with the exact Hessian both converge, to objectives within 1% and COM paths
+    within 3 cm, and IPOPT started from the torch solution ends at the minimum it finds from the
+    crouched start. Measured: objectives 0.6% apart (torch stops at a relative stationarity of
+    1e-5, IPOPT goes on to its 1e-8), COM 2.4 cm, largest coordinate 0.25 rad: the
+    valley is flat, so points that close in objective still differ visibly."""
+    from sketchmotion.kinematics import center_of_mass
+    from sketchmotion.problem.initial import crouch_start
+    from sketchmotion.solve import SolveOptions, solve_torch
+    pb = short
+    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions(progress=False, max_iterations=80,
+                                                                            rel_gain=1e-7))
+    qc, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
+    assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
+    assert not rt.violated and not rc.violated
+    assert abs(rt.objective - rc.objective) <= 0.01 * rc.objective, (rt.objective, rc.objective)
+    qw, _, rw = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=200))
+    assert rw.status == "converged" and abs(rw.objective - rc.objective) <= 1e-6 * rc.objective
+    com = lambda q: center_of_mass(pb.character, torch.as_tensor(q)).numpy()  # noqa: E731
+    d_com = float(np.abs(com(qt) - com(qc)).max())
+    d_q = float(np.abs(qt - qc).max())
+    print(f"objective torch {rt.objective:.6g} ipopt {rc.objective:.6g}; largest COM difference {d_com * 100:.2f} cm, "
+          f"largest coordinate difference {d_q:.3f}")
+    assert d_com < 0.03
