@@ -166,6 +166,6 @@ def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol):
         improvement = cost - c_new
         q, r, cost = q_new, r_new, c_new
         lam = max(lam / 3, 1e-9)
-        if improvement < tol * tol:
+        if improvement < max(tol * tol, 1e-5 * cost):   # settled (targets met, or out of reach)
             break
     return q, k
