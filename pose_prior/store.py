@@ -173,10 +173,17 @@ class PoseStore:
 
     def add_many(self, examples) -> list[int]:
         """Store several examples in one transaction (all or none); returns their ids."""
+        return self.replace_many((), examples)
+
+    def replace_many(self, remove_ids, examples) -> list[int]:
+        """Delete the examples ``remove_ids`` and store ``examples`` in one transaction (all or
+        none); returns the new ids. (Open :class:`~pose_prior.PosePrior` indexes of this store do
+        not see deletions: build a new one.)"""
         rows = [self._row(e) for e in examples]
         con = self._con
         con.execute("BEGIN IMMEDIATE")
         try:
+            con.executemany("DELETE FROM examples WHERE id = ?", [(int(i),) for i in remove_ids])
             ids = [con.execute(
                 "INSERT INTO examples (created, source, label, features, mass_points, skeleton, takeoff_pose,"
                 " landing_pose, meta) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)", r).lastrowid for r in rows]

@@ -16,12 +16,15 @@ from .motion import Motion
 from .transitions import known_default_mass_points, transitions
 
 DEEPMIMIC = "deepmimic"
+# bumped whenever detection or the transition features change what a clip yields; default_prior
+# rebuilds the DeepMimic examples of a store seeded by another version (user examples stay)
+SEED_VERSION = 2
 
 
 def examples_from_motion(motion: Motion, source: str = "mocap", label: str = "") -> list[Example]:
     """One example per transition (flight between two constrained stages) of the motion."""
     det = detect(motion)
-    meta = {"clip": motion.name, "fps": motion.fps}
+    meta = {"clip": motion.name, "fps": motion.fps, "seed_version": SEED_VERSION}
     default = known_default_mass_points(motion.character)      # a BVH rig's zero pose need not stand
     if default is not None:
         meta["default_mass_points"] = default.tolist()
@@ -68,8 +71,15 @@ def build_seed(sources: list[str], store: PoseStore, progress: bool = True) -> d
 
 def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
     """The prior at ``path`` (default: the user data dir), seeded from the DeepMimic clips on
-    first use."""
+    first use, and reseeded (the DeepMimic examples only, in one transaction) when they come from
+    another :data:`SEED_VERSION`."""
     store = PoseStore(path or default_path())
     if len(store) == 0:
         build_seed([DEEPMIMIC], store, progress=False)
+    else:
+        stale = [e.id for e in store.examples() if e.source == "mocap" and e.label.startswith(f"{DEEPMIMIC}:")
+                 and e.meta.get("seed_version") != SEED_VERSION]
+        if stale:
+            fresh = [ex for name, m in _motions(DEEPMIMIC) for ex in examples_from_motion(m, "mocap", name)]
+            store.replace_many(stale, fresh)
     return PosePrior(store)

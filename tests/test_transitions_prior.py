@@ -118,3 +118,26 @@ def test_leave_one_out_knn_beats_both_baselines(tmp_path):
         assert r["knn"].mean() < 0.9 * r["database_mean"].mean()
         assert r["knn"][has].mean() < r["sketch_pose"][has].mean()
         assert r["knn"][has].mean() < r["database_mean"][has].mean()
+
+
+def test_default_prior_reseeds_a_stale_seed_and_keeps_user_examples(tmp_path):
+    """A store seeded by another SEED_VERSION gets its DeepMimic examples rebuilt (one
+    transaction); the user's accepted examples stay."""
+    _deepmimic()
+    import sqlite3
+    from pose_prior import Example, PoseStore
+    from sketchmotion.prior import SEED_VERSION, default_prior
+    path = tmp_path / "seed.sqlite"
+    n = len(default_prior(path))
+    with PoseStore(path) as st:
+        user = st.add(Example(np.zeros(11), np.zeros((2, 3, 3)), "user", "mine"))
+    con = sqlite3.connect(path)
+    con.execute("UPDATE examples SET meta = json_set(meta, '$.seed_version', 1) WHERE source = 'mocap'")
+    con.commit()
+    con.close()
+    pr = default_prior(path)
+    exs = pr.store.examples()
+    assert len(pr) == n + 1 and sum(e.source == "mocap" for e in exs) == n
+    assert all(e.meta["seed_version"] == SEED_VERSION for e in exs if e.source == "mocap")
+    assert [e.label for e in exs if e.source == "user"] == ["mine"] and pr.store.get(user).label == "mine"
+    assert len(default_prior(path)) == n + 1                     # current: left as it is
