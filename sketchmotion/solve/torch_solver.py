@@ -8,8 +8,9 @@ minimizes, for a continuation stage with multipliers lambda (equalities c = 0), 
     Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2,
 
 a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the block-banded
-Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters, :mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio
-of actual to predicted decrease. Every few steps the multipliers are updated (first order) when
+Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters,
+:mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
+predicted decrease. Every few steps the multipliers are updated (first order) when
 the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
 phase 2 therefore projects the iterate onto the constraints again (Levenberg-Marquardt on
@@ -57,7 +58,7 @@ class SolveOptions:
     restoration_steps: int = 30
     # Projecting the start first costs a third of the broad jump's solve and buys nothing: the
     # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
-    # ends higher (36.2 vs 33.0, benchmarks/synthesis_bench.py); phase 2 projects at the end.
+    # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
     project_start: bool = False
     progress: bool = True
     callback: Callable | None = None
