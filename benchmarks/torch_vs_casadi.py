@@ -29,8 +29,9 @@ def problems():
     yield "standing 12 frames", build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),),
                                                      parts=sk.parts)), ("limited-memory", "exact")
     if not os.environ.get("QUICK"):
-        yield "broad-jump (no prior)", build_problem(sk), \
-            ("limited-memory", "exact") if os.environ.get("IPOPT_EXACT_ALL") else ("limited-memory",)
+        hess = ("limited-memory", "exact") if os.environ.get("IPOPT_EXACT_ALL") else ("limited-memory",)
+        for name in ("broad-jump", "twist-jumps"):
+            yield f"{name} (no prior)", build_problem(load_sketch(example_path(name))), hess
 
 
 def main():
