@@ -61,12 +61,17 @@ def build_seed(sources: list[str], store: PoseStore, progress: bool = True) -> d
     from tqdm.auto import tqdm
 
     counts: dict[str, int] = {}
-    items = [(s, name, m) for s in sources for name, m in _motions(s)]
-    for _, name, m in tqdm(items, desc="seed", unit="clip", disable=not progress):
-        exs = examples_from_motion(m, "mocap", name)
+    items = [(name, m) for s in sources for name, m in _motions(s)]
+    for name, exs in _clip_examples(tqdm(items, desc="seed", unit="clip", disable=not progress)):
         store.add_many(exs)
         counts[name] = len(exs)
     return counts
+
+
+def _clip_examples(motions):
+    """(clip name, its examples) for (name, motion) pairs, as the seed stores them."""
+    for name, m in motions:
+        yield name, examples_from_motion(m, "mocap", name)
 
 
 def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
@@ -80,6 +85,6 @@ def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
         stale = [e.id for e in store.examples() if e.source == "mocap" and e.label.startswith(f"{DEEPMIMIC}:")
                  and e.meta.get("seed_version") != SEED_VERSION]
         if stale:
-            fresh = [ex for name, m in _motions(DEEPMIMIC) for ex in examples_from_motion(m, "mocap", name)]
+            fresh = [ex for _, exs in _clip_examples(_motions(DEEPMIMIC)) for ex in exs]
             store.replace_many(stale, fresh)
     return PosePrior(store)
