@@ -28,10 +28,14 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem):
     rng = np.random.default_rng(3)
     z = R.join(short_problem.q_sketch + rng.normal(scale=0.05, size=short_problem.q_sketch.shape),
                short_problem.initial_params + rng.normal(size=short_problem.n_params))
+    z = torch.as_tensor(R.space.start(z.numpy()))
     lin = R.jacobian(z)
-    dense = torch.autograd.functional.jacobian(R, z).numpy()
+    # in step coordinates: the dense Jacobian times the tangent map (rotation vectors for quaternions)
+    dense = torch.autograd.functional.jacobian(R, z).numpy() @ R.space.P(z.numpy()).toarray()
     assert np.abs(lin.J.toarray() - dense).max() <= 1e-10 * np.abs(dense).max()
     assert np.abs(lin.values.numpy() - R(z).numpy()).max() == 0.0
+    v = rng.normal(size=R.m)
+    assert np.abs(lin.rmatvec(v) - dense.T @ v).max() <= 1e-10 * np.abs(dense.T @ v).max()
     w = rng.uniform(0.0, 2.0, size=R.m)
     H = lin.gauss_newton(w).toarray()
     ref = dense.T @ (w[:, None] * dense)

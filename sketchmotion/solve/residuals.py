@@ -1,11 +1,18 @@
-"""The problem as one vector function of z = [q.flatten(), params] with a sparse Jacobian.
+"""The problem as one vector function of z = [q.flatten(), params] with a sparse Jacobian in the
+solver's step space.
 
 Every term's residual at a row "anchored" at frame a depends only on the poses of frames
 a-1..a+1 (central differences in time; one-sided three-frame stencils at the ends) and on at
 most one named parameter block. So the Jacobian is block-banded, and colouring the columns by
-(frame mod 3, DOF) plus (index inside a parameter block) lets ``3 n + max block size``
-forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever the number
-of frames: the cost grows linearly with the motion's length.
+(frame mod 3, step coordinate) plus (index inside a parameter block) lets ``3 n_t + max block
+size`` forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever
+the number of frames: the cost grows linearly with the motion's length.
+
+Steps live in the tangent space (:class:`StepSpace`): quaternion joints move by rotation vectors
+(3 numbers instead of 4, unit length kept exactly), every other variable by addition. The seeds
+of the forward-mode products are the tangent directions themselves, so the products give the
+Jacobian in step coordinates directly (43 instead of 51 per frame for the human: 15% fewer
+products, and no sparse chain-rule product afterwards).
 """
 from __future__ import annotations
 
@@ -17,11 +24,86 @@ from ..problem import Keyframe, Problem, evaluate, term_sizes
 from ..kinematics import tables
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
+from ..rotations import quat_multiply
+
+
+class StepSpace:
+    """Step coordinates of z: per frame the ``lin`` coordinates of q (moved by addition), then 3
+    per quaternion joint (a rotation vector w, q <- q * exp(w / 2)); the parameters last.
+    Frame-major, so coordinate i of the step belongs to frame i // n_t (parameters: -1)."""
+
+    def __init__(self, problem: Problem):
+        T, n = problem.q_sketch.shape
+        self.T, self.n = T, n
+        qc = tables(problem.character).quat_cols.numpy()                     # (J, 4)
+        is_quat = np.zeros(n, bool)
+        is_quat[qc.reshape(-1)] = True
+        self.lin = np.flatnonzero(~is_quat)
+        L, J = len(self.lin), len(qc)
+        self.nt = L + 3 * J
+        self.nqt = T * self.nt
+        self.n_params = problem.n_params
+        self.Nt = self.nqt + self.n_params
+        f = np.arange(T)[:, None]
+        nq = T * n
+        self.keep_z = np.concatenate([(f * n + self.lin).reshape(-1), nq + np.arange(self.n_params)])
+        self.keep_s = np.concatenate([(f * self.nt + np.arange(L)).reshape(-1), self.nqt + np.arange(self.n_params)])
+        self.quat_z = (f[:, :, None] * n + qc[None]).reshape(-1, 4)              # (T J, 4)
+        self.quat_s = (f[:, :, None] * self.nt + L + 3 * np.arange(J)[None, :, None]
+                       + np.arange(3)).reshape(-1, 3)                             # (T J, 3)
+        self.frame = np.concatenate([np.repeat(np.arange(T), self.nt), np.full(self.n_params, -1)])
+        lo = np.concatenate([np.tile(problem.lower, T), np.full(self.n_params, -np.inf)])
+        hi = np.concatenate([np.tile(problem.upper, T), np.full(self.n_params, np.inf)])
+        self.z_lo, self.z_hi = lo, hi
+        self.lo, self.hi = np.full(self.Nt, -np.inf), np.full(self.Nt, np.inf)
+        self.lo[self.keep_s], self.hi[self.keep_s] = lo[self.keep_z], hi[self.keep_z]
+
+    def start(self, z: np.ndarray) -> np.ndarray:
+        """z clipped to the bounds, quaternions normalized."""
+        z = np.clip(z, self.z_lo, self.z_hi)
+        qs = z[self.quat_z]
+        z[self.quat_z] = qs / np.linalg.norm(qs, axis=1, keepdims=True)
+        return z
+
+    def basis(self, z: np.ndarray) -> np.ndarray:
+        """(T J, 4, 3): E(q) = d(q * (0, w / 2)) / dw for every quaternion of z."""
+        w, x, y, zz = z[self.quat_z].T
+        return 0.5 * np.stack([np.stack([-x, -y, -zz], 1), np.stack([w, -zz, y], 1),
+                               np.stack([zz, w, -x], 1), np.stack([-y, x, w], 1)], 1)
+
+    def P(self, z: np.ndarray) -> sp.csr_matrix:
+        """The tangent map (N x N_t): identity on the ``lin`` coordinates and the parameters,
+        :meth:`basis` blocks on the quaternions (for tests and dense cross-checks)."""
+        E = self.basis(z)
+        rows = np.concatenate([self.keep_z, np.repeat(self.quat_z, 3, axis=1).reshape(-1)])
+        cols = np.concatenate([self.keep_s, np.tile(self.quat_s, (1, 4)).reshape(-1)])
+        vals = np.concatenate([np.ones(len(self.keep_z)), E.reshape(-1)])
+        return sp.csr_matrix((vals, (rows, cols)), shape=(len(self.z_lo), self.Nt))
+
+    def box(self, z: np.ndarray):
+        """Per step coordinate, how far it may move down / up before a bound."""
+        down, up = self.lo.copy(), self.hi.copy()
+        down[self.keep_s] -= z[self.keep_z]
+        up[self.keep_s] -= z[self.keep_z]
+        return down, up
+
+    def retract(self, z: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """z moved by the step d (clipped to the bounds, quaternions kept unit)."""
+        out = z.copy()
+        out[self.keep_z] = np.clip(z[self.keep_z] + d[self.keep_s], self.z_lo[self.keep_z], self.z_hi[self.keep_z])
+        v = d[self.quat_s]
+        ang = np.linalg.norm(v, axis=1)
+        half = 0.5 * ang
+        sinc = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
+        e = np.concatenate([np.cos(half)[:, None], sinc[:, None] * v], axis=1)      # exp(v / 2)
+        prod = quat_multiply(z[self.quat_z], e)
+        out[self.quat_z] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
+        return out
 
 
 class Residuals:
     """z -> (c, g, r): scaled equalities (== 0), scaled inequalities (>= 0), objective residuals
-    (objective = |r|^2), for ``problem``; :meth:`jacobian` gives all three rows as one CSR."""
+    (objective = |r|^2), for ``problem``; :meth:`jacobian` linearizes all three in step space."""
 
     def __init__(self, problem: Problem):
         self.problem = pb = problem
@@ -30,6 +112,7 @@ class Residuals:
             raise ValueError(f"a spacetime problem needs at least 3 frames, got {self.T}")
         self.nq = self.T * self.n
         self.N = self.nq + pb.n_params
+        self.space = StepSpace(pb)
         self.eq_sizes, self.ineq_sizes, self.obj_sizes = term_sizes(pb)
         self.eq_scale = torch.as_tensor(pb.row_scales(self.eq_sizes))
         self.ineq_scale = torch.as_tensor(pb.inequality_scales(self.ineq_sizes))
@@ -58,14 +141,22 @@ class Residuals:
     def split(self, v):
         return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
 
-    def jacobian(self, z: torch.Tensor) -> "Linearization":
-        """Values at z and the exact Jacobian, compressed (one column per colour)."""
+    def seeds(self, z: np.ndarray) -> torch.Tensor:
+        """(colours, N): each colour's tangent direction at z, in z coordinates."""
+        seeds = self._seeds.clone()
+        E = torch.as_tensor(self.space.basis(z))                          # (T J, 4, 3)
+        seeds[self._quat_colour, self._quat_col] = E.permute(0, 2, 1).reshape(-1)
+        return seeds
+
+    def jacobian(self, z) -> "Linearization":
+        """Values at z and the exact Jacobian in step space, compressed (one column per colour)."""
+        z = torch.as_tensor(z, dtype=torch.float64)
         f = self.__call__
 
         def push(v):
             return torch.func.jvp(f, (z,), (v,))
 
-        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(self._seeds)   # JV: (colours, m)
+        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(self.seeds(z.numpy()))   # JV: (colours, m)
         return Linearization(self, vals, JV)
 
     # -- sparsity ---------------------------------------------------------------------------------
@@ -122,10 +213,10 @@ class Residuals:
             raise AssertionError(f"row layout has {len(a)} rows, the evaluator {sum(sizes)}")
         return a, po, ps
 
-    def _build_gn_pattern(self, w, psize):
+    def _build_gn_pattern(self, w):
         """Index tables for J^T W J: rows grouped by window start w (padded), the frame blocks
-        each window's colour blocks land in, the CSR layout of the q-q part, the parameter rows."""
-        T, n = self.T, self.n
+        each window's colour blocks land in, the CSR layout of the q-q part."""
+        T, n = self.T, self.space.nt
         counts = np.bincount(w, minlength=T - 2)
         order = np.argsort(w, kind="stable")
         start = np.concatenate([[0], np.cumsum(counts)])
@@ -144,34 +235,45 @@ class Residuals:
         srt = np.lexsort((cols, rows))
         self._qq_take = flat[srt]
         self._qq_indices = cols[srt]
-        self._qq_indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.nq))])
-        self._param_rows = np.flatnonzero(psize > 0)
+        self._qq_indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.space.nqt))])
 
     def _build_pattern(self):
-        T, n = self.T, self.n
+        T, n, sp_ = self.T, self.n, self.space
+        nt, nqt = sp_.nt, sp_.nqt
         anchor, poff, psize = self._row_layout()
         pmax = max([size for _, size in self.problem.params.values()], default=0)
-        self.n_colours = 3 * n + pmax
+        self.n_colours = 3 * nt + pmax
+        # seeds: unit vectors for the additive coordinates and the parameters; the quaternion
+        # entries (rotation-vector directions) are filled in per point by :meth:`seeds`
         seeds = np.zeros((self.n_colours, self.N))
         f = np.arange(T)
-        for d in range(n):
-            seeds[(f % 3) * n + d, f * n + d] = 1.0
+        L = len(sp_.lin)
+        for i, c in enumerate(sp_.lin):
+            seeds[(f % 3) * nt + i, f * n + c] = 1.0
         for name, (off, size) in self.problem.params.items():
-            seeds[3 * n + np.arange(size), self.nq + off + np.arange(size)] = 1.0
+            seeds[3 * nt + np.arange(size), self.nq + off + np.arange(size)] = 1.0
         self._seeds = torch.as_tensor(seeds)
-        # q entries: for each row, the frames w..w+2 of its window, every DOF
+        J = len(sp_.quat_z) // T
+        colour = (f % 3)[:, None, None, None] * nt + L + 3 * np.arange(J)[None, :, None, None] \
+            + np.arange(3)[None, None, :, None]                             # (T, J, axis, 1)
+        col = sp_.quat_z.reshape(T, J, 1, 4)                                 # (T, J, 1, coord)
+        colour, col = np.broadcast_arrays(colour, col)                       # (T, J, 3, 4)
+        self._quat_colour = torch.as_tensor(colour.reshape(-1))
+        self._quat_col = torch.as_tensor(col.reshape(-1))
+        # q entries: for each row, the frames w..w+2 of its window, every step coordinate
         w = np.clip(anchor - 1, 0, T - 3)                                   # window start of each row
+        self._frames = frames = _colour_frames(w)                           # (m, 3): frame of colour k
+        self._frames_t = torch.as_tensor(frames)
         k = np.arange(3)
-        frames = _colour_frames(w)                                          # (m, 3): frame of colour k
-        rows_q = np.repeat(np.arange(self.m), 3 * n)
-        cols_q = (frames[:, :, None] * n + np.arange(n)).reshape(-1)
-        colour_q = np.tile((k[:, None] * n + np.arange(n)).reshape(-1), self.m)
+        rows_q = np.repeat(np.arange(self.m), 3 * nt)
+        cols_q = (frames[:, :, None] * nt + np.arange(nt)).reshape(-1)
+        colour_q = np.tile((k[:, None] * nt + np.arange(nt)).reshape(-1), self.m)
         # parameter entries
         has = np.flatnonzero(psize > 0)
         rows_p = np.repeat(has, psize[has])
         j = np.concatenate([np.arange(s) for s in psize[has]]) if len(has) else np.zeros(0, np.int64)
-        cols_p = self.nq + np.repeat(poff[has], psize[has]) + j
-        colour_p = 3 * n + j
+        cols_p = nqt + np.repeat(poff[has], psize[has]) + j
+        colour_p = 3 * nt + j
         rows = np.concatenate([rows_q, rows_p])
         cols = np.concatenate([cols_q, cols_p])
         colour = np.concatenate([colour_q, colour_p])
@@ -179,7 +281,18 @@ class Residuals:
         self._row, self._colour = rows[order], colour[order]
         self._indices = cols[order]
         self._indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.m))])
-        self._build_gn_pattern(w, psize)
+        # the rows that touch parameters, as their own small CSR (the Gauss-Newton matrix's
+        # parameter blocks and the parameter part of gradients)
+        self._param_rows = has
+        sel = np.isin(rows, has)
+        rank = np.full(self.m, -1)
+        rank[has] = np.arange(len(has))
+        pr, pc, pcol = rank[rows[sel]], cols[sel], colour[sel]
+        order = np.lexsort((pc, pr))
+        self._p_row, self._p_colour = rows[sel][order], pcol[order]
+        self._p_indices = pc[order]
+        self._p_indptr = np.concatenate([[0], np.cumsum(np.bincount(pr, minlength=len(has)))])
+        self._build_gn_pattern(w)
 
 
 def _colour_frames(w: np.ndarray) -> np.ndarray:
@@ -188,39 +301,64 @@ def _colour_frames(w: np.ndarray) -> np.ndarray:
 
 
 class Linearization:
-    """Residual values and the compressed Jacobian at one point, with the products a
+    """Residual values and the compressed step-space Jacobian at one point, with the products a
     Gauss-Newton step needs."""
 
     def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor):
         self.res, self.values, self.JV = res, values, JV
-        self._J = None
+        self._J = self._Jp = None
 
     @property
     def J(self) -> sp.csr_matrix:
-        """The Jacobian (m, N) as CSR."""
+        """The Jacobian (m, N_t) in step coordinates, as CSR (= dr/dz P, :meth:`StepSpace.P`)."""
         if self._J is None:
             R = self.res
             data = self.JV.numpy()[R._colour, R._row]
-            self._J = sp.csr_matrix((data, R._indices, R._indptr), shape=(R.m, R.N))
+            self._J = sp.csr_matrix((data, R._indices, R._indptr), shape=(R.m, R.space.Nt))
         return self._J
 
-    def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
-        """J^T diag(weights) J (N, N): the q-q part from dense window blocks (one batched matmul),
-        the parameter parts from the few rows that touch parameters."""
+    @property
+    def J_params(self) -> sp.csr_matrix:
+        """The rows of :attr:`J` that touch parameters (``res._param_rows``)."""
+        if self._Jp is None:
+            R = self.res
+            data = self.JV.numpy()[R._p_colour, R._p_row]
+            self._Jp = sp.csr_matrix((data, R._p_indices, R._p_indptr), shape=(len(R._param_rows), R.space.Nt))
+        return self._Jp
+
+    def rmatvec(self, v: np.ndarray) -> np.ndarray:
+        """J^T v (N_t,) straight from the compressed columns: row r's colour block k belongs to
+        the frame ``_frames[r, k]``; the parameter part from the parameter rows."""
         R = self.res
-        T, n = R.T, R.n
+        T, nt = R.T, R.space.nt
+        vt = torch.as_tensor(v)
+        M = (self.JV[:3 * nt] * vt).reshape(3, nt, R.m)
+        out = torch.zeros(T, nt, dtype=torch.float64)
+        for k in range(3):
+            out.index_add_(0, R._frames_t[:, k], M[k].T)
+        g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
+        if len(R._param_rows):
+            gp = self.J_params.T @ v[R._param_rows]
+            g[R.space.nqt:] += gp[R.space.nqt:]
+        return g
+
+    def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
+        """J^T diag(weights) J (N_t, N_t): the q-q part from dense window blocks (one batched
+        matmul), the parameter parts from the few rows that touch parameters."""
+        R = self.res
+        T, n, nqt = R.T, R.space.nt, R.space.nqt
         sw = torch.as_tensor(np.sqrt(weights))
         A = torch.cat([self.JV[:3 * n] * sw, torch.zeros(3 * n, 1, dtype=torch.float64)], dim=1)
         A = A[:, R._pad].permute(1, 0, 2)                             # (T-2, 3n, width)
         G = (A @ A.transpose(1, 2)).reshape(T - 2, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
         store = torch.zeros(T * 5, n * n, dtype=torch.float64).index_add_(0, R._blk, G)
         Hqq = sp.csr_matrix((store.numpy().reshape(-1)[R._qq_take], R._qq_indices, R._qq_indptr),
-                            shape=(R.nq, R.nq))
-        if R.N == R.nq:
+                            shape=(nqt, nqt))
+        if R.space.n_params == 0:
             return Hqq.tocsc()
-        Jp = self.J[R._param_rows]
+        Jp = self.J_params
         Wp = sp.diags(weights[R._param_rows])
-        Jq, Jpp = Jp[:, :R.nq], Jp[:, R.nq:]
+        Jq, Jpp = Jp[:, :nqt], Jp[:, nqt:]
         Hpq = (Jpp.T @ Wp @ Jq)
         Hpp = (Jpp.T @ Wp @ Jpp)
         return sp.bmat([[Hqq, Hpq.T], [Hpq, Hpp]], format="csc")

@@ -24,12 +24,9 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-import scipy.sparse as sp
 import torch
 
-from ..kinematics import tables
 from ..problem import Problem, evaluate
-from ..rotations import quat_multiply
 from .report import SolveReport, violated
 from .linear import BandedSystem
 from .residuals import Residuals
@@ -51,8 +48,12 @@ class SolveOptions:
     rel_gain: float = 1e-4
     handover: float = 1e-2
     mu0: float = 10.0
-    mu_max: float = 1e3
-    inner_iterations: int = 5
+    # three steps per penalty before mu grows (to at most 1e4): the broad jump converges in 24
+    # iterations instead of stopping at 40 (5 steps, mu <= 1e3), its objective 1.7% higher
+    # (Gauss-Newton ignores the constraints' curvature, so a stiffer penalty settles sooner
+    # and a little higher; SolveOptions(mu_max=1e3, inner_iterations=5) for the last percent)
+    mu_max: float = 1e4
+    inner_iterations: int = 3
     damping: float = 1e-3
     feasibility: float = 1e-11
     restoration_steps: int = 30
@@ -65,31 +66,16 @@ class SolveOptions:
 
 
 class _Solver:
-    """One solve's fixed data: the residual map, the step space and the bounds.
-
-    Steps live in the tangent space: quaternion joints move by rotation vectors
-    (q <- q * exp(w / 2), 3 numbers instead of 4, unit length kept exactly), every other
-    variable by plain addition. The Jacobian maps to it through P (N x N'), 4x3 blocks
-    E(q) = d(q * (0, w / 2)) / dw for the quaternions, identity elsewhere."""
+    """One solve's fixed data: the residual map, its step space (:class:`.residuals.StepSpace`:
+    quaternions move by rotation vectors, the rest by addition) and the bounds."""
 
     def __init__(self, problem: Problem):
         self.res = res = Residuals(problem)
         self.me, self.mi = res.me, res.mi
+        self.space = res.space
+        self.frame = res.space.frame
+        self.Nt = res.space.Nt
         self.projections: list[dict] = []
-        lo = np.concatenate([np.tile(problem.lower, res.T), np.full(problem.n_params, -np.inf)])
-        hi = np.concatenate([np.tile(problem.upper, res.T), np.full(problem.n_params, np.inf)])
-        qc = tables(problem.character).quat_cols.numpy()                     # (J, 4)
-        self.quat = (np.arange(res.T)[:, None, None] * res.n + qc[None]).reshape(-1, 4)   # (T J, 4) z indices
-        is_q = np.zeros(res.N, bool)
-        is_q[self.quat.reshape(-1)] = True
-        self.keep = np.flatnonzero(~is_q)
-        self.nk, self.nb = len(self.keep), len(self.quat)
-        self.Nt = self.nk + 3 * self.nb
-        self.lo = np.concatenate([lo[self.keep], np.full(3 * self.nb, -np.inf)])     # in step space
-        self.hi = np.concatenate([hi[self.keep], np.full(3 * self.nb, np.inf)])
-        self.z_lo, self.z_hi = lo, hi
-        frame_of_z = np.where(np.arange(res.N) < res.nq, np.arange(res.N) // res.n, -1)
-        self.frame = np.concatenate([frame_of_z[self.keep], np.repeat(frame_of_z[self.quat[:, 0]], 3)])
 
     def split(self, vals):
         return self.res.split(vals.numpy() if isinstance(vals, torch.Tensor) else vals)
@@ -102,45 +88,9 @@ class _Solver:
         c, g, _ = self.split(vals)
         return float(0.5 * (c @ c) + 0.5 * np.sum(np.minimum(0.0, g) ** 2))
 
-    def start(self, z: np.ndarray) -> np.ndarray:
-        """z clipped to the bounds, quaternions normalized."""
-        z = np.clip(z, self.z_lo, self.z_hi)
-        qs = z[self.quat]
-        z[self.quat] = qs / np.linalg.norm(qs, axis=1, keepdims=True)
-        return z
-
-    def P(self, z: np.ndarray) -> sp.csr_matrix:
-        w, x, y, zz = z[self.quat].T
-        E = 0.5 * np.stack([np.stack([-x, -y, -zz], 1), np.stack([w, -zz, y], 1),
-                            np.stack([zz, w, -x], 1), np.stack([-y, x, w], 1)], 1)   # (nb, 4, 3)
-        rows = np.concatenate([self.keep, np.repeat(self.quat, 3, axis=1).reshape(-1)])
-        cols = np.concatenate([np.arange(self.nk),
-                               (self.nk + 3 * np.arange(self.nb)[:, None, None] + np.arange(3)[None, None]
-                                + np.zeros((1, 4, 1), int)).reshape(-1)])
-        vals = np.concatenate([np.ones(self.nk), E.reshape(-1)])
-        return sp.csr_matrix((vals, (rows, cols)), shape=(self.res.N, self.Nt))
-
-    def tangent_box(self, z: np.ndarray):
-        """Per step coordinate, how far it may move down / up before a bound."""
-        zk = z[self.keep]
-        return (np.concatenate([self.lo[:self.nk] - zk, self.lo[self.nk:]]),
-                np.concatenate([self.hi[:self.nk] - zk, self.hi[self.nk:]]))
-
-    def retract(self, z: np.ndarray, d: np.ndarray) -> np.ndarray:
-        out = z.copy()
-        out[self.keep] = np.clip(z[self.keep] + d[:self.nk], self.z_lo[self.keep], self.z_hi[self.keep])
-        v = d[self.nk:].reshape(-1, 3)
-        ang = np.linalg.norm(v, axis=1)
-        half = 0.5 * ang
-        sinc = np.where(ang > 1e-12, np.sin(half) / np.where(ang > 1e-12, ang, 1.0), 0.5)
-        e = np.concatenate([np.cos(half)[:, None], sinc[:, None] * v], axis=1)      # exp(v / 2)
-        prod = quat_multiply(z[self.quat], e)
-        out[self.quat] = prod / np.linalg.norm(prod, axis=1, keepdims=True)
-        return out
-
     def pushed_out(self, z: np.ndarray, grad: np.ndarray) -> np.ndarray:
         """Step coordinates at a bound that the descent direction -grad pushes outwards."""
-        down, up = self.tangent_box(z)
+        down, up = self.space.box(z)
         return ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
 
     def damped_step(self, H, grad, z, delta, merit, phi0):
@@ -150,7 +100,7 @@ class _Solver:
         system = BandedSystem(H, self.frame)
         for _ in range(10):
             d = self.solve_step(system, grad, z, delta)
-            zt = self.retract(z, d)
+            zt = self.space.retract(z, d)
             vt = self.res(torch.as_tensor(zt))
             phi1 = merit(vt)
             pred = -(grad @ d + 0.5 * d @ (H @ d))
@@ -165,7 +115,7 @@ class _Solver:
         honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
         step would cross one, are fixed (at the bound) and the rest re-solved."""
         H = system.H
-        down, up = self.tangent_box(z)
+        down, up = self.space.box(z)
         fixed = self.pushed_out(z, grad)
         d_fix = np.zeros(self.Nt)
         diag = H.diagonal()
@@ -185,7 +135,6 @@ class _Solver:
         """Levenberg-Marquardt on |c|^2 + |min(0, g)|^2 (zero residual at a feasible point, so
         Gauss-Newton converges fast) until the violation is below ``target``."""
         me, mo = self.me, self.res.mo
-        P = self.P(z)
         t0, done = time.perf_counter(), 0
         for _ in range(steps):
             if self.violation(lin.values) <= target:
@@ -195,17 +144,15 @@ class _Solver:
             act = g < 0
             w = np.concatenate([np.ones(me), act.astype(float), np.zeros(mo)])
             e = np.concatenate([c, np.where(act, g, 0.0), np.zeros(mo)])
-            Jt = (lin.J @ P).tocsr()
-            grad = Jt.T @ (w * e)
-            H = (P.T @ lin.gauss_newton(w) @ P).tocsc()
+            grad = lin.rmatvec(w * e)
+            H = lin.gauss_newton(w)
             ok, zt, _, ratio, delta = self.damped_step(H, grad, z, delta, self.infeasibility,
                                                        self.infeasibility(lin.values))
             if not ok:
                 break
             delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
             z = zt
-            lin = self.res.jacobian(torch.as_tensor(z))
-            P = self.P(z)
+            lin = self.res.jacobian(z)
         self.projections.append({"steps": done, "seconds": round(time.perf_counter() - t0, 3),
                                  "violation": self.violation(lin.values)})
         return z, lin
@@ -225,7 +172,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     nu = np.array(state.get("nu", np.zeros(mi)), dtype=np.float64)
     mu = float(state.get("mu", opt.mu0))
     tol = {**DEFAULT_TOLERANCES, **opt.tolerances}
-    z = S.start(res.join(*problem.start_point(q0, params0)).numpy())
+    z = S.space.start(res.join(*problem.start_point(q0, params0)).numpy())
 
     def merit(vals):
         c, g, r = S.split(vals)
@@ -246,7 +193,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     it = inner = 0
     stat, gains = np.inf, []
     try:
-        lin = res.jacobian(torch.as_tensor(z))
+        lin = res.jacobian(z)
         if opt.project_start and not multipliers:    # phase 0: the start projected onto the constraints
             z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
         viol_ref = max(S.violation(lin.values), 1e-8)
@@ -255,25 +202,22 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             c, g, r = S.split(lin.values)
             ge = g - nu / mu
             act = ge < 0
-            P = S.P(z)
-            Jt = (lin.J @ P).tocsr()
-            Jc = Jt[:me]
             w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
             e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
-            grad_f = Jt.T @ (w * e)
-            grad = grad_f + Jc.T @ (lam + mu * c)                   # gradient of Phi
+            grad_f = lin.rmatvec(w * e)
+            grad = grad_f + lin.rmatvec(np.concatenate([lam + mu * c, np.zeros(len(w) - me)]))  # of Phi
             stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
             wc = w.copy()
             wc[:me] = mu
-            H = (P.T @ lin.gauss_newton(wc) @ P).tocsc()
+            H = lin.gauss_newton(wc)
             accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, merit(lin.values))
             f_old = 0.5 * float(r @ r)
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
                 z = zt
-                lin = res.jacobian(torch.as_tensor(z))
+                lin = res.jacobian(z)
                 inner += 1
             viol = S.violation(lin.values)
             if not accepted or inner >= opt.inner_iterations or viol <= 0.25 * viol_ref:
