@@ -27,18 +27,16 @@ class IKResult:
     iterations: int
 
 
-def _points_fn(ch: Character, support_pts: list[tuple[int, np.ndarray]]):
-    W = torch.as_tensor(group_masses(ch) * ch.masses[None])
-    W = W / W.sum(dim=1, keepdim=True)
-    idx = torch.tensor([b for b, _ in support_pts], dtype=torch.long)
-    loc = torch.as_tensor(np.array([p for _, p in support_pts]).reshape(-1, 3))
-
-    def f(q):
-        fk = forward_kinematics(ch, q[None])
-        groups = W @ body_coms(ch, fk)[0]                           # (3, 3) world group COMs
-        sup = torch.einsum("kij,kj->ki", fk.R[0, idx], loc) + fk.p[0, idx]
-        return groups, sup
-    return f
+@dataclass(frozen=True)
+class IKJob:
+    """One pose to find (the arguments of :func:`solve_mass_point_ik`)."""
+    targets: np.ndarray
+    support_centre: np.ndarray
+    frame: np.ndarray
+    q_ref: np.ndarray
+    q_init: np.ndarray | None = None
+    support_points: tuple = ()
+    similarity: float = 1e-4
 
 
 def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.ndarray, frame: np.ndarray,
@@ -49,47 +47,87 @@ def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.n
     with origin ``support_centre``; q_ref (n,) the reference pose; support_points: (body name,
     body-frame point) pairs held at their world positions in q_ref; ``similarity`` weights
     closeness to q_ref (per DOF, squared) against the mass points (m, squared)."""
-    tgt_world = torch.as_tensor(np.asarray(support_centre, float) + np.asarray(targets, float) @ np.asarray(frame, float))
-    sup = [(ch.body_index(b), np.asarray(p, float)) for b, p in support_points] or [(0, np.zeros(3))]
-    f = _points_fn(ch, sup)
-    qr = torch.as_tensor(np.array(q_ref, dtype=float))
+    job = IKJob(targets, support_centre, frame, q_ref, q_init, tuple(support_points), similarity)
+    return solve_mass_point_ik_batch(ch, [job], iterations, tol)[0]
+
+
+def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int = 100,
+                              tol: float = 1e-5) -> list[IKResult]:
+    """Several independent poses of one character at once: the forward kinematics of all of them
+    is one batched pass, so P poses cost about what one does (a motion's takeoff and landing
+    poses are found together)."""
+    P = len(jobs)
+    if P == 0:
+        return []
+    W = torch.as_tensor(group_masses(ch) * ch.masses[None])
+    W = W / W.sum(dim=1, keepdim=True)
+    S = max([1] + [len(j.support_points) for j in jobs])
+    idx = np.zeros((P, S), dtype=np.int64)              # padded support points (weight 0)
+    loc = np.zeros((P, S, 3))
+    w_sup = np.zeros((P, S))
+    for i, j in enumerate(jobs):
+        for k, (b, pt) in enumerate(j.support_points):
+            idx[i, k], loc[i, k], w_sup[i, k] = ch.body_index(b), np.asarray(pt, float), 10.0
+    idx_t, loc_t = torch.as_tensor(idx), torch.as_tensor(loc)
+    rows = torch.arange(P)[:, None]
+
+    def points(q):                                      # q (P, n) -> groups (P, 3, 3), support (P, S, 3)
+        fk = forward_kinematics(ch, q)
+        groups = torch.einsum("gb,pbi->pgi", W, body_coms(ch, fk))
+        sup = torch.einsum("psij,psj->psi", fk.R[rows, idx_t], loc_t) + fk.p[rows, idx_t]
+        return groups, sup
+
+    tgt = torch.as_tensor(np.stack([np.asarray(j.support_centre, float) + np.asarray(j.targets, float)
+                                    @ np.asarray(j.frame, float) for j in jobs]))
+    qr = torch.as_tensor(np.stack([np.array(j.q_ref, dtype=float) for j in jobs]))
     with torch.no_grad():
-        sup_ref = f(qr)[1]
-    w_sup = 0.0 if not support_points else 10.0
-    w_ref = float(np.sqrt(similarity))        # read by residual() at call time
+        sup_ref = points(qr)[1]
+    ws = torch.as_tensor(w_sup)[..., None]
+    w_ref = torch.as_tensor([float(np.sqrt(j.similarity)) for j in jobs])[:, None]
 
     retract, nv = _tangent(ch)
-
     lo_np, hi_np = ch.dof_bounds()
     lo, hi = torch.as_tensor(lo_np), torch.as_tensor(hi_np)
-    if q_init is None:
-        # start off straight limbs: at a straight knee the first-order effect of bending is nil,
-        # so a crouch target would pull the knee the wrong way; nudge Euler joints 0.05 rad toward
-        # the middle of their range
-        q_init = np.array(q_ref, dtype=float)
-        ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
-        q_init[ang] += 0.05 * np.sign(0.5 * (lo_np[ang] + hi_np[ang]) - q_init[ang])
-    q = torch.tensor(np.array(q_init, dtype=float))
+    ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
+    q0 = []
+    for j in jobs:
+        if j.q_init is None:
+            # start off straight limbs: at a straight knee the first-order effect of bending is
+            # nil, so a crouch target would pull the knee the wrong way; nudge Euler joints
+            # 0.05 rad toward the middle of their range
+            qi = np.array(j.q_ref, dtype=float)
+            qi[ang] += 0.05 * np.sign(0.5 * (lo_np[ang] + hi_np[ang]) - qi[ang])
+        else:
+            qi = np.array(j.q_init, dtype=float)
+        q0.append(qi)
+    q = torch.as_tensor(np.stack(q0))
 
-    def residual(q):
-        g, s = f(q)
-        return torch.cat([(g - tgt_world).reshape(-1), w_sup * (s - sup_ref).reshape(-1), w_ref * (q - qr)])
+    def residual(q):                                    # (P, rows)
+        g, s = points(q)
+        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_ref * (q - qr)], dim=1)
 
-    k = 0
-    # similarity continuation: when the targets are not met to 5 mm, the pull towards q_ref is
+    def error(q):
+        with torch.no_grad():
+            return (points(q)[0] - tgt).norm(dim=-1).amax(dim=-1)
+
+    k = torch.zeros(P, dtype=torch.long)
+    todo = torch.ones(P, dtype=torch.bool)
+    # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
     # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol)
+        q, it = _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol, todo)
         k += it
-        with torch.no_grad():
-            err = float((f(q)[0] - tgt_world).norm(dim=1).max())
-        if err < 5e-3:
+        todo = error(q) >= 5e-3
+        if not todo.any():
             break
-        w_ref *= 10 ** -0.5
+        w_ref = torch.where(todo[:, None], w_ref * 10 ** -0.5, w_ref)
     with torch.no_grad():
-        gq, sq = f(q)
-    return IKResult(q.numpy().copy(), float((gq - tgt_world).norm(dim=1).max()),
-                    float((sq - sup_ref).norm(dim=1).max()) if support_points else 0.0, k)
+        gq, sq = points(q)
+    g_err = (gq - tgt).norm(dim=-1).amax(dim=-1)
+    s_err = (sq - sup_ref).norm(dim=-1)
+    return [IKResult(q[i].numpy().copy(), float(g_err[i]),
+                     float(s_err[i, :len(j.support_points)].max()) if j.support_points else 0.0, int(k[i]))
+            for i, j in enumerate(jobs)]
 
 
 def _qmul(a, b):
@@ -123,49 +161,81 @@ def _tangent(ch: Character):
     es = torch.tensor([a for a, _ in eulers], dtype=torch.long)
     ed = torch.tensor([b for _, b in eulers], dtype=torch.long)
 
-    def retract(q, d):
+    def retract(q, d):                                  # q (..., n), d (..., nv)
         out = q.clone()
         for a, b in trans:
-            out[a:a + 3] = q[a:a + 3] + d[b:b + 3]
+            out[..., a:a + 3] = q[..., a:a + 3] + d[..., b:b + 3]
         if len(qs):
-            v = d[qd[:, None] + torch.arange(3)]                       # (J, 3)
+            v = d[..., qd[:, None] + torch.arange(3)]                  # (..., J, 3)
             th = torch.sqrt((v * v).sum(-1, keepdim=True) + 1e-24)
             e = torch.cat([torch.cos(th / 2), 0.5 * torch.sinc(th / (2 * torch.pi)) * v], -1)
-            u = q[qs[:, None] + torch.arange(4)]
+            u = q[..., qs[:, None] + torch.arange(4)]
             u = _qmul(u / u.norm(dim=-1, keepdim=True), e)
-            out[qs[:, None] + torch.arange(4)] = u
+            out[..., qs[:, None] + torch.arange(4)] = u
         if len(es):
-            out[es] = q[es] + d[ed]
+            out[..., es] = q[..., es] + d[..., ed]
         return out
+    retract.euler = (es, ed)         # bounded coordinates: q columns and their tangent columns
     return retract, k
 
 
-def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol):
-    """Minimize |residual(q)|^2 over the pose manifold (steps in the tangent space, Euler angles
-    projected onto their bounds)."""
-    lam = 1e-3
-    r = residual(q)
-    cost = float(r @ r)
-    zero = torch.zeros(nv, dtype=q.dtype)
-    k = 0
-    for k in range(1, iterations + 1):
-        J = jacrev(lambda d: residual(retract(q, d)))(zero)
-        A = J.T @ J
-        g = J.T @ r
-        while True:
-            step = torch.linalg.solve(A + lam * torch.diag(torch.diag(A) + 1e-9), -g)
+def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol, active):
+    """Minimize |residual(q)_i|^2 for every pose i of the batch q (P, n) over the pose manifold
+    (steps in the tangent space, Euler angles projected onto their bounds), each pose with its
+    own damping; the ``active`` ones move until they settle. Returns q and the iterations per pose."""
+    P = q.shape[0]
+    lam = torch.full((P,), 1e-3, dtype=q.dtype)
+    with torch.no_grad():
+        r = residual(q)
+    cost = (r * r).sum(1)
+    active = active.clone()
+    its = torch.zeros(P, dtype=torch.long)
+    eye = torch.eye(nv, dtype=q.dtype)
+    history = []
+    for _ in range(iterations):
+        if not active.any():
+            break
+        its += active.long()
+        # column c of every pose's Jacobian at once: each pose's residual depends on its own q
+        # every pose's residual depends on its own q only, so the Jacobian of the residuals
+        # summed over poses holds each pose's Jacobian (reverse mode: one pass per row, not per pose)
+        J = jacrev(lambda d: residual(retract(q, d)).sum(0))(torch.zeros(P, nv, dtype=q.dtype))
+        J = J.permute(1, 0, 2)                                                 # (P, rows, nv)
+        A = J.transpose(1, 2) @ J
+        g = (J.transpose(1, 2) @ r[..., None])[..., 0]
+        # active set: an Euler angle at a bound that the descent direction pushes outwards is
+        # held (identity row), instead of stepping across and being clipped back every time
+        es, ed = retract.euler
+        held = torch.zeros(P, nv, dtype=torch.bool)
+        held[:, ed] = (((q[:, es] <= lo[es] + 1e-12) & (g[:, ed] > 0))
+                       | ((q[:, es] >= hi[es] - 1e-12) & (g[:, ed] < 0)))
+        keep = (~held).to(q.dtype)
+        A = A * keep[:, :, None] * keep[:, None, :] + torch.diag_embed(held.to(q.dtype))
+        g = g * keep
+        trying = active.clone()
+        q_new, r_new, c_new = q.clone(), r.clone(), cost.clone()
+        while trying.any():
+            M = A + lam[:, None, None] * (torch.diag_embed(torch.diagonal(A, dim1=1, dim2=2)) + 1e-9 * eye)
+            step = torch.linalg.solve(M, -g[..., None])[..., 0]
             with torch.no_grad():
-                q_new = torch.clamp(retract(q, step), lo, hi)
-            r_new = residual(q_new)
-            c_new = float(r_new @ r_new)
-            if c_new < cost or lam > 1e8:
-                break
-            lam *= 10
-        if c_new >= cost:
-            break
+                qt = torch.clamp(retract(q, step), lo, hi)
+                rt = residual(qt)
+            ct = (rt * rt).sum(1)
+            take = trying & ((ct < cost) | (lam > 1e8))
+            q_new[take], r_new[take], c_new[take] = qt[take], rt[take], ct[take]
+            trying &= ~take
+            lam = torch.where(trying, lam * 10, lam)
+        better = active & (c_new < cost)
         improvement = cost - c_new
-        q, r, cost = q_new, r_new, c_new
-        lam = max(lam / 3, 1e-9)
-        if improvement < max(tol * tol, 1e-5 * cost):   # settled (targets met, or out of reach)
-            break
-    return q, k
+        q = torch.where(better[:, None], q_new, q)
+        r = torch.where(better[:, None], r_new, r)
+        lam = torch.where(better, torch.clamp(lam / 3, min=1e-9), lam)
+        # settled (targets met, or out of reach), or no decrease at all
+        active &= better & (improvement >= torch.clamp(1e-5 * c_new, min=tol * tol))
+        cost = torch.where(better, c_new, cost)
+        # crawling: less than 0.1% gained over the last 10 steps (a target out of reach pulls
+        # the pose along a flat valley for hundreds of steps, a few millimetres in all)
+        history.append(cost)
+        if len(history) > 10:
+            active &= history[-11] - cost >= 1e-3 * history[-11]
+    return q, its

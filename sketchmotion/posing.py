@@ -12,7 +12,7 @@ import numpy as np
 from pose_prior import Example, PosePrior
 
 from .detect.result import Detection
-from .ik import IKResult, solve_mass_point_ik
+from .ik import IKJob, IKResult, solve_mass_point_ik_batch
 from .motion import Motion
 from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
 
@@ -48,17 +48,19 @@ class TransitionEditor:
         g = group_coms(self.motion.character, self.poses[k][None])[0]
         return (g - self.tr.support[k]) @ self._frame(k).T
 
-    def apply_suggestion(self, pose: str) -> IKResult:
-        """Pose the character to meet the current targets (the prior's suggestion at first)."""
+    def ik_job(self, pose: str) -> IKJob:
+        """The IK problem that poses the character to meet the current targets of ``pose``."""
         k = POSE_INDEX[pose]
         init = None
         s = self.suggestion
         if s is not None and s.skeleton == self.motion.character.name:
             init = s.takeoff_pose if k == 0 else s.landing_pose
-        res = solve_mass_point_ik(self.motion.character, self.targets[k], self.tr.support[k], self._frame(k),
-                                  self.motion.q[self.frames[k]], init, self._support(k), self.similarity)
-        self.poses[k] = res.q
-        return res
+        return IKJob(self.targets[k], self.tr.support[k], self._frame(k), self.motion.q[self.frames[k]], init,
+                     tuple(self._support(k)), self.similarity)
+
+    def apply_suggestion(self, pose: str) -> IKResult:
+        """Pose the character to meet the current targets (the prior's suggestion at first)."""
+        return apply_suggestions([(self, pose)])[0]
 
     def move_mass_point(self, pose: str, point: str, delta) -> IKResult:
         """Drag one mass point ('lower_body', 'upper_body', 'arms') by ``delta`` (m, transition
@@ -92,3 +94,15 @@ class TransitionEditor:
         return self.prior.add(Example(self.tr.features, mp, "user", self.motion.name,
                                       self.motion.character.name, self.poses[0], self.poses[1],
                                       {"takeoff_frame": self.frames[0], "landing_frame": self.frames[1]}))
+
+
+def apply_suggestions(requests: list[tuple[TransitionEditor, str]]) -> list[IKResult]:
+    """:meth:`TransitionEditor.apply_suggestion` for several (editor, pose) pairs of one
+    character, solved as one batched IK (a motion's transitions cost about what one does)."""
+    if not requests:
+        return []
+    ch = requests[0][0].motion.character
+    results = solve_mass_point_ik_batch(ch, [ed.ik_job(pose) for ed, pose in requests])
+    for (ed, pose), res in zip(requests, results):
+        ed.poses[POSE_INDEX[pose]] = res.q
+    return results

@@ -37,13 +37,14 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
     """Takeoff and landing poses of every transition: the prior's mass points (section 5.1),
     reached by IK with the supporting contacts held; frame -> pose. ``used`` collects, per
     transition, the prior's examples behind the suggestion (ids, similarity weights)."""
-    from .posing import TransitionEditor
+    from .posing import POSE_INDEX, TransitionEditor, apply_suggestions
     from .transitions import transitions
     out = {}
-    for tr in transitions(motion, detection):
-        ed = TransitionEditor(motion, detection, tr, prior)
-        for k, pose in enumerate(("takeoff", "landing")):
-            out[ed.frames[k]] = ed.apply_suggestion(pose).q
+    editors = [TransitionEditor(motion, detection, tr, prior) for tr in transitions(motion, detection)]
+    requests = [(ed, pose) for ed in editors for pose in ("takeoff", "landing")]
+    for (ed, pose), res in zip(requests, apply_suggestions(requests)):
+        out[ed.frames[POSE_INDEX[pose]]] = res.q
+    for ed in editors:
         if used is not None and ed.suggestion is not None:
             used.append({"takeoff": ed.frames[0], "landing": ed.frames[1],
                          "examples": [int(i) for i in ed.suggestion.neighbours],
