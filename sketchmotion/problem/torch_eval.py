@@ -59,10 +59,12 @@ def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
 
 
-def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor) -> Evaluation:
-    """All terms of ``problem`` at poses q (T, n) and parameters (n_params,)."""
+def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: BodyStates | None = None) -> Evaluation:
+    """All terms of ``problem`` at poses q (T, n) and parameters (n_params,); ``states`` are the
+    bodies' world transforms at q in level order (:func:`world_states_by_level`), when the
+    caller has them (the solver differentiates through them separately)."""
     ch, fps = problem.character, problem.fps
-    st = world_states_by_level(ch, q)                 # one FK pass for transforms and momentum
+    st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
     perm = tables(ch).perm
     fk = BodyStates(st.R[:, perm], st.p[:, perm])
     mom = momentum_of_states(ch, st, fps)

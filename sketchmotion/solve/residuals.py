@@ -21,7 +21,7 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import tables
+from ..kinematics import BodyStates, tables, world_states_by_level
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -129,10 +129,10 @@ class Residuals:
         return torch.cat([torch.as_tensor(q, dtype=torch.float64).reshape(-1),
                           torch.as_tensor(params, dtype=torch.float64).reshape(-1)])
 
-    def __call__(self, z: torch.Tensor) -> torch.Tensor:
-        """All rows, [c; g; r]."""
+    def __call__(self, z: torch.Tensor, states: BodyStates | None = None) -> torch.Tensor:
+        """All rows, [c; g; r] (``states``: the body transforms at z's poses, if known)."""
         q, params = self.split_z(z)
-        ev = evaluate(self.problem, q, params)
+        ev = evaluate(self.problem, q, params, states)
         parts = [torch.cat(list(ev.equalities.values())) / self.eq_scale if self.me else z.new_zeros(0),
                  torch.cat(list(ev.inequalities.values())) / self.ineq_scale if self.mi else z.new_zeros(0),
                  torch.cat(list(ev.residuals.values())) if self.mo else z.new_zeros(0)]
@@ -149,14 +149,35 @@ class Residuals:
         return seeds
 
     def jacobian(self, z) -> "Linearization":
-        """Values at z and the exact Jacobian in step space, compressed (one column per colour)."""
+        """Values at z and the exact Jacobian in step space, compressed (one column per colour).
+
+        A frame's body transforms depend on that frame's pose only, so their derivatives need
+        one forward-mode product per step coordinate (n_t), not per colour (3 n_t): they are
+        computed first and handed, masked to each colour's frames, to the products of the
+        terms (which couple neighbouring frames)."""
         z = torch.as_tensor(z, dtype=torch.float64)
-        f = self.__call__
+        seeds = self.seeds(z.numpy())
+        nt, T, ch = self.space.nt, self.T, self.problem.character
+        q = z[:self.nq].reshape(T, self.n)
+        dirs = seeds[:3 * nt, :self.nq].reshape(3, nt, T, self.n).sum(0)      # (nt, T, n), all frames
 
-        def push(v):
-            return torch.func.jvp(f, (z,), (v,))
+        def fk(qq):
+            st = world_states_by_level(ch, qq)
+            return st.R, st.p
 
-        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(self.seeds(z.numpy()))   # JV: (colours, m)
+        (R, p), (dR, dp) = torch.func.vmap(lambda v: torch.func.jvp(fk, (q,), (v,)), out_dims=(None, 0))(dirs)
+        mask = self._frame_mask                                              # (3, T)
+        pad = self.n_colours - 3 * nt
+        tR = torch.cat([(mask[:, None, :, None, None, None] * dR[None]).reshape(3 * nt, *dR.shape[1:]),
+                        dR.new_zeros(pad, *dR.shape[1:])])
+        tp = torch.cat([(mask[:, None, :, None, None] * dp[None]).reshape(3 * nt, *dp.shape[1:]),
+                        dp.new_zeros(pad, *dp.shape[1:])])
+        f = lambda zz, RR, pp: self(zz, BodyStates(RR, pp))  # noqa: E731
+
+        def push(vz, vR, vp):
+            return torch.func.jvp(f, (z, R, p), (vz, vR, vp))
+
+        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, tR, tp)   # JV: (colours, m)
         return Linearization(self, vals, JV)
 
     # -- sparsity ---------------------------------------------------------------------------------
@@ -264,6 +285,7 @@ class Residuals:
         w = np.clip(anchor - 1, 0, T - 3)                                   # window start of each row
         self._frames = frames = _colour_frames(w)                           # (m, 3): frame of colour k
         self._frames_t = torch.as_tensor(frames)
+        self._frame_mask = torch.as_tensor((np.arange(T)[None] % 3 == np.arange(3)[:, None]).astype(np.float64))
         k = np.arange(3)
         rows_q = np.repeat(np.arange(self.m), 3 * nt)
         cols_q = (frames[:, :, None] * nt + np.arange(nt)).reshape(-1)
