@@ -96,8 +96,10 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     else:
         q0, p0, state = warm_start.motion.q, warm_start.params, warm_start.state
     if backend == "torch":
-        # a warm start refines a nearby solution: a few steps, then the projection
-        opt = options or (SolveOptions(max_iterations=5) if warm_start is not None else SolveOptions())
+        # a warm start refines a nearby solution: one step with the resumed multipliers, then the
+        # projection (broad jump, peak key +3 cm: objective 31.43 after 1 step, 31.38 after 5,
+        # 31.11 solved cold; 2.0 s against 4.1 s and 22 s)
+        opt = options or (SolveOptions(max_iterations=1) if warm_start is not None else SolveOptions())
         opt = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
         q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
     else:

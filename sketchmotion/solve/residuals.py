@@ -260,7 +260,7 @@ class Residuals:
 
     def _build_pattern(self):
         T, n, sp_ = self.T, self.n, self.space
-        nt, nqt = sp_.nt, sp_.nqt
+        nt = sp_.nt
         anchor, poff, psize = self._row_layout()
         pmax = max([size for _, size in self.problem.params.values()], default=0)
         self.n_colours = 3 * nt + pmax
@@ -286,35 +286,33 @@ class Residuals:
         self._frames = frames = _colour_frames(w)                           # (m, 3): frame of colour k
         self._frames_t = torch.as_tensor(frames)
         self._frame_mask = torch.as_tensor((np.arange(T)[None] % 3 == np.arange(3)[:, None]).astype(np.float64))
+        self._poff, self._psize = poff, psize
+        # the rows that touch parameters, as their own small CSR (the Gauss-Newton matrix's
+        # parameter blocks and the parameter part of gradients); the full pattern only on demand
+        self._param_rows = has = np.flatnonzero(psize > 0)
+        self._p_row, self._p_colour, self._p_indices, self._p_indptr = self._csr_pattern(has)
+        self._full = None
+        self._build_gn_pattern(w)
+
+    def _csr_pattern(self, rows: np.ndarray):
+        """For the Jacobian rows ``rows`` (sorted): per stored entry, its row, its colour, its
+        column, and the CSR row pointer (len(rows) + 1) of the submatrix."""
+        nt, nqt = self.space.nt, self.space.nqt
+        frames, poff, psize = self._frames[rows], self._poff[rows], self._psize[rows]
         k = np.arange(3)
-        rows_q = np.repeat(np.arange(self.m), 3 * nt)
+        rank = np.repeat(np.arange(len(rows)), 3 * nt)
         cols_q = (frames[:, :, None] * nt + np.arange(nt)).reshape(-1)
-        colour_q = np.tile((k[:, None] * nt + np.arange(nt)).reshape(-1), self.m)
-        # parameter entries
+        colour_q = np.tile((k[:, None] * nt + np.arange(nt)).reshape(-1), len(rows))
         has = np.flatnonzero(psize > 0)
-        rows_p = np.repeat(has, psize[has])
+        rank_p = np.repeat(has, psize[has])
         j = np.concatenate([np.arange(s) for s in psize[has]]) if len(has) else np.zeros(0, np.int64)
         cols_p = nqt + np.repeat(poff[has], psize[has]) + j
-        colour_p = 3 * nt + j
-        rows = np.concatenate([rows_q, rows_p])
+        rk = np.concatenate([rank, rank_p])
         cols = np.concatenate([cols_q, cols_p])
-        colour = np.concatenate([colour_q, colour_p])
-        order = np.lexsort((cols, rows))
-        self._row, self._colour = rows[order], colour[order]
-        self._indices = cols[order]
-        self._indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.m))])
-        # the rows that touch parameters, as their own small CSR (the Gauss-Newton matrix's
-        # parameter blocks and the parameter part of gradients)
-        self._param_rows = has
-        sel = np.isin(rows, has)
-        rank = np.full(self.m, -1)
-        rank[has] = np.arange(len(has))
-        pr, pc, pcol = rank[rows[sel]], cols[sel], colour[sel]
-        order = np.lexsort((pc, pr))
-        self._p_row, self._p_colour = rows[sel][order], pcol[order]
-        self._p_indices = pc[order]
-        self._p_indptr = np.concatenate([[0], np.cumsum(np.bincount(pr, minlength=len(has)))])
-        self._build_gn_pattern(w)
+        colour = np.concatenate([colour_q, 3 * nt + j])
+        order = np.lexsort((cols, rk))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rk, minlength=len(rows)))])
+        return rows[rk[order]], colour[order], cols[order], indptr
 
 
 def _colour_frames(w: np.ndarray) -> np.ndarray:
@@ -335,8 +333,10 @@ class Linearization:
         """The Jacobian (m, N_t) in step coordinates, as CSR (= dr/dz P, :meth:`StepSpace.P`)."""
         if self._J is None:
             R = self.res
-            data = self.JV.numpy()[R._colour, R._row]
-            self._J = sp.csr_matrix((data, R._indices, R._indptr), shape=(R.m, R.space.Nt))
+            if R._full is None:
+                R._full = R._csr_pattern(np.arange(R.m))
+            row, colour, indices, indptr = R._full
+            self._J = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.m, R.space.Nt))
         return self._J
 
     @property
