@@ -43,10 +43,11 @@ class BandedSystem:
         self.ab = np.zeros((u + 1, nq))
         self.ab[u + r[up] - c[up], c[up]] = v[up]             # LAPACK upper band storage
         p = len(frame) - nq
-        self.B = np.zeros((nq, p))
         self.C = np.zeros((p, p))
         inb = (r < nq) & (c >= nq)
-        self.B[r[inb], c[inb] - nq] = v[inb]
+        # B stays sparse: a stage's parameters couple to that stage's frames only, and the
+        # Schur product B' (A^-1 B) is then linear in the motion's length instead of quadratic
+        self.Bq, self.Bp, self.Bv = r[inb], c[inb] - nq, v[inb]
         inc = (r >= nq) & (c >= nq)
         self.C[r[inc] - nq, c[inc] - nq] = v[inc]
 
@@ -54,7 +55,7 @@ class BandedSystem:
         """x with (H + diag(damping)) x = rhs on the free coordinates and x = 0 on the ``fixed`` ones."""
         o, nq, u = self.order, self.nq, self.u
         d, b, fx = damping[o], np.where(fixed, 0.0, rhs)[o], fixed[o]
-        ab, B, C = self.ab.copy(), self.B.copy(), self.C.copy()
+        ab, C = self.ab.copy(), self.C.copy()
         ab[u] += d[:nq]
         C[np.diag_indices_from(C)] += d[nq:]
         fq, fp = np.flatnonzero(fx[:nq]), np.flatnonzero(fx[nq:])
@@ -65,12 +66,12 @@ class BandedSystem:
             ok = cols < nq
             ab[(u - k)[None].repeat(len(fq), 0)[ok], cols[ok]] = 0.0
             ab[u, fq] = 1.0
-            B[fq] = 0.0
         if len(fp):
-            B[:, fp] = 0.0
             C[fp] = 0.0
             C[:, fp] = 0.0
             C[fp, fp] = 1.0
+        live = ~(fx[:nq][self.Bq] | fx[nq:][self.Bp])          # entries off the held rows/columns
+        B = sp.csc_matrix((self.Bv[live], (self.Bq[live], self.Bp[live])), shape=(nq, len(C)))
         try:
             # one BLAS thread: these factorizations are small, and OpenBLAS's threads otherwise
             # fight torch's OpenMP workers for the cores (2.4x slower measured on 2 cores)
@@ -87,12 +88,12 @@ class BandedSystem:
         return out
 
 
-def _banded_schur(ab: np.ndarray, B: np.ndarray, C: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _banded_schur(ab: np.ndarray, B: sp.csc_matrix, C: np.ndarray, b: np.ndarray) -> np.ndarray:
     nq = ab.shape[1]
     cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
     if not C.size:
         return sla.cho_solve_banded((cb, False), b, check_finite=False)
-    X = sla.cho_solve_banded((cb, False), np.column_stack([B, b[:nq]]), check_finite=False)
+    X = sla.cho_solve_banded((cb, False), np.column_stack([B.toarray(), b[:nq]]), check_finite=False)
     AiB, Aib = X[:, :-1], X[:, -1]
     y = sla.solve(C - B.T @ AiB, b[nq:] - B.T @ Aib, assume_a="pos", check_finite=False)
     return np.concatenate([Aib - AiB @ y, y])
