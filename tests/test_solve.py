@@ -36,6 +36,12 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem):
     assert np.abs(lin.values.numpy() - R(z).numpy()).max() == 0.0
     v = rng.normal(size=R.m)
     assert np.abs(lin.rmatvec(v) - dense.T @ v).max() <= 1e-10 * np.abs(dense.T @ v).max()
+    # the per-kind violations the solver reads off the scaled rows are the evaluator's
+    from sketchmotion.problem import evaluate
+    ref_kinds = evaluate(short_problem, *R.split_z(z)).max_violation()
+    kinds = R.max_violation(lin.values.numpy())
+    assert kinds.keys() == ref_kinds.keys()
+    assert all(abs(kinds[k] - ref_kinds[k]) <= 1e-12 * max(1.0, ref_kinds[k]) for k in kinds)
     w = rng.uniform(0.0, 2.0, size=R.m)
     H = lin.gauss_newton(w).toarray()
     ref = dense.T @ (w[:, None] * dense)

@@ -141,6 +141,21 @@ class Residuals:
     def split(self, v):
         return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
 
+    def max_violation(self, values) -> dict[str, float]:
+        """:meth:`Evaluation.max_violation` (per kind, in the terms' own units) from the scaled
+        rows ``values`` of :meth:`__call__`, without evaluating the problem again."""
+        c, g, _ = self.split(np.asarray(values))
+        out: dict[str, float] = {}
+        for rows, scale, sizes, f in ((c, self.eq_scale, self.eq_sizes, np.abs),
+                                      (g, self.ineq_scale, self.ineq_sizes, lambda x: np.maximum(-x, 0.0))):
+            raw = f(rows * scale.numpy())
+            start = 0
+            for name, size in sizes.items():
+                kind = name.split(":")[0]
+                out[kind] = max(out.get(kind, 0.0), float(raw[start:start + size].max(initial=0.0)))
+                start += size
+        return out
+
     def seeds(self, z: np.ndarray) -> torch.Tensor:
         """(colours, N): each colour's tangent direction at z, in z coordinates."""
         seeds = self._seeds.clone()

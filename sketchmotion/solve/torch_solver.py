@@ -179,9 +179,8 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
         return float(0.5 * (r @ r) + lam @ c + 0.5 * mu * (c @ c)
                      + 0.5 * mu * np.sum(np.minimum(0.0, g - nu / mu) ** 2))
 
-    def kinds_of(z):
-        q, params = res.split_z(torch.as_tensor(z))
-        kinds = evaluate(problem, q, params).max_violation()
+    def kinds_of(lin):
+        kinds = res.max_violation(lin.values.numpy())
         return kinds, violated(kinds, tol)
 
     bar = None
@@ -232,7 +231,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             r1 = S.split(lin.values)[2]
             obj = float(r1 @ r1)
             gains.append(abs(f_old - 0.5 * obj) / max(f_old, 1e-12))
-            kinds, bad = kinds_of(z)
+            kinds, bad = kinds_of(lin)
             info = {"iteration": it, "objective": obj, "violation": viol, "mu": mu, "delta": delta,
                     "stationarity": stat, "violations": kinds, "seconds": time.perf_counter() - t_start}
             history.append({k: v for k, v in info.items() if k != "violations"})
@@ -248,7 +247,7 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
                 break
         if status in ("converged", "max_iterations"):
             z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
-            kinds, bad = kinds_of(z)
+            kinds, bad = kinds_of(lin)
             if bad:
                 status, message = "infeasible", "the projection onto the constraints failed: " + ", ".join(bad)
     except KeyboardInterrupt:
