@@ -1,10 +1,12 @@
-"""Inverse kinematics from mass points (paper, section 5.1) and the transition-pose editor.
+"""Inverse kinematics from mass points (paper, section 5.1).
 
 :func:`solve_mass_point_ik` finds a full pose whose three mass points (lower body, upper body,
 arms COMs, relative to the centre of support in the transition's frame) meet given targets while
-its support points stay put and the pose stays close to a reference pose (the sketch's pose at
-that frame), weighted by a similarity weight. It runs Levenberg-Marquardt on the stacked
-residuals with the exact Jacobian (torch.func), projecting onto the joint limits each step.
+its support points stay put, its soles stay above the floor and the pose stays close to a
+reference pose (the sketch's pose at that frame), weighted by a similarity weight. It runs
+Levenberg-Marquardt on the stacked residuals with the exact Jacobian (torch.func), Euler angles
+held at a bound the step pushes against; :func:`solve_mass_point_ik_batch` solves several poses
+in one batched pass.
 """
 from __future__ import annotations
 
@@ -16,6 +18,7 @@ from torch.func import jacrev
 
 from .character.model import Character
 from .kinematics import body_coms, forward_kinematics
+from .problem.build import sole_points
 from .transitions import group_masses
 
 
@@ -25,6 +28,7 @@ class IKResult:
     mass_point_error: float       # largest distance (m) of a mass point from its target
     support_error: float          # largest displacement (m) of a support point
     iterations: int
+    penetration: float = 0.0      # deepest sole sample below the floor (m; 0 without a floor)
 
 
 @dataclass(frozen=True)
@@ -37,17 +41,19 @@ class IKJob:
     q_init: np.ndarray | None = None
     support_points: tuple = ()
     similarity: float = 1e-4
+    floor: float | None = None        # the ground height: soles kept above it (None: no floor)
 
 
 def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.ndarray, frame: np.ndarray,
                         q_ref: np.ndarray, q_init: np.ndarray | None = None,
                         support_points: list[tuple[str, np.ndarray]] = (), similarity: float = 1e-4,
-                        iterations: int = 100, tol: float = 1e-5) -> IKResult:
+                        iterations: int = 100, tol: float = 1e-5, floor: float | None = None) -> IKResult:
     """targets (3, 3): mass points in the frame whose rows are ``frame`` (x, y, z axes, world)
     with origin ``support_centre``; q_ref (n,) the reference pose; support_points: (body name,
     body-frame point) pairs held at their world positions in q_ref; ``similarity`` weights
-    closeness to q_ref (per DOF, squared) against the mass points (m, squared)."""
-    job = IKJob(targets, support_centre, frame, q_ref, q_init, tuple(support_points), similarity)
+    closeness to q_ref (per DOF, squared) against the mass points (m, squared); with a ``floor``
+    height the soles of the feet and toes are kept above it (a penalty on the depth below)."""
+    job = IKJob(targets, support_centre, frame, q_ref, q_init, tuple(support_points), similarity, floor)
     return solve_mass_point_ik_batch(ch, [job], iterations, tol)[0]
 
 
@@ -70,12 +76,22 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
             idx[i, k], loc[i, k], w_sup[i, k] = ch.body_index(b), np.asarray(pt, float), 10.0
     idx_t, loc_t = torch.as_tensor(idx), torch.as_tensor(loc)
     rows = torch.arange(P)[:, None]
+    # sole samples of every foot and toe body, and each pose's floor (weight 0 without one)
+    soles = [(ch.body_index(b), sole_points(ch.bodies[ch.body_index(b)])) for b in ch.bodies_of("foot", "toes")]
+    sole_body = torch.as_tensor(np.concatenate([np.full(len(p), b) for b, p in soles] or [np.zeros(0, int)]))
+    sole_loc = torch.as_tensor(np.concatenate([p for _, p in soles] or [np.zeros((0, 3))]))
+    floor = torch.as_tensor([[0.0 if j.floor is None else float(j.floor)] for j in jobs])
+    w_floor = torch.as_tensor([[0.0 if j.floor is None else 10.0] for j in jobs])
 
     def points(q):                                      # q (P, n) -> groups (P, 3, 3), support (P, S, 3)
         fk = forward_kinematics(ch, q)
         groups = torch.einsum("gb,pbi->pgi", W, body_coms(ch, fk))
         sup = torch.einsum("psij,psj->psi", fk.R[rows, idx_t], loc_t) + fk.p[rows, idx_t]
-        return groups, sup
+        return groups, sup, fk
+
+    def depth(fk):                                      # (P, K): how far each sole sample is below the floor
+        y = torch.einsum("pkj,kj->pk", fk.R[:, sole_body, 1], sole_loc) + fk.p[:, sole_body, 1]
+        return torch.clamp(y - floor, max=0.0)
 
     tgt = torch.as_tensor(np.stack([np.asarray(j.support_centre, float) + np.asarray(j.targets, float)
                                     @ np.asarray(j.frame, float) for j in jobs]))
@@ -103,8 +119,9 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     q = torch.as_tensor(np.stack(q0))
 
     def residual(q):                                    # (P, rows)
-        g, s = points(q)
-        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_ref * (q - qr)], dim=1)
+        g, s, fk = points(q)
+        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_floor * depth(fk),
+                          w_ref * (q - qr)], dim=1)
 
     def error(q):
         with torch.no_grad():
@@ -122,11 +139,13 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
             break
         w_ref = torch.where(todo[:, None], w_ref * 10 ** -0.5, w_ref)
     with torch.no_grad():
-        gq, sq = points(q)
+        gq, sq, fk = points(q)
+        deep = -depth(fk).amin(dim=1) if len(sole_loc) else torch.zeros(P)
     g_err = (gq - tgt).norm(dim=-1).amax(dim=-1)
     s_err = (sq - sup_ref).norm(dim=-1)
     return [IKResult(q[i].numpy().copy(), float(g_err[i]),
-                     float(s_err[i, :len(j.support_points)].max()) if j.support_points else 0.0, int(k[i]))
+                     float(s_err[i, :len(j.support_points)].max()) if j.support_points else 0.0, int(k[i]),
+                     float(deep[i]) if j.floor is not None else 0.0)
             for i, j in enumerate(jobs)]
 
 

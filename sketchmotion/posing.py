@@ -40,7 +40,15 @@ class TransitionEditor:
         return np.stack([x, [0.0, 1.0, 0.0], np.cross(x, [0.0, 1.0, 0.0])])
 
     def _support(self, k: int) -> list[tuple[str, np.ndarray]]:
-        return [(c.body, np.asarray(c.local_point)) for c in support_contacts(self.detection, self.frames[k])]
+        """The points IK holds: the support contacts at the transition frame, less the foot
+        contacts whose toes are held too (the heel-toe roll of
+        :func:`~sketchmotion.problem.build.heel_toe_roll`: the foot pivots about its planted toes,
+        so a takeoff may rise on them)."""
+        ch = self.motion.character
+        held = support_contacts(self.detection, self.frames[k])
+        on_toes = {ch.body(c.body).parent for c in held if ch.body(c.body).segment == "toes"}
+        return [(c.body, np.asarray(c.local_point)) for c in held
+                if not (ch.body(c.body).segment == "foot" and c.body in on_toes)]
 
     def mass_points(self, pose: str) -> np.ndarray:
         """The current pose's mass points (3, 3) in the transition frame."""
@@ -56,7 +64,7 @@ class TransitionEditor:
         if s is not None and s.skeleton == self.motion.character.name:
             init = s.takeoff_pose if k == 0 else s.landing_pose
         return IKJob(self.targets[k], self.tr.support[k], self._frame(k), self.motion.q[self.frames[k]], init,
-                     tuple(self._support(k)), self.similarity)
+                     tuple(self._support(k)), self.similarity, self.detection.params.get("ground"))
 
     def apply_suggestion(self, pose: str) -> IKResult:
         """Pose the character to meet the current targets (the prior's suggestion at first)."""

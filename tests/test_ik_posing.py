@@ -16,6 +16,27 @@ def _frame(x):
     return np.stack([x, [0, 1, 0], np.cross(x, [0, 1, 0])])
 
 
+@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps"])
+def test_ik_meets_the_priors_targets_on_every_transition_of_the_examples(name, tmp_path):
+    """The seed prior's suggestions for the examples' takeoffs and landings are met within 1 cm,
+    with the support points held and no sole below the floor (the takeoff may rise on the toes).
+    Measured: at most 0.48 cm, supports 0.01 mm, penetration 0.01 mm."""
+    pytest.importorskip("pybullet_data", reason="pybullet (DeepMimic clips) is not installed")
+    from sketchmotion.posing import apply_suggestions
+    from sketchmotion.prior import default_prior
+    from sketchmotion.synthesis import resolve_sketch
+    prior = default_prior(tmp_path / "seed.sqlite")
+    sk = resolve_sketch(name)
+    m = sk.interpolate()
+    det = detect(m, parts=list(sk.parts), ground=0.0)
+    editors = [TransitionEditor(m, det, tr, prior) for tr in transitions(m, det)]
+    requests = [(ed, pose) for ed in editors for pose in ("takeoff", "landing")]
+    assert len(requests) == (2 if name == "broad-jump" else 4)
+    for (ed, pose), res in zip(requests, apply_suggestions(requests)):
+        assert res.mass_point_error < 0.01, (ed.frames, pose, res)
+        assert res.support_error < 1e-3 and res.penetration < 1e-3, (ed.frames, pose, res)
+
+
 def test_ik_meets_mass_points_within_1cm_on_every_deepmimic_transition():
     pytest.importorskip("pybullet_data", reason="pybullet (DeepMimic clips) is not installed")
     from sketchmotion.io.deepmimic import clip_paths, load_deepmimic

@@ -116,6 +116,25 @@ def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
     assert sol.report.objective_terms["curve_shape:0:angular"] < 0.05
 
 
+def test_the_prior_crouches_deeper_before_takeoff_than_the_heuristic(broad_jump):
+    """Section 5's point: the broad jump with the prior's transition poses (the default) crouches
+    deeper before takeoff and extends further at takeoff than with the crouched start alone.
+    Measured: deepest knee / hip flexion 122 / 105 deg against 109 / 90, at the takeoff frame
+    18 / 4 deg against 46 / 43."""
+    heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
+    ch = broad_jump.problem.character
+    (_, a0, b0) = broad_jump.problem.stages[0]
+    i = ch.q_start[ch.body_index("l_thigh")]
+
+    def angles(q):                                   # left knee flexion and hip flexion (deg)
+        return np.degrees(q[:, ch.dof_index("l_shank:rx")]), np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))
+
+    (kp, hp), (kh, hh) = angles(broad_jump.motion.q), angles(heuristic.motion.q)
+    assert kp[a0:b0 + 1].max() >= kh[a0:b0 + 1].max() + 5 and hp[a0:b0 + 1].max() >= hh[a0:b0 + 1].max() + 5
+    assert kp[b0] <= kh[b0] - 10 and hp[b0] <= hh[b0] - 10
+    assert broad_jump.report.prior_examples and not heuristic.report.prior_examples
+
+
 def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
     path = broad_jump.save_report(tmp_path / "report.json")
     doc = json.loads(path.read_text())
