@@ -223,6 +223,23 @@ def test_warm_start_after_changing_one_keyframe(broad_jump):
                       warm_start=broad_jump, progress=False, prior=None)
 
 
+def test_the_start_takes_the_transition_poses_at_their_frames():
+    """A transition pose's joints are the start's at its frame, blended into 0.1 s (3 frames at
+    30 fps) on either side; the root and the frames beyond are the crouched start's."""
+    from sketchmotion.problem.initial import crouch_start
+    sk = load_sketch(example_path("broad-jump"))
+    plain = build_problem(sk)
+    ch = plain.character
+    knee = ch.dof_index("l_shank:rx")
+    pose = plain.q_sketch[25].copy()
+    pose[knee] += 0.5
+    q0, q = crouch_start(plain), crouch_start(build_problem(sk, transition_poses={25: pose}))
+    assert q[25, knee] == pytest.approx(pose[knee], abs=1e-12)
+    assert q[24, knee] == pytest.approx(0.25 * q0[24, knee] + 0.75 * pose[knee], abs=1e-12)
+    np.testing.assert_allclose(q[[21, 29]], q0[[21, 29]], atol=1e-12)
+    np.testing.assert_allclose(q[:, :7], q0[:, :7], atol=1e-12)
+
+
 def test_crouched_start_flexes_every_leg_and_lowers_the_root():
     """The start's countermovement: at the takeoff stage's storing knot (figure 6's p2) the hips,
     knees and ankles are flexed by the full bump and the root sinks; far from it nothing moves.

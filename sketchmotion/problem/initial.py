@@ -6,14 +6,19 @@ A sketch that only translates the root has straight legs throughout, and from th
 nearest way to launch is a flail of the arms in the last frames. Real takeoffs store momentum
 in a countermovement: the hips, knees and ankles flex, then extend. So in every ground stage
 next to a flight the legs of the start are flexed by a smooth bump that peaks at the curve's
-storing knot (figure 6's p2), and the root is lowered by the legs' shortening.
+storing knot (figure 6's p2), and the root is lowered by the legs' shortening. Where the
+problem has transition poses (the prior's, section 5), the joints of the start take them at their
+frames, blended into the neighbouring 0.1 s: from there the broad jump converges in 24 steps to
+objective 28.15 instead of stopping at 40 with 28.32 (twist jumps: 25 steps, 34.20 against 40,
+34.24; a 0.2 s blend does worse).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from ..rotations import quat_multiply
-from .terms import GroundMomentum, Problem
+from ..kinematics import tables
+from .terms import GroundMomentum, Keyframe, Problem
 
 HIP, KNEE, ANKLE = np.radians(50.0), np.radians(75.0), np.radians(-25.0)   # flat foot: ankle = hip - knee
 
@@ -29,7 +34,12 @@ def _bump(s: np.ndarray, a: float, peak: float, b: float) -> np.ndarray:
 
 
 def crouch_start(pb: Problem, depth: float = 1.0) -> np.ndarray:
-    """q (T, n): the problem's sketch with countermovement and landing crouches in the legs."""
+    """q (T, n): the problem's sketch with countermovement and landing crouches in the legs, and
+    its transition poses blended in (:func:`with_transition_poses`)."""
+    return with_transition_poses(pb, _crouched(pb, depth))
+
+
+def _crouched(pb: Problem, depth: float) -> np.ndarray:
     ch = pb.character
     q = pb.q_sketch.copy()
     T = q.shape[0]
@@ -65,4 +75,22 @@ def crouch_start(pb: Problem, depth: float = 1.0) -> np.ndarray:
         thigh, shank = float(np.linalg.norm(sh.offset)), float(np.linalg.norm(ft.offset))
         drop = np.maximum(drop, thigh * (1 - np.cos(HIP * flex)) + shank * (1 - np.cos((KNEE - HIP) * flex)))
     q[:, 1] -= drop                                  # the root sinks by the legs' shortening
+    return np.clip(q, pb.lower, pb.upper)
+
+
+def with_transition_poses(pb: Problem, q: np.ndarray, blend: float = 0.1) -> np.ndarray:
+    """q with the joints of the problem's transition poses (its ``transition:`` keyframe terms) at
+    their frames, blended linearly into the ``blend`` seconds on either side."""
+    w = int(round(blend * pb.fps))
+    q = q.copy()
+    T = q.shape[0]
+    terms = [o for o in pb.objectives if isinstance(o, Keyframe) and o.name.startswith("transition:")]
+    for o in terms:
+        f, dofs, vals = o.frames[0], np.asarray(o.dofs), np.asarray(o.values)
+        for t in range(max(0, f - w), min(T, f + w + 1)):
+            a = 1.0 - abs(t - f) / (w + 1)
+            q[t, dofs] = (1.0 - a) * q[t, dofs] + a * vals
+    if terms:
+        for cols in tables(pb.character).quat_cols.numpy():
+            q[:, cols] /= np.linalg.norm(q[:, cols], axis=1, keepdims=True)
     return np.clip(q, pb.lower, pb.upper)
