@@ -55,6 +55,7 @@ def broad_jump():
 
 def test_broad_jump_meets_the_physical_tolerances(broad_jump):
     sol = broad_jump
+    assert sol.report.projections[-1]["ended"] == "target"       # the final projection reached its tolerance
     pb, q = sol.problem, sol.motion.q
     ch = pb.character
     qt = torch.tensor(q)

@@ -40,7 +40,7 @@ class SolveReport:
     history: list = field(default_factory=list)
     message: str = ""
     stationarity: float = float("nan")
-    projections: list = field(default_factory=list)   # feasibility projections: steps, seconds, violation
+    projections: list = field(default_factory=list)   # feasibility projections: steps, seconds, violation, ended
     prior_examples: list = field(default_factory=list)  # per transition: the pose prior's examples used
 
     def to_dict(self) -> dict:

@@ -135,9 +135,10 @@ class _Solver:
         """Levenberg-Marquardt on |c|^2 + |min(0, g)|^2 (zero residual at a feasible point, so
         Gauss-Newton converges fast) until the violation is below ``target``."""
         me, mo = self.me, self.res.mo
-        t0, done = time.perf_counter(), 0
+        t0, done, ended = time.perf_counter(), 0, "steps"
         for _ in range(steps):
             if self.violation(lin.values) <= target:
+                ended = "target"
                 break
             done += 1
             c, g, _ = self.split(lin.values)
@@ -149,12 +150,16 @@ class _Solver:
             ok, zt, _, ratio, delta = self.damped_step(H, grad, z, delta, self.infeasibility,
                                                        self.infeasibility(lin.values))
             if not ok:
+                ended = "no decrease"
                 break
             delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
             z = zt
             lin = self.res.jacobian(z)
+        if ended == "steps" and self.violation(lin.values) <= target:
+            ended = "target"
+        # why it ended ('target' reached, its 'steps' used up, or 'no decrease' in 10 damped trials)
         self.projections.append({"steps": done, "seconds": round(time.perf_counter() - t0, 3),
-                                 "violation": self.violation(lin.values)})
+                                 "violation": self.violation(lin.values), "ended": ended})
         return z, lin
 
 
@@ -249,7 +254,9 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             z, lin = S.restore(z, lin, opt.restoration_steps, opt.feasibility)
             kinds, bad = kinds_of(lin)
             if bad:
-                status, message = "infeasible", "the projection onto the constraints failed: " + ", ".join(bad)
+                ended = S.projections[-1]["ended"]
+                status, message = "infeasible", (f"the projection onto the constraints failed ({ended}): "
+                                                 + ", ".join(bad))
     except KeyboardInterrupt:
         status, message = "interrupted", "interrupted by the user (Ctrl-C); the last accepted iterate is returned"
     finally:
