@@ -120,7 +120,7 @@ def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
 def test_the_prior_crouches_deeper_before_takeoff_than_the_heuristic(broad_jump):
     """Section 5's point: the broad jump with the prior's transition poses (the default) crouches
     deeper before takeoff and extends further at takeoff than with the crouched start alone.
-    Measured: deepest knee / hip flexion 122 / 105 deg against 109 / 90, at the takeoff frame
+    Measured: deepest knee / hip flexion 121 / 107 deg against 109 / 90, at the takeoff frame
     18 / 4 deg against 46 / 43."""
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character
