@@ -101,7 +101,7 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     ws = torch.as_tensor(w_sup)[..., None]
     w_ref = torch.as_tensor([float(np.sqrt(j.similarity)) for j in jobs])[:, None]
 
-    retract, nv = _tangent(ch)
+    retract, nv, euler = _tangent(ch)
     lo_np, hi_np = ch.dof_bounds()
     lo, hi = torch.as_tensor(lo_np), torch.as_tensor(hi_np)
     ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
@@ -132,7 +132,7 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
     # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol, todo)
+        q, it = _levenberg_marquardt(residual, retract, nv, euler, q, lo, hi, iterations, tol, todo)
         k += it
         todo = error(q) >= 5e-3
         if not todo.any():
@@ -160,7 +160,8 @@ def _tangent(ch: Character):
     """The pose manifold's local parametrization: a tangent vector holds 3 translations, then 3
     rotation-vector entries per quaternion joint (a body-frame increment) and the Euler angles;
     ``retract(q, d)`` moves q along it and keeps every quaternion unit, so the solver sees no
-    redundant quaternion scale."""
+    redundant quaternion scale. Returns (retract, tangent size, (Euler q columns, their tangent
+    columns))."""
     trans, quats, eulers = [], [], []
     k = 0
     for b, s in zip(ch.bodies, ch.q_start[:-1]):
@@ -194,14 +195,14 @@ def _tangent(ch: Character):
         if len(es):
             out[..., es] = q[..., es] + d[..., ed]
         return out
-    retract.euler = (es, ed)         # bounded coordinates: q columns and their tangent columns
-    return retract, k
+    return retract, k, (es, ed)      # with the bounded coordinates: q columns, tangent columns
 
 
-def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol, active):
+def _levenberg_marquardt(residual, retract, nv, euler, q, lo, hi, iterations, tol, active):
     """Minimize |residual(q)_i|^2 for every pose i of the batch q (P, n) over the pose manifold
     (steps in the tangent space, Euler angles projected onto their bounds), each pose with its
-    own damping; the ``active`` ones move until they settle. Returns q and the iterations per pose."""
+    own damping; the ``active`` ones move until they settle; ``euler`` = (q columns, tangent
+    columns) of the bounded Euler angles. Returns q and the iterations per pose."""
     P = q.shape[0]
     lam = torch.full((P,), 1e-3, dtype=q.dtype)
     with torch.no_grad():
@@ -224,7 +225,7 @@ def _levenberg_marquardt(residual, retract, nv, q, lo, hi, iterations, tol, acti
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
         # active set: an Euler angle at a bound that the descent direction pushes outwards is
         # held (identity row), instead of stepping across and being clipped back every time
-        es, ed = retract.euler
+        es, ed = euler
         held = torch.zeros(P, nv, dtype=torch.bool)
         held[:, ed] = (((q[:, es] <= lo[es] + 1e-12) & (g[:, ed] > 0))
                        | ((q[:, es] >= hi[es] - 1e-12) & (g[:, ed] < 0)))
