@@ -1,8 +1,10 @@
 """Batched forward kinematics over all frames at once (torch, float64, differentiable).
 
-Bodies are processed one tree level at a time: every body at depth d is composed with its
-parent (depth d-1) in one batched matmul, so the cost is a handful of tensor ops per level,
-independent of the number of bodies, and linear in the number of frames.
+A body's world transform is the 3x4 matrix ``X = [R | p]``. Bodies are processed one tree level
+at a time: every body at depth d is its parent's ``X`` times its 4x4 local transform, one
+batched matmul per level, so the cost is a handful of tensor ops per level, independent of the
+number of bodies, and linear in the number of frames. (Per-op overhead, not arithmetic,
+dominates at a hundred frames: rotation and position share one product for that reason.)
 """
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ import numpy as np
 import torch
 
 from ..character.model import Character
-from .rotations import axis_matrix, quat_matrix
+from .rotations import axis_matrix, matmul_cm, quat_matrix
 
 _AXIS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 
@@ -35,6 +37,7 @@ class Tables:
     masses_by_level: torch.Tensor
     coms_by_level: torch.Tensor
     inertias_by_level: torch.Tensor
+    mass_factors: torch.Tensor   # (4, 4, B, 1) level order: F F^T = integral of [x; 1][x; 1]^T dm
     offsets: torch.Tensor        # (B, 3)
     masses: torch.Tensor         # (B,)
     coms: torch.Tensor           # (B, 3) body-frame COM
@@ -100,6 +103,11 @@ def _build_tables(ch: Character) -> Tables:
     I = ch.inertias
     cov = 0.5 * np.trace(I, axis1=1, axis2=2)[:, None, None] * np.eye(3) - I
     second = cov + m[:, None, None] * np.einsum("bi,bj->bij", c, c)
+    # F = [sqrt(m) c, Lc; sqrt(m), 0] with Lc Lc^T = cov: F F^T is the homogeneous second moment
+    w, V = np.linalg.eigh(cov)
+    factors = np.zeros((B, 4, 4))
+    factors[:, :3, 0], factors[:, 3, 0] = np.sqrt(m)[:, None] * c, np.sqrt(m)
+    factors[:, :3, 1:] = V * np.sqrt(np.clip(w, 0.0, None))[:, None, :]
     f64 = lambda a: torch.as_tensor(np.asarray(a, dtype=np.float64))  # noqa: E731
     return Tables(
         quat_cols=torch.as_tensor(np.array(quat_cols, dtype=np.int64).reshape(J, 4)),
@@ -108,19 +116,32 @@ def _build_tables(ch: Character) -> Tables:
         level_order=torch.as_tensor(np.array(order, dtype=np.int64)), level_slices=slices,
         level_parents=parents_pos, perm=torch.as_tensor(perm),
         offsets_by_level=f64(ch.offsets[order]), masses_by_level=f64(m[order]), coms_by_level=f64(c[order]),
-        inertias_by_level=f64(I[order]), offsets=f64(ch.offsets), masses=f64(m),
+        inertias_by_level=f64(I[order]), mass_factors=f64(factors[order]).permute(1, 2, 0)[..., None], offsets=f64(ch.offsets), masses=f64(m),
         coms=f64(c), inertias=f64(I), second_moments=f64(second), total_mass=float(m.sum()))
 
 
 @dataclass
 class BodyStates:
-    """World transforms of every body: ``R`` (T, B, 3, 3), ``p`` (T, B, 3) (m); with
-    velocities given, ``dR`` and ``dp`` are their time derivatives (1/s, m/s)."""
+    """World transforms of every body, ``X`` (T, B, 3, 4) = ``[R | p]`` (rotation; origin in m);
+    with velocities given, ``dX`` is its time derivative. ``R``, ``p``, ``dR``, ``dp`` are views."""
 
-    R: torch.Tensor
-    p: torch.Tensor
-    dR: torch.Tensor | None = None
-    dp: torch.Tensor | None = None
+    X: torch.Tensor
+    dX: torch.Tensor | None = None
+
+    R = property(lambda self: self.X[..., :3])
+    p = property(lambda self: self.X[..., 3])
+    dR = property(lambda self: None if self.dX is None else self.dX[..., :3])
+    dp = property(lambda self: None if self.dX is None else self.dX[..., 3])
+
+
+@dataclass
+class LevelStates:
+    """The hot-path layout of the same transforms: component-major, bodies in tree-level order.
+    ``X`` (3, 4, B, T): ``X[:, :, k, t]`` is ``[R | p]`` of body ``tables(ch).level_order[k]``
+    (body b sits at k = ``tables(ch).perm[b]``) at frame t; ``dX`` its time derivative."""
+
+    X: torch.Tensor
+    dX: torch.Tensor | None = None
 
 
 def forward_kinematics(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> BodyStates:
@@ -130,70 +151,77 @@ def forward_kinematics(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None
     """
     st = world_states_by_level(ch, q, qdot)
     perm = tables(ch).perm
-    return BodyStates(*(None if x is None else x[:, perm] for x in (st.R, st.p, st.dR, st.dp)))
+    fm = lambda x: None if x is None else x[:, :, perm].permute(3, 2, 0, 1).contiguous()  # noqa: E731
+    return BodyStates(fm(st.X), fm(st.dX))
 
 
-def world_states_by_level(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> BodyStates:
-    """Like :func:`forward_kinematics`, with bodies in tree-level order ``tables(ch).level_order``
-    (sums over bodies need no reordering). All outputs are contiguous: strided views of small
-    matrices make later elementwise ops an order of magnitude slower."""
+def world_states_by_level(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> LevelStates:
+    """Like :func:`forward_kinematics`, as :class:`LevelStates` (sums over bodies need no
+    reordering, and products are cheap in that layout)."""
     if q.ndim != 2 or q.shape[1] != ch.n_dofs:
         raise ValueError(f"q must have shape (T, {ch.n_dofs}) for {ch.name!r}, got {tuple(q.shape)}")
     tb = tables(ch)
+    T, B, dt = q.shape[0], ch.n_bodies, q.dtype
     vel = qdot is not None
     sizes = [b - a for a, b in tb.level_slices]
-    Rl, dRl = local_rotations(ch, q, qdot, order=tb.level_order)
-    Rls = Rl.split(sizes, dim=1)
-    offs = tb.offsets_by_level.to(q.dtype).split(sizes, dim=0)
-    R, p = [Rls[0]], [q[:, None, :3]]
+    Rl, dRl = _local_rotations(ch, q, qdot, order=tb.level_order)         # (3, 3, B, T)
+    # local transforms [R_l | offset] (the root's offset is its translation), then the 4th row
+    offs = tb.offsets_by_level[1:].to(dt).T[:, None, :, None].expand(3, 1, B - 1, T)
+    top = torch.cat([Rl, torch.cat([q.T[:3, None, None], offs], dim=2)], dim=1)   # (3, 4, B, T)
+    row = torch.tensor([0.0, 0.0, 0.0, 1.0], dtype=dt).reshape(1, 4, 1, 1).expand(1, 4, B - 1, T)
+    Xl = torch.cat([top[:, :, 1:], row]).split(sizes[1:], dim=2)
+    X = [top[:, :, :1]]
     if vel:
-        dRls = dRl.split(sizes, dim=1)
-        dR, dp = [dRls[0]], [qdot[:, None, :3]]
+        dtop = torch.cat([dRl, torch.cat([qdot.T[:3, None, None], torch.zeros_like(offs)], dim=2)], dim=1)
+        dXl = torch.cat([dtop[:, :, 1:], torch.zeros_like(row)]).split(sizes[1:], dim=2)
+        dX = [dtop[:, :, :1]]
     for k in range(1, len(sizes)):
-        par = tb.level_parents[k]
-        Rp, pp = R[-1][:, par], p[-1][:, par]
-        R.append(Rp @ Rls[k])
-        p.append(pp + (Rp @ offs[k][..., None])[..., 0])
+        par = tb.level_parents[k] if sizes[k - 1] > 1 else slice(None)     # one parent: broadcast
+        Xp = X[-1][:, :, par]
+        X.append(matmul_cm(Xp, Xl[k - 1]))
         if vel:
-            dRp, dpp = dR[-1][:, par], dp[-1][:, par]
-            dR.append(dRp @ Rls[k] + Rp @ dRls[k])
-            dp.append(dpp + (dRp @ offs[k][..., None])[..., 0])
-    if not vel:
-        return BodyStates(torch.cat(R, dim=1), torch.cat(p, dim=1))
-    return BodyStates(torch.cat(R, dim=1), torch.cat(p, dim=1), torch.cat(dR, dim=1), torch.cat(dp, dim=1))
+            dX.append(matmul_cm(dX[-1][:, :, par], Xl[k - 1]) + matmul_cm(Xp, dXl[k - 1]))
+    return LevelStates(torch.cat(X, dim=2), torch.cat(dX, dim=2) if vel else None)
 
 
 def local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None, order=None):
     """Each body's rotation relative to its parent frame, (T, B, 3, 3), and its time derivative
     (None without qdot). Fixed joints and bodies without rotation give the identity. ``order``
     (B,) lists the bodies in the order wanted (default: the character's)."""
+    return tuple(None if x is None else x.permute(3, 2, 0, 1) for x in _local_rotations(ch, q, qdot, order))
+
+
+def _local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None, order=None):
+    """:func:`local_rotations`, component-major: (3, 3, B, T)."""
     tb = tables(ch)
     T, dt = q.shape[0], q.dtype
     vel = qdot is not None
-    Rq, dRq = quat_matrix(q[:, tb.quat_cols], qdot[:, tb.quat_cols] if vel else None)
-    Re, dRe = axis_matrix(q[:, tb.euler_cols], tb.euler_K.to(dt), tb.euler_K2.to(dt),
-                          qdot[:, tb.euler_cols] if vel else None)
-    eye = torch.eye(3, dtype=dt).expand(T, 1, 3, 3)
-    rows = torch.cat([eye, Rq, Re], dim=1)
+    qT, dT = q.T, (qdot.T if vel else None)
+    qc, ec = tb.quat_cols.T, tb.euler_cols
+    Rq, dRq = quat_matrix(qT[qc], dT[qc] if vel else None)                 # (3, 3, J, T)
+    Re, dRe = axis_matrix(qT[ec], tb.euler_K.to(dt).permute(1, 2, 0), tb.euler_K2.to(dt).permute(1, 2, 0),
+                          dT[ec] if vel else None)                          # (3, 3, K, T)
+    eye = torch.eye(3, dtype=dt)[:, :, None, None].expand(3, 3, 1, T)
+    rows = torch.cat([eye, Rq, Re], dim=2)
     slots = tb.slots if order is None else [g[order] for g in tb.slots]
-    S = [rows[:, g] for g in slots]
+    S = [rows[:, :, g] for g in slots]
     Rl = S[0]
     for s in S[1:]:
-        Rl = Rl @ s
+        Rl = matmul_cm(Rl, s)
     if not vel:
         return Rl, None
-    drows = torch.cat([torch.zeros_like(eye), dRq, dRe], dim=1)
-    dS = [drows[:, g] for g in slots]
+    drows = torch.cat([torch.zeros_like(eye), dRq, dRe], dim=2)
+    dS = [drows[:, :, g] for g in slots]
     dRl, acc = dS[0], S[0]
     for s, ds in zip(S[1:], dS[1:]):
-        dRl = dRl @ s + acc @ ds
-        acc = acc @ s
+        dRl = matmul_cm(dRl, s) + matmul_cm(acc, ds)
+        acc = matmul_cm(acc, s)
     return Rl, dRl
 
 
 def body_points(ch: Character, q: torch.Tensor, body: str | int, points) -> torch.Tensor:
     """World positions (T, P, 3) of body-frame ``points`` (P, 3) of one body over q (T, n)."""
     i = ch.body_index(body) if isinstance(body, str) else int(body)
-    fk = forward_kinematics(ch, q)
+    X = world_states_by_level(ch, q).X[:, :, int(tables(ch).perm[i])]     # (3, 4, T)
     pts = torch.as_tensor(np.asarray(points, dtype=np.float64), dtype=q.dtype).reshape(-1, 3)
-    return torch.einsum("tij,pj->tpi", fk.R[:, i], pts) + fk.p[:, i, None]
+    return torch.einsum("ijt,pj->tpi", X, torch.cat([pts, pts.new_ones(len(pts), 1)], dim=1))

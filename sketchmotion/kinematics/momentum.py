@@ -1,9 +1,10 @@
 """Centre of mass, linear momentum and angular momentum about the COM (paper, appendix A).
 
-Per body, ``L = sum_i R_i I_i R_i^T w_i + m_i (c_i - C) x (c_i' - C')``, equal to the paper's
-mass-matrix-tensor form. Velocities come either from given joint velocities ``qdot`` (exact,
-propagated through the kinematic tree) or, for a sampled motion, from finite differences in time
-of the bodies' world COMs and rotations (no quaternion sign issues, O(h^2)).
+``L`` is the integral over the whole mass of ``(x - C) x (x' - C')``, from each body's
+equivalent mass points (:mod:`.mass_points`); per body it equals ``R I R^T w + m (c - C) x (c' - C')``
+and the paper's mass-matrix-tensor form. Velocities come either from given joint velocities
+``qdot`` (exact, propagated through the kinematic tree) or, for a sampled motion, from finite
+differences in time of the bodies' world transforms (no quaternion sign issues, O(h^2)).
 """
 from __future__ import annotations
 
@@ -12,8 +13,8 @@ from dataclasses import dataclass
 import torch
 
 from ..character.model import Character
-from .fk import BodyStates, forward_kinematics, tables, world_states_by_level
-from .rotations import vee
+from .fk import BodyStates, tables, world_states_by_level
+from .mass_points import cross_sum, mass_points
 
 
 @dataclass
@@ -28,72 +29,94 @@ class Momentum:
 
 
 def body_coms(ch: Character, fk: BodyStates) -> torch.Tensor:
-    """World COM of every body, (T, B, 3)."""
-    c = tables(ch).coms.to(fk.p.dtype)
-    return fk.p + torch.einsum("tbij,bj->tbi", fk.R, c)
+    """World COM of every body (bodies in character order, as :func:`forward_kinematics`), (T, B, 3)."""
+    c = tables(ch).coms.to(fk.X.dtype)
+    return torch.einsum("tbij,bj->tbi", fk.X, torch.cat([c, c.new_ones(len(c), 1)], dim=1))
 
 
 def center_of_mass(ch: Character, q: torch.Tensor) -> torch.Tensor:
     """Whole-body COM (T, 3) for poses q (T, n)."""
-    tb = tables(ch)
-    cb = body_coms(ch, forward_kinematics(ch, q))
-    return torch.einsum("tbi,b->ti", cb, tb.masses.to(q.dtype)) / tb.total_mass
+    return _com(ch, mass_points(ch, world_states_by_level(ch, q).X)).T
 
 
 def momentum(ch: Character, q: torch.Tensor, qdot: torch.Tensor) -> Momentum:
     """COM, COM velocity, linear and angular momentum for poses q and exact joint velocities qdot."""
-    fk = forward_kinematics(ch, q, qdot)
-    c = tables(ch).coms.to(q.dtype)
-    cb = fk.p + torch.einsum("tbij,bj->tbi", fk.R, c)
-    vb = fk.dp + torch.einsum("tbij,bj->tbi", fk.dR, c)
-    tb = tables(ch)
-    return _assemble(tb.masses, tb.inertias, fk.R, fk.dR, cb, vb)
+    st = world_states_by_level(ch, q, qdot)
+    Y, dY = mass_points(ch, st.X), mass_points(ch, st.dX)
+    return _about_com(ch, _com(ch, Y), _com(ch, dY), cross_sum(Y, dY))
 
 
 def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
-    """Momentum of a sampled motion q (T, n) at ``fps``: body COM velocities and rotation rates
-    by finite differences of the world transforms (:func:`time_derivative`, O(h^2))."""
-    return momentum_of_states(ch, world_states_by_level(ch, q), fps)
+    """Momentum of a sampled motion q (T, n) at ``fps``: every body's transform differentiated
+    in time by finite differences (:func:`time_derivative`, O(h^2))."""
+    return momentum_of_mass_points(ch, mass_points(ch, world_states_by_level(ch, q).X), fps)
 
 
-def momentum_of_states(ch: Character, st: BodyStates, fps: float) -> Momentum:
-    """:func:`motion_momentum` from body states in level order (:func:`world_states_by_level`),
-    for callers that also need the transforms (one forward-kinematics pass for both)."""
+def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momentum:
+    """:func:`motion_momentum` from the bodies' :func:`~.mass_points.mass_points` (3, 4, B, T),
+    for callers that also need them (mass displacement, the solver's Jacobian).
+
+    It is the momentum of the mass moving at the finite-difference velocities of its points:
+    with the stencil D of :func:`time_derivative`, the momentum about the origin at frame t is
+    the integral of ``x_t x sum_s D_ts x_s`` = ``sum_s D_ts Q(t, s)``, where ``Q(t, s)``, the
+    integral of ``x_t x x_s``, is needed for neighbouring frames only (and two pairs two apart
+    at the ends): no time derivative of the transforms themselves."""
+    T = Y.shape[-1]
+    if T < 3:
+        raise ValueError(f"velocities need at least 3 frames, got {T}")
+    C = _com(ch, Y)
+    rate = 0.5 * float(fps)
+    V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here
+    # Q(t, t + 1) for every t, then Q(0, 2) and Q(T - 3, T - 1), in one pass
+    Q = cross_sum(torch.cat([Y[..., :-1], Y[..., :1], Y[..., -3:-2]], dim=-1),
+                  torch.cat([Y[..., 1:], Y[..., 2:3], Y[..., -1:]], dim=-1))
+    q, q02, qend = Q[:, :T - 1], Q[:, T - 1:T], Q[:, T:]
+    # D_t,t+1 = 1, D_t,t-1 = -1 inside; -3 4 -1 / 1 -4 3 at the ends; Q(t, t) = 0, Q(s, t) = -Q(t, s)
+    L0 = torch.cat([4 * q[:, :1] - q02, q[:, :-1] + q[:, 1:], 4 * q[:, -1:] - qend], dim=1)
+    return _about_com(ch, C, V, L0 * rate)
+
+
+def _com(ch: Character, Y: torch.Tensor) -> torch.Tensor:
+    """Whole-body COM (3, T) from mass points: column 0 of each body's is sqrt(m) c."""
     tb = tables(ch)
-    R = st.R
-    cb = st.p + (R @ tb.coms_by_level.to(R.dtype)[..., None])[..., 0]
-    return _assemble(tb.masses_by_level, tb.inertias_by_level, R, time_derivative(R, fps), cb,
-                     time_derivative(cb, fps))
+    return (Y[:, 0] * tb.mass_factors[3, 0].to(Y.dtype)).sum(1) / tb.total_mass
 
 
-def _assemble(m, I, R, dR, cb, vb) -> Momentum:
-    """Whole-body quantities from body masses m (B,), inertias I (B, 3, 3), rotations R, their
-    rates dR, body COMs cb and their velocities vb (bodies in any order, the same for all)."""
-    dt = R.dtype
-    m, I = m.to(dt), I.to(dt)
-    M = float(m.sum())
-    C = torch.einsum("tbi,b->ti", cb, m) / M
-    V = torch.einsum("tbi,b->ti", vb, m) / M
-    wb = vee(R.transpose(-1, -2) @ dR)                     # body-frame angular velocity (T, B, 3)
-    spin = (R @ (I @ wb[..., None]))[..., 0].sum(1)        # sum over bodies of R I w_body
-    orbit = torch.einsum("b,tbi->ti", m, torch.cross(cb - C[:, None], vb - V[:, None], dim=-1))
-    return Momentum(C, V, M * V, spin + orbit)
+def _about_com(ch: Character, C, V, L0) -> Momentum:
+    """Momentum from COM C, its velocity V and the angular momentum about the origin L0 (3, T)
+    each: shifting L0 to the COM subtracts ``M C x V``."""
+    M = tables(ch).total_mass
+    L = L0 - M * torch.linalg.cross(C, V, dim=0)
+    return Momentum(C.T, V.T, M * V.T, L.T)
 
 
-def _stencil(x: torch.Tensor, h2: float, transpose: bool) -> torch.Tensor:
-    """D x (or D^T x) for the finite-difference matrix D of :func:`time_derivative`."""
+_FIRST = (-3.0, 4.0, -1.0)       # second-order one-sided difference at the start (x h/2)
+
+
+def _ends(x: torch.Tensor, dim: int, first: bool, coef) -> torch.Tensor:
+    """coef . (the first or last three samples of x along dim), keeping dim (size 1)."""
+    c = torch.tensor(coef if first else [-v for v in reversed(coef)], dtype=x.dtype)
+    part = x.narrow(dim, 0 if first else x.shape[dim] - 3, 3)
+    return torch.tensordot(part, c, dims=([dim], [0])).unsqueeze(dim)
+
+
+def _stencil(x: torch.Tensor, h2: float, transpose: bool, dim: int) -> torch.Tensor:
+    """D x (or D^T x) along dim for the finite-difference matrix D of :func:`time_derivative`."""
+    T = x.shape[dim]
     if not transpose:
-        out = torch.empty_like(x)
-        out[1:-1] = x[2:] - x[:-2]
-        out[0] = -3 * x[0] + 4 * x[1] - x[2]
-        out[-1] = 3 * x[-1] - 4 * x[-2] + x[-3]
-        return out / h2
-    g = x / h2
-    out = torch.zeros_like(x)
-    out[2:] += g[1:-1]
-    out[:-2] -= g[1:-1]
-    out[:3] += torch.stack([-3 * g[0], 4 * g[0], -g[0]])
-    out[-3:] += torch.stack([g[-1], -4 * g[-1], 3 * g[-1]])
+        mid = x.narrow(dim, 2, T - 2) - x.narrow(dim, 0, T - 2)
+        out = torch.cat([_ends(x, dim, True, _FIRST), mid, _ends(x, dim, False, _FIRST)], dim=dim)
+        return out if h2 == 1.0 else out / h2
+    g = x if h2 == 1.0 else x / h2
+    # interior rows: (D^T g)_j = g_{j-1} - g_{j+1} over interior i only, from a zero-padded copy
+    z = g.new_zeros(g.shape[:dim] + (2,) + g.shape[dim + 1:])
+    gp = torch.cat([z, g.narrow(dim, 1, T - 2), z], dim=dim)
+    out = gp.narrow(dim, 0, T) - gp.narrow(dim, 2, T)
+    shape = [1] * x.ndim
+    shape[dim] = 3
+    c = torch.tensor(_FIRST, dtype=x.dtype).reshape(shape)
+    out.narrow(dim, 0, 3).add_(c * g.narrow(dim, 0, 1))
+    out.narrow(dim, T - 3, 3).add_(-c.flip(dim) * g.narrow(dim, T - 1, 1))
     return out
 
 
@@ -104,28 +127,29 @@ class _TimeDerivative(torch.autograd.Function):
     generate_vmap_rule = True
 
     @staticmethod
-    def forward(x, h2, transpose):
-        return _stencil(x, h2, transpose)
+    def forward(x, h2, transpose, dim):
+        return _stencil(x, h2, transpose, dim)
 
     @staticmethod
     def setup_context(ctx, inputs, output):
-        ctx.h2, ctx.transpose = inputs[1], inputs[2]
+        ctx.h2, ctx.transpose, ctx.dim = inputs[1], inputs[2], inputs[3]
 
     @staticmethod
     def backward(ctx, g):
-        return _TimeDerivative.apply(g, ctx.h2, not ctx.transpose), None, None
+        return _TimeDerivative.apply(g, ctx.h2, not ctx.transpose, ctx.dim), None, None, None
 
     @staticmethod
-    def jvp(ctx, dx, _h2, _transpose):                 # forward mode: D is linear
-        return _TimeDerivative.apply(dx, ctx.h2, ctx.transpose)
+    def jvp(ctx, dx, _h2, _transpose, _dim):           # forward mode: D is linear
+        return _TimeDerivative.apply(dx, ctx.h2, ctx.transpose, ctx.dim)
 
 
-def time_derivative(x: torch.Tensor, fps: float) -> torch.Tensor:
-    """d/dt along the first axis of samples at ``fps``: central differences inside, second-order
-    one-sided differences at both ends (needs at least 3 samples)."""
-    if x.shape[0] < 3:
-        raise ValueError(f"velocities need at least 3 frames, got {x.shape[0]}")
-    return _TimeDerivative.apply(x, 2.0 / float(fps), False)
+def time_derivative(x: torch.Tensor, fps: float, dim: int = 0) -> torch.Tensor:
+    """d/dt along axis ``dim`` (default the first) of samples at ``fps``: central differences
+    inside, second-order one-sided differences at both ends (needs at least 3 samples)."""
+    dim = dim % x.ndim
+    if x.shape[dim] < 3:
+        raise ValueError(f"velocities need at least 3 frames, got {x.shape[dim]}")
+    return _TimeDerivative.apply(x, 2.0 / float(fps), False, dim)
 
 
 def finite_difference_qdot(ch: Character, q: torch.Tensor, fps: float) -> torch.Tensor:

@@ -2,7 +2,8 @@
 
 Each function takes coordinates and, optionally, their time derivatives, and returns the
 rotation matrices and their time derivatives (the product rule done by hand: forward-mode
-velocities without a second pass, reverse-mode gradients through both).
+velocities without a second pass, reverse-mode gradients through both). Layouts are
+component-major: matrix indices first, then bodies and frames (see :func:`matmul_cm`).
 """
 from __future__ import annotations
 
@@ -30,31 +31,39 @@ _QUAT_C = _quat_tensor()
 
 
 def quat_matrix(q: torch.Tensor, dq: torch.Tensor | None = None):
-    """q: (..., 4) (w, x, y, z), normalized here -> R (..., 3, 3), and dR if dq is given.
+    """Component-major: q (4, ...) (w, x, y, z), normalized here -> R (3, 3, ...), and dR if dq
+    is given.
 
-    R is linear in the outer product u u^T (one small matmul); since the map is symmetric,
-    dR = 2 C(du u^T)."""
-    n = torch.linalg.vector_norm(q, dim=-1, keepdim=True)
+    R is linear in the outer product u u^T (one matmul for all quaternions); since the map is
+    symmetric, dR = 2 C(du u^T)."""
+    n = (q * q).sum(0, keepdim=True).sqrt()             # vector_norm over dim 0 is 10x slower
     u = q / n
-    C = _QUAT_C.to(q.dtype)
-    shape = q.shape[:-1] + (3, 3)
-    R = ((u[..., :, None] * u[..., None, :]).reshape(-1, 16) @ C).reshape(shape)
+    Ct = _QUAT_C.T.to(q.dtype)                                    # (9, 16)
+    shape = (3, 3) + q.shape[1:]
+    R = (Ct @ (u[:, None] * u[None]).reshape(16, -1)).reshape(shape)
     if dq is None:
         return R, None
-    du = (dq - u * (u * dq).sum(-1, keepdim=True)) / n
-    dR = ((2 * du[..., :, None] * u[..., None, :]).reshape(-1, 16) @ C).reshape(shape)
+    du = (dq - u * (u * dq).sum(0, keepdim=True)) / n
+    dR = (Ct @ (2 * du[:, None] * u[None]).reshape(16, -1)).reshape(shape)
     return R, dR
 
 
 def axis_matrix(theta: torch.Tensor, K: torch.Tensor, K2: torch.Tensor, dtheta: torch.Tensor | None = None):
-    """Rotations by theta (..., k) about fixed unit axes with skew matrices K (k, 3, 3), K2 = K @ K."""
-    s = torch.sin(theta)[..., None, None]
-    c = torch.cos(theta)[..., None, None]
-    eye = torch.eye(3, dtype=theta.dtype)
-    R = eye + s * K + (1 - c) * K2
+    """Component-major rotations (3, 3, k, T) by theta (k, T) about fixed unit axes with skew
+    matrices K (3, 3, k), K2 = K @ K."""
+    s, c = torch.sin(theta), torch.cos(theta)
+    K, K2 = K[..., None], K2[..., None]
+    R = torch.eye(3, dtype=theta.dtype)[:, :, None, None] + s * K + (1 - c) * K2
     if dtheta is None:
         return R, None
-    return R, dtheta[..., None, None] * (c * K + s * K2)
+    return R, dtheta * (c * K + s * K2)
+
+
+def matmul_cm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
+    """Component-major batched product: A (i, j, ...) @ B (j, k, ...) -> (i, k, ...). For tiny
+    matrices over many frames this broadcast multiply-and-sum over contiguous planes is several
+    times faster than ``bmm`` on (..., i, j) stacks, forward and backward."""
+    return (A.unsqueeze(2) * B.unsqueeze(0)).sum(1)
 
 
 def vee(A: torch.Tensor) -> torch.Tensor:

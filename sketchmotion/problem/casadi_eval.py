@@ -4,7 +4,9 @@ inequalities, objective), built from the per-frame kinematics of
 :mod:`sketchmotion.kinematics.casadi_twin` mapped over frames.
 
 Velocities follow the torch path exactly: finite differences in time of the bodies' world
-rotations and COMs (central inside, second-order one-sided at the ends).
+rotations and COMs (central inside, second-order one-sided at the ends), and the angular
+momentum is that of the mass points moving at those velocities (per body, the spin
+``vee(dR Sigma R^T - R Sigma dR^T)`` with ``Sigma`` the mass covariance about the body's COM).
 """
 from __future__ import annotations
 
@@ -30,17 +32,19 @@ def _frame_functions(ch):
     # momentum of one frame from rotations, their rates, body COMs and their velocities
     B = ch.n_bodies
     R9, dR9, c3, v3 = (ca.SX.sym(n, k * B) for n, k in (("R", 9), ("dR", 9), ("c", 3), ("v", 3)))
-    m, I = tb.masses.numpy(), tb.inertias.numpy()
+    m, S = tb.masses.numpy(), tb.second_moments.numpy()
+    cov = S - m[:, None, None] * np.einsum("bi,bj->bij", c, c)       # mass covariance about each COM
     M = float(m.sum())
     C = sum((m[b] * c3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
     V = sum((m[b] * v3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
     L = ca.SX.zeros(3)
     for b in range(B):
+        # the integral of x x x' over the body's points moving at their difference velocities
         R = ca.reshape(R9[9 * b:9 * b + 9], 3, 3)
         dR = ca.reshape(dR9[9 * b:9 * b + 9], 3, 3)
-        W = R.T @ dR
-        wb = 0.5 * ca.vertcat(W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1])
-        L += R @ _dm(I[b]) @ wb + m[b] * ca.cross(c3[3 * b:3 * b + 3] - C, v3[3 * b:3 * b + 3] - V)
+        A = dR @ _dm(cov[b]) @ R.T
+        L += ca.vertcat(A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]) \
+            + m[b] * ca.cross(c3[3 * b:3 * b + 3] - C, v3[3 * b:3 * b + 3] - V)
     G = ca.Function("momentum", [R9, dR9, c3, v3], [C, V, M * V, L])
     return F, G
 

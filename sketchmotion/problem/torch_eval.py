@@ -6,7 +6,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from ..kinematics import BodyStates, displacement_residuals, momentum_of_states, tables, world_states_by_level
+from ..kinematics import (LevelStates, displacement_residuals, mass_points, momentum_of_mass_points, tables,
+                          world_states_by_level)
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
@@ -59,15 +60,16 @@ def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
 
 
-def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: BodyStates | None = None) -> Evaluation:
+def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: LevelStates | None = None) -> Evaluation:
     """All terms of ``problem`` at poses q (T, n) and parameters (n_params,); ``states`` are the
-    bodies' world transforms at q in level order (:func:`world_states_by_level`), when the
-    caller has them (the solver differentiates through them separately)."""
+    bodies' world transforms at q (:func:`world_states_by_level`), when the caller has them
+    (the solver differentiates through them separately)."""
     ch, fps = problem.character, problem.fps
     st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
-    perm = tables(ch).perm
-    fk = BodyStates(st.R[:, perm], st.p[:, perm])
-    mom = momentum_of_states(ch, st, fps)
+    X, pos = st.X, tables(ch).perm                                      # body b: X[:, :, pos[b]] (3, 4, T)
+    homog = lambda pts: torch.cat([pts, pts.new_ones(len(pts), 1)], dim=1)  # noqa: E731  (K, 4)
+    Y = mass_points(ch, X)
+    mom = momentum_of_mass_points(ch, Y, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     for t in problem.equalities:
@@ -75,8 +77,9 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Bo
         if isinstance(t, Keyframe):
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
         elif isinstance(t, ContactPoint):
-            loc = torch.as_tensor(t.local, dtype=q.dtype)
-            r = (fk.R[f, t.body] @ loc + fk.p[f, t.body] - torch.as_tensor(t.world, dtype=q.dtype)).reshape(-1)
+            loc = homog(torch.as_tensor(t.local, dtype=q.dtype).reshape(1, 3))[0]
+            r = ((X[:, :, int(pos[t.body])][..., f] * loc[None, :, None]).sum(1).T
+                 - torch.as_tensor(t.world, dtype=q.dtype)).reshape(-1)
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
             tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]
@@ -102,8 +105,8 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Bo
         eq[t.name] = r
     for t in problem.inequalities:
         if isinstance(t, GroundClearance):
-            pts = torch.as_tensor(np.asarray(t.points), dtype=q.dtype)
-            y = torch.einsum("tj,kj->tk", fk.R[:, t.body, 1], pts) + fk.p[:, t.body, 1:2]
+            pts = homog(torch.as_tensor(np.asarray(t.points), dtype=q.dtype).reshape(-1, 3))
+            y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
             ineq[t.name] = (y - t.floor).reshape(-1)
         elif isinstance(t, CurveShape):
             ineq[t.name] = curve_shape(param(problem, params, t.param))
@@ -116,7 +119,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Bo
         elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
             r = torch.clamp(curve_shape(param(problem, params, o.param)) / torch.as_tensor(o.units()), max=0.0)
         elif o.kind == "mass_displacement":
-            r = displacement_residuals(ch, BodyStates(fk.R[1:], fk.p[1:]), BodyStates(fk.R[:-1], fk.p[:-1]))
+            r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
             d = torch.as_tensor(o.dofs, dtype=torch.long)
             r = q[1:, d] - q[:-1, d]

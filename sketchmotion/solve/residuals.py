@@ -21,7 +21,7 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import BodyStates, tables, world_states_by_level
+from ..kinematics import LevelStates, tables, world_states_by_level
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -129,7 +129,7 @@ class Residuals:
         return torch.cat([torch.as_tensor(q, dtype=torch.float64).reshape(-1),
                           torch.as_tensor(params, dtype=torch.float64).reshape(-1)])
 
-    def __call__(self, z: torch.Tensor, states: BodyStates | None = None) -> torch.Tensor:
+    def __call__(self, z: torch.Tensor, states: LevelStates | None = None) -> torch.Tensor:
         """All rows, [c; g; r] (``states``: the body transforms at z's poses, if known)."""
         q, params = self.split_z(z)
         ev = evaluate(self.problem, q, params, states)
@@ -177,22 +177,18 @@ class Residuals:
         dirs = seeds[:3 * nt, :self.nq].reshape(3, nt, T, self.n).sum(0)      # (nt, T, n), all frames
 
         def fk(qq):
-            st = world_states_by_level(ch, qq)
-            return st.R, st.p
+            return world_states_by_level(ch, qq).X
 
-        (R, p), (dR, dp) = torch.func.vmap(lambda v: torch.func.jvp(fk, (q,), (v,)), out_dims=(None, 0))(dirs)
-        mask = self._frame_mask                                              # (3, T)
-        pad = self.n_colours - 3 * nt
-        tR = torch.cat([(mask[:, None, :, None, None, None] * dR[None]).reshape(3 * nt, *dR.shape[1:]),
-                        dR.new_zeros(pad, *dR.shape[1:])])
-        tp = torch.cat([(mask[:, None, :, None, None] * dp[None]).reshape(3 * nt, *dp.shape[1:]),
-                        dp.new_zeros(pad, *dp.shape[1:])])
-        f = lambda zz, RR, pp: self(zz, BodyStates(RR, pp))  # noqa: E731
+        X, dX = torch.func.vmap(lambda v: torch.func.jvp(fk, (q,), (v,)), out_dims=(None, 0))(dirs)
+        # dX: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
+        masked = self._frame_mask[:, None, None, None, None, :] * dX[None]
+        tX = torch.cat([masked.reshape(3 * nt, *dX.shape[1:]), dX.new_zeros(self.n_colours - 3 * nt, *dX.shape[1:])])
+        f = lambda zz, XX: self(zz, LevelStates(XX))  # noqa: E731
 
-        def push(vz, vR, vp):
-            return torch.func.jvp(f, (z, R, p), (vz, vR, vp))
+        def push(vz, vX):
+            return torch.func.jvp(f, (z, X), (vz, vX))
 
-        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, tR, tp)   # JV: (colours, m)
+        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, tX)   # JV: (colours, m)
         return Linearization(self, vals, JV)
 
     # -- sparsity ---------------------------------------------------------------------------------
