@@ -47,7 +47,7 @@ def kinematics_rows():
             (m.com.square().sum() + m.angular.square().sum()).backward()
 
         f_med, _ = best_of(fwd)
-        fb_med, fb_min = best_of(fwd_bwd, repeat=20 if T < 4000 else 5)
+        fb_med, fb_min = best_of(fwd_bwd, repeat={100: 200, 1000: 40}.get(T, 8), warmup=10)
         rows.append((T, f_med, fb_med, fb_min, fb_med / T * 1e3))
     return rows
 

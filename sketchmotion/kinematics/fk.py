@@ -203,15 +203,15 @@ def _local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None =
                           dT[ec] if vel else None)                          # (3, 3, K, T)
     eye = torch.eye(3, dtype=dt)[:, :, None, None].expand(3, 3, 1, T)
     rows = torch.cat([eye, Rq, Re], dim=2)
-    slots = tb.slots if order is None else [g[order] for g in tb.slots]
-    S = [rows[:, :, g] for g in slots]
+    slots = torch.cat(tb.slots if order is None else [g[order] for g in tb.slots])
+    S = rows[:, :, slots].split(len(slots) // len(tb.slots), dim=2)     # one gather for all slots
     Rl = S[0]
     for s in S[1:]:
         Rl = matmul_cm(Rl, s)
     if not vel:
         return Rl, None
     drows = torch.cat([torch.zeros_like(eye), dRq, dRe], dim=2)
-    dS = [drows[:, :, g] for g in slots]
+    dS = drows[:, :, slots].split(len(slots) // len(tb.slots), dim=2)
     dRl, acc = dS[0], S[0]
     for s, ds in zip(S[1:], dS[1:]):
         dRl = matmul_cm(dRl, s) + matmul_cm(acc, ds)

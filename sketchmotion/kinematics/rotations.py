@@ -64,9 +64,3 @@ def matmul_cm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     matrices over many frames this broadcast multiply-and-sum over contiguous planes is several
     times faster than ``bmm`` on (..., i, j) stacks, forward and backward."""
     return (A.unsqueeze(2) * B.unsqueeze(0)).sum(1)
-
-
-def vee(A: torch.Tensor) -> torch.Tensor:
-    """The vector w of the skew part of A (..., 3, 3): A - A^T = 2 [w]x."""
-    return 0.5 * torch.stack([A[..., 2, 1] - A[..., 1, 2], A[..., 0, 2] - A[..., 2, 0],
-                              A[..., 1, 0] - A[..., 0, 1]], dim=-1)
