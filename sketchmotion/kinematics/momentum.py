@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 
 from ..character.model import Character
+from .dual import constant
 from .fk import BodyStates, tables, world_states_by_level
 from .mass_points import cross_sum, mass_points
 
@@ -65,29 +66,29 @@ def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momen
     if T < 3:
         raise ValueError(f"velocities need at least 3 frames, got {T}")
     C = _com(ch, Y)
-    rate = 0.5 * float(fps)
+    rate, four = constant(0.5 * float(fps), C), constant(4.0, C)     # (dual.py: fast under jvp)
     V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here
     # Q(t, t + 1) for every t, then Q(0, 2) and Q(T - 3, T - 1), in one pass
     Q = cross_sum(torch.cat([Y[..., :-1], Y[..., :1], Y[..., -3:-2]], dim=-1),
                   torch.cat([Y[..., 1:], Y[..., 2:3], Y[..., -1:]], dim=-1))
     q, q02, qend = Q[:, :T - 1], Q[:, T - 1:T], Q[:, T:]
     # D_t,t+1 = 1, D_t,t-1 = -1 inside; -3 4 -1 / 1 -4 3 at the ends; Q(t, t) = 0, Q(s, t) = -Q(t, s)
-    L0 = torch.cat([4 * q[:, :1] - q02, q[:, :-1] + q[:, 1:], 4 * q[:, -1:] - qend], dim=1)
+    L0 = torch.cat([four * q[:, :1] - q02, q[:, :-1] + q[:, 1:], four * q[:, -1:] - qend], dim=1)
     return _about_com(ch, C, V, L0 * rate)
 
 
 def _com(ch: Character, Y: torch.Tensor) -> torch.Tensor:
     """Whole-body COM (3, T) from mass points: column 0 of each body's is sqrt(m) c."""
     tb = tables(ch)
-    return (Y[:, 0] * tb.mass_factors[3, 0].to(Y.dtype)).sum(1) / tb.total_mass
+    return (tb.mass_factors[3, 0, :, 0] / tb.total_mass).to(Y.dtype) @ Y[:, 0]
 
 
 def _about_com(ch: Character, C, V, L0) -> Momentum:
     """Momentum from COM C, its velocity V and the angular momentum about the origin L0 (3, T)
     each: shifting L0 to the COM subtracts ``M C x V``."""
-    M = tables(ch).total_mass
-    L = L0 - M * torch.linalg.cross(C, V, dim=0)
-    return Momentum(C.T, V.T, M * V.T, L.T)
+    M = constant(tables(ch).total_mass, C)
+    P = M * V
+    return Momentum(C.T, V.T, P.T, (L0 - torch.linalg.cross(C, P, dim=0)).T)
 
 
 _FIRST = (-3.0, 4.0, -1.0)       # second-order one-sided difference at the start (x h/2)

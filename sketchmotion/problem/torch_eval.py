@@ -8,6 +8,7 @@ import torch
 
 from ..kinematics import (LevelStates, displacement_residuals, mass_points, momentum_of_mass_points, tables,
                           world_states_by_level)
+from ..kinematics.dual import constant
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
@@ -50,7 +51,7 @@ def curve(t, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: t
     """Figure 6's curve (:func:`~.terms.curve_basis`) at times t (F,) for knot values p (4, 3) and
     end slopes m_in, m_out (3,): (F, 3)."""
     H, h_in, h_out = (torch.as_tensor(a, dtype=p.dtype) for a in curve_basis(np.asarray(t), t0, t1, fractions))
-    return H.T @ p + h_in[:, None] * m_in + h_out[:, None] * m_out
+    return H.T @ p + constant(h_in[:, None] * m_in + h_out[:, None] * m_out, p)
 
 
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
@@ -78,16 +79,15 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
         elif isinstance(t, ContactPoint):
             loc = homog(torch.as_tensor(t.local, dtype=q.dtype).reshape(1, 3))[0]
-            r = ((X[:, :, int(pos[t.body])][..., f] * loc[None, :, None]).sum(1).T
-                 - torch.as_tensor(t.world, dtype=q.dtype)).reshape(-1)
+            r = ((X[:, :, int(pos[t.body])][..., f].permute(2, 0, 1) @ loc) - constant(t.world, q)).reshape(-1)
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
             tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]
-            r = (mom.com[f] - (c0 + v0 * tau + 0.5 * g * tau ** 2)).reshape(-1)
+            r = (mom.com[f] - (c0 + tau @ v0[None] + constant(0.5 * g * tau ** 2, q))).reshape(-1)
         elif isinstance(t, FlightMomentum):
             v0 = param(problem, params, t.param)[3:6]
             tau = torch.as_tensor((np.asarray(t.frames) - t.first) / fps, dtype=q.dtype)[:, None]
-            r = (mom.linear[f] - ch.total_mass * (v0 + g * tau)).reshape(-1)
+            r = (mom.linear[f] - (v0 + constant(g * tau, q)) @ constant(ch.total_mass * np.eye(3), q)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, GroundMomentum):
@@ -99,7 +99,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = (value[f] - S).reshape(-1)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols
-            r = ((q[:, cols] ** 2).sum(-1) - 1.0).reshape(-1) if cols.numel() else q.new_zeros(0)
+            r = ((q[:, cols] ** 2).sum(-1) - constant(1.0, q)).reshape(-1) if cols.numel() else q.new_zeros(0)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the equality term {type(t).__name__}")
         eq[t.name] = r
@@ -107,7 +107,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         if isinstance(t, GroundClearance):
             pts = homog(torch.as_tensor(np.asarray(t.points), dtype=q.dtype).reshape(-1, 3))
             y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
-            ineq[t.name] = (y - t.floor).reshape(-1)
+            ineq[t.name] = (y - constant(t.floor, q)).reshape(-1)
         elif isinstance(t, CurveShape):
             ineq[t.name] = curve_shape(param(problem, params, t.param))
         else:
@@ -115,9 +115,9 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
     for o in problem.objectives:
         if isinstance(o, Keyframe):                                   # a soft keyframe
-            r = q[torch.as_tensor(o.frames), torch.as_tensor(o.dofs)] - torch.as_tensor(o.values, dtype=q.dtype)
+            r = q[torch.as_tensor(o.frames), torch.as_tensor(o.dofs)] - constant(o.values, q)
         elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
-            r = torch.clamp(curve_shape(param(problem, params, o.param)) / torch.as_tensor(o.units()), max=0.0)
+            r = torch.clamp(curve_shape(param(problem, params, o.param)) / constant(o.units(), q), max=0.0)
         elif o.kind == "mass_displacement":
             r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
@@ -125,14 +125,14 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = q[1:, d] - q[:-1, d]
         elif o.kind == "sketch":
             d = torch.as_tensor(o.dofs, dtype=torch.long)
-            r = q[:, d] - qs[:, d]
+            r = q[:, d] - qs[:, d]          # big: the ZeroTensor path is cheaper than a dual constant
         elif o.kind == "static_balance":
             f = torch.as_tensor(o.frames, dtype=torch.long)
             tgt = torch.as_tensor(o.target, dtype=q.dtype)
-            r = mom.com[f][:, [0, 2]] - tgt[[0, 2]]
+            r = mom.com[f][:, [0, 2]] - constant(tgt[[0, 2]], q)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the objective {o.kind!r}")
-        obj[o.name] = (float(np.sqrt(o.weight)) * r).reshape(-1)
+        obj[o.name] = (constant(np.sqrt(o.weight), q) * r).reshape(-1)
     return Evaluation(eq, ineq, obj)
 
 
