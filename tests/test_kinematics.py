@@ -145,6 +145,40 @@ def test_mass_displacement_matches_point_cloud(rng):
         assert D[t] == pytest.approx(np.sum(ms * np.sum((xa - xb) ** 2, axis=1)), rel=1e-10)
 
 
+def test_sampled_momentum_is_that_of_the_mass_moving_at_its_difference_velocities(rng):
+    """motion_momentum (neighbour-frame products of the bodies' equivalent mass points) against
+    a point cloud with the bodies' exact moments, each point differentiated in time on its own."""
+    ch, fps, T = preset("adult-male"), 30.0, 7
+    q = random_q(ch, rng, T)
+    m = motion_momentum(ch, torch.tensor(q), fps)
+    pts, ms, owner = _point_cloud(ch)
+    fk = forward_kinematics(ch, torch.tensor(q))
+    x = np.einsum("tpij,pj->tpi", fk.R[:, owner].numpy(), pts) + fk.p[:, owner].numpy()
+    v = np.gradient(x, 1 / fps, axis=0, edge_order=2)      # central inside, (-3, 4, -1) / 2h at the ends
+    M = ms.sum()
+    C, V = np.einsum("p,tpi->ti", ms, x) / M, np.einsum("p,tpi->ti", ms, v) / M
+    L = np.einsum("p,tpi->ti", ms, np.cross(x - C[:, None], v - V[:, None]))
+    np.testing.assert_allclose(m.com.numpy(), C, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m.com_velocity.numpy(), V, rtol=0, atol=1e-10 * np.abs(V).max())
+    np.testing.assert_allclose(m.angular.numpy(), L, rtol=0, atol=1e-10 * np.abs(L).max())
+
+
+def test_dual_constants_give_the_same_values_and_tangents():
+    from sketchmotion.kinematics.dual import constant
+    x, c = torch.randn(5, 3, dtype=torch.float64), torch.randn(3, dtype=torch.float64)
+    f_plain = lambda a: (a * c - c) * 2.0  # noqa: E731
+    f_dual = lambda a: (a * constant(c, a) - constant(c, a)) * constant(2.0, a)  # noqa: E731
+    V = torch.randn(4, 5, 3, dtype=torch.float64)
+    for f in (f_plain, f_dual):
+        y, dy = torch.func.vmap(lambda v: torch.func.jvp(f, (x,), (v,)), out_dims=(None, 0))(V)
+        if f is f_plain:
+            y0, dy0 = y, dy
+    assert torch.equal(y, y0) and torch.equal(dy, dy0)
+    assert torch.equal(constant(c, x), c)
+    g, = torch.autograd.grad(f_dual(x.requires_grad_()).sum(), x)
+    assert torch.allclose(g, 2 * c.expand(5, 3))
+
+
 def test_mass_displacement_of_a_translation_and_of_nothing(rng):
     ch = preset("adult-female")
     q = random_q(ch, rng, 3)
