@@ -118,10 +118,9 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         q0.append(qi)
     q = torch.as_tensor(np.stack(q0))
 
-    def residual(q):                                    # (P, rows)
+    def kinematic(q):                                   # (P, rows): targets, held support, floor
         g, s, fk = points(q)
-        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_floor * depth(fk),
-                          w_ref * (q - qr)], dim=1)
+        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_floor * depth(fk)], dim=1)
 
     def error(q):
         with torch.no_grad():
@@ -132,7 +131,7 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
     # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(residual, retract, nv, euler, q, lo, hi, iterations, tol, todo)
+        q, it = _levenberg_marquardt(kinematic, (w_ref, qr), retract, nv, euler, q, lo, hi, iterations, tol, todo)
         k += it
         todo = error(q) >= 5e-3
         if not todo.any():
@@ -198,12 +197,18 @@ def _tangent(ch: Character):
     return retract, k, (es, ed)      # with the bounded coordinates: q columns, tangent columns
 
 
-def _levenberg_marquardt(residual, retract, nv, euler, q, lo, hi, iterations, tol, active):
-    """Minimize |residual(q)_i|^2 for every pose i of the batch q (P, n) over the pose manifold
-    (steps in the tangent space, Euler angles projected onto their bounds), each pose with its
-    own damping; the ``active`` ones move until they settle; ``euler`` = (q columns, tangent
-    columns) of the bounded Euler angles. Returns q and the iterations per pose."""
+def _levenberg_marquardt(kinematic, reference, retract, nv, euler, q, lo, hi, iterations, tol, active):
+    """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
+    (P, n) over the pose manifold (steps in the tangent space, Euler angles projected onto their
+    bounds), each pose with its own damping; ``reference`` = (w (P, 1), q_ref (P, n)); the
+    ``active`` ones move until they settle; ``euler`` = (q columns, tangent columns) of the
+    bounded Euler angles. Returns q and the iterations per pose."""
     P = q.shape[0]
+    w_ref, qr = reference
+
+    def residual(q):
+        return torch.cat([kinematic(q), w_ref * (q - qr)], dim=1)
+
     lam = torch.full((P,), 1e-3, dtype=q.dtype)
     with torch.no_grad():
         r = residual(q)
@@ -219,8 +224,11 @@ def _levenberg_marquardt(residual, retract, nv, euler, q, lo, hi, iterations, to
         # column c of every pose's Jacobian at once: each pose's residual depends on its own q
         # every pose's residual depends on its own q only, so the Jacobian of the residuals
         # summed over poses holds each pose's Jacobian (reverse mode: one pass per row, not per pose)
-        J = jacrev(lambda d: residual(retract(q, d)).sum(0))(torch.zeros(P, nv, dtype=q.dtype))
-        J = J.permute(1, 0, 2)                                                 # (P, rows, nv)
+        zero = torch.zeros(P, nv, dtype=q.dtype)
+        J = jacrev(lambda d: kinematic(retract(q, d)).sum(0))(zero).permute(1, 0, 2)   # (P, rows, nv)
+        # the reference rows' Jacobian is the retraction's tangent map (no kinematics: cheap)
+        B = jacrev(lambda d: retract(q, d).sum(0))(zero).permute(1, 0, 2)            # (P, n, nv)
+        J = torch.cat([J, w_ref[..., None] * B], dim=1)
         A = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
         # active set: an Euler angle at a bound that the descent direction pushes outwards is
