@@ -2,9 +2,10 @@
 
 A body's world transform is the 3x4 matrix ``X = [R | p]``. Bodies are processed one tree level
 at a time: every body at depth d is its parent's ``X`` times its 4x4 local transform, one
-batched matmul per level, so the cost is a handful of tensor ops per level, independent of the
-number of bodies, and linear in the number of frames. (Per-op overhead, not arithmetic,
-dominates at a hundred frames: rotation and position share one product for that reason.)
+broadcast product per level in a component-major layout (:class:`LevelStates`), so the cost is
+a handful of tensor ops per level, independent of the number of bodies, and linear in the
+number of frames. (Per-op overhead, not arithmetic, dominates at a hundred frames: rotation and
+position share one product for that reason.)
 """
 from __future__ import annotations
 
@@ -97,6 +98,8 @@ def _build_tables(ch: Character) -> Tables:
             pos[i] = k
         order.extend(idx)
     perm = np.argsort(np.array(order))
+    if slices[0] != (0, 1):      # the root's translation is q[:3]; world_states_by_level relies on it
+        raise ValueError(f"character {ch.name!r} must have exactly one root body, has {slices[0][1]}")
 
     m = ch.masses
     c = ch.coms
@@ -116,7 +119,8 @@ def _build_tables(ch: Character) -> Tables:
         level_order=torch.as_tensor(np.array(order, dtype=np.int64)), level_slices=slices,
         level_parents=parents_pos, perm=torch.as_tensor(perm),
         offsets_by_level=f64(ch.offsets[order]), masses_by_level=f64(m[order]), coms_by_level=f64(c[order]),
-        inertias_by_level=f64(I[order]), mass_factors=f64(factors[order]).permute(1, 2, 0)[..., None], offsets=f64(ch.offsets), masses=f64(m),
+        inertias_by_level=f64(I[order]), mass_factors=f64(factors[order]).permute(1, 2, 0)[..., None],
+        offsets=f64(ch.offsets), masses=f64(m),
         coms=f64(c), inertias=f64(I), second_moments=f64(second), total_mass=float(m.sum()))
 
 
