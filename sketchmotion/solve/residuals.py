@@ -250,12 +250,20 @@ class Residuals:
         each window's colour blocks land in, the CSR layout of the q-q part."""
         T, n = self.T, self.space.nt
         counts = np.bincount(w, minlength=T - 2)
+        # a window with many rows (the end windows take two frames' rows each) is split into
+        # several slots of a common width, so that padding to one width wastes little
+        cands = np.unique(np.concatenate([counts[counts > 0], [max(1, int(counts.max()))]]))
+        width = int(min(cands, key=lambda c: (c * np.ceil(counts / c).sum(), -c)))
+        per = np.maximum(1, np.ceil(counts / width).astype(np.int64))        # slots per window
+        first = np.concatenate([[0], np.cumsum(per)])
         order = np.argsort(w, kind="stable")
         start = np.concatenate([[0], np.cumsum(counts)])
-        pad = np.full((T - 2, int(counts.max())), self.m, dtype=np.int64)     # index m = a zero row
-        pad[w[order], np.arange(self.m) - start[w[order]]] = order
+        ww = w[order]
+        pos = np.arange(self.m) - start[ww]                                 # rank within its window
+        pad = np.full((int(first[-1]), width), self.m, dtype=np.int64)     # index m = a zero row
+        pad[first[ww] + pos // width, pos % width] = order
         self._pad = torch.as_tensor(pad)
-        fk = _colour_frames(np.arange(T - 2))                               # (T-2, 3) frame of colour k
+        fk = _colour_frames(np.repeat(np.arange(T - 2), per))               # (slots, 3) frame of colour k
         blk = fk[:, :, None] * 5 + (fk[:, None, :] - fk[:, :, None] + 2)  # block (f, f'-f+2)
         self._blk = torch.as_tensor(blk.reshape(-1))
         # CSR of the q-q part from the (T, 5, n, n) block store
@@ -381,9 +389,11 @@ class Linearization:
         R = self.res
         T, n, nqt = R.T, R.space.nt, R.space.nqt
         sw = torch.as_tensor(np.sqrt(weights))
-        A = torch.cat([self.JV[:3 * n] * sw, torch.zeros(3 * n, 1, dtype=torch.float64)], dim=1)
-        A = A[:, R._pad].permute(1, 0, 2)                             # (T-2, 3n, width)
-        G = (A @ A.transpose(1, 2)).reshape(T - 2, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
+        # rows (m + 1, 3n), then each window's rows gathered as contiguous rows (gathering
+        # columns of the (3n, m) layout instead was the slowest part of the assembly)
+        A = torch.cat([self.JV[:3 * n].T * sw[:, None], torch.zeros(1, 3 * n, dtype=torch.float64)])
+        A = A[R._pad]                                                 # (slots, width, 3n)
+        G = (A.transpose(1, 2) @ A).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
         store = torch.zeros(T * 5, n * n, dtype=torch.float64).index_add_(0, R._blk, G)
         Hqq = sp.csr_matrix((store.numpy().reshape(-1)[R._qq_take], R._qq_indices, R._qq_indptr),
                             shape=(nqt, nqt))
