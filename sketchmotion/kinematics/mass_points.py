@@ -13,14 +13,18 @@ from __future__ import annotations
 import torch
 
 from ..character.model import Character
+from .dual import is_transformed
 from .fk import tables
+from .rotations import matmul_cm
 
 
 def mass_points(ch: Character, X: torch.Tensor) -> torch.Tensor:
     """Y = X F (3, 4, B, T) from body transforms X (3, 4, B, T) of :func:`~.fk.world_states_by_level`."""
     F = tables(ch).mass_factors.to(X.dtype)                               # (4, 4, B, 1)
-    # four broadcast products, not one (3, 4, 4, B, T) intermediate: this runs vmapped over
-    # hundreds of tangents in the solver's Jacobian
+    if not is_transformed(X):
+        return matmul_cm(X, F)                                            # fewest ops: one pass
+    # vmapped over hundreds of tangents in the solver's Jacobian: four broadcast products, not
+    # one (3, 4, 4, B, T) intermediate per tangent
     Y = X[:, 0:1] * F[0:1]
     for j in range(1, 4):
         Y = Y + X[:, j:j + 1] * F[j:j + 1]

@@ -80,7 +80,7 @@ def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momen
 def _com(ch: Character, Y: torch.Tensor) -> torch.Tensor:
     """Whole-body COM (3, T) from mass points: column 0 of each body's is sqrt(m) c."""
     tb = tables(ch)
-    return (tb.mass_factors[3, 0, :, 0] / tb.total_mass).to(Y.dtype) @ Y[:, 0]
+    return (Y[:, 0] * constant(tb.mass_factors[3, 0] / tb.total_mass, Y)).sum(1)
 
 
 def _about_com(ch: Character, C, V, L0) -> Momentum:
