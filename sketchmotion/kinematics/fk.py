@@ -35,9 +35,6 @@ class Tables:
     level_parents: list          # per depth: parent positions in the previous depth (slice or index)
     perm: torch.Tensor           # (B,) from level order back to body order
     offsets_by_level: torch.Tensor  # (B, 3) offsets in level order
-    masses_by_level: torch.Tensor
-    coms_by_level: torch.Tensor
-    inertias_by_level: torch.Tensor
     mass_factors: torch.Tensor   # (4, 4, B, 1) level order: F F^T = integral of [x; 1][x; 1]^T dm
     offsets: torch.Tensor        # (B, 3)
     masses: torch.Tensor         # (B,)
@@ -118,8 +115,7 @@ def _build_tables(ch: Character) -> Tables:
         euler_K=f64(skew), euler_K2=f64(skew @ skew), slots=[torch.as_tensor(s) for s in slots],
         level_order=torch.as_tensor(np.array(order, dtype=np.int64)), level_slices=slices,
         level_parents=parents_pos, perm=torch.as_tensor(perm),
-        offsets_by_level=f64(ch.offsets[order]), masses_by_level=f64(m[order]), coms_by_level=f64(c[order]),
-        inertias_by_level=f64(I[order]), mass_factors=f64(factors[order]).permute(1, 2, 0)[..., None],
+        offsets_by_level=f64(ch.offsets[order]), mass_factors=f64(factors[order]).permute(1, 2, 0)[..., None],
         offsets=f64(ch.offsets), masses=f64(m),
         coms=f64(c), inertias=f64(I), second_moments=f64(second), total_mass=float(m.sum()))
 

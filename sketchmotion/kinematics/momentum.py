@@ -48,8 +48,9 @@ def momentum(ch: Character, q: torch.Tensor, qdot: torch.Tensor) -> Momentum:
 
 
 def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
-    """Momentum of a sampled motion q (T, n) at ``fps``: every body's transform differentiated
-    in time by finite differences (:func:`time_derivative`, O(h^2))."""
+    """Momentum of a sampled motion q (T, n) at ``fps``: that of the mass moving at the
+    finite-difference velocities of its points (the stencil of :func:`time_derivative`, O(h^2);
+    :func:`momentum_of_mass_points`)."""
     return momentum_of_mass_points(ch, mass_points(ch, world_states_by_level(ch, q).X), fps)
 
 
