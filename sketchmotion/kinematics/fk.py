@@ -219,9 +219,14 @@ def _local_rotations(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None =
     return Rl, dRl
 
 
+def homogeneous(points: torch.Tensor) -> torch.Tensor:
+    """Points (K, 3) as (K, 4) with a 1 appended, to multiply by 3x4 transforms ``[R | p]``."""
+    return torch.cat([points, points.new_ones(len(points), 1)], dim=1)
+
+
 def body_points(ch: Character, q: torch.Tensor, body: str | int, points) -> torch.Tensor:
     """World positions (T, P, 3) of body-frame ``points`` (P, 3) of one body over q (T, n)."""
     i = ch.body_index(body) if isinstance(body, str) else int(body)
     X = world_states_by_level(ch, q).X[:, :, int(tables(ch).perm[i])]     # (3, 4, T)
     pts = torch.as_tensor(np.asarray(points, dtype=np.float64), dtype=q.dtype).reshape(-1, 3)
-    return torch.einsum("ijt,pj->tpi", X, torch.cat([pts, pts.new_ones(len(pts), 1)], dim=1))
+    return torch.einsum("ijt,pj->tpi", X, homogeneous(pts))

@@ -14,7 +14,7 @@ import torch
 
 from ..character.model import Character
 from .dual import constant
-from .fk import BodyStates, tables, world_states_by_level
+from .fk import BodyStates, homogeneous, tables, world_states_by_level
 from .mass_points import cross_sum, mass_points
 
 
@@ -31,8 +31,7 @@ class Momentum:
 
 def body_coms(ch: Character, fk: BodyStates) -> torch.Tensor:
     """World COM of every body (bodies in character order, as :func:`forward_kinematics`), (T, B, 3)."""
-    c = tables(ch).coms.to(fk.X.dtype)
-    return torch.einsum("tbij,bj->tbi", fk.X, torch.cat([c, c.new_ones(len(c), 1)], dim=1))
+    return torch.einsum("tbij,bj->tbi", fk.X, homogeneous(tables(ch).coms.to(fk.X.dtype)))
 
 
 def center_of_mass(ch: Character, q: torch.Tensor) -> torch.Tensor:

@@ -9,6 +9,7 @@ import torch
 from ..kinematics import (LevelStates, displacement_residuals, mass_points, momentum_of_mass_points, tables,
                           world_states_by_level)
 from ..kinematics.dual import constant
+from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
@@ -68,7 +69,6 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     ch, fps = problem.character, problem.fps
     st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
     X, pos = st.X, tables(ch).perm                                      # body b: X[:, :, pos[b]] (3, 4, T)
-    homog = lambda pts: torch.cat([pts, pts.new_ones(len(pts), 1)], dim=1)  # noqa: E731  (K, 4)
     Y = mass_points(ch, X)
     mom = momentum_of_mass_points(ch, Y, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
@@ -78,7 +78,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         if isinstance(t, Keyframe):
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
         elif isinstance(t, ContactPoint):
-            loc = homog(torch.as_tensor(t.local, dtype=q.dtype).reshape(1, 3))[0]
+            loc = homogeneous(torch.as_tensor(t.local, dtype=q.dtype).reshape(1, 3))[0]
             r = ((X[:, :, int(pos[t.body])][..., f].permute(2, 0, 1) @ loc) - constant(t.world, q)).reshape(-1)
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
@@ -87,7 +87,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif isinstance(t, FlightMomentum):
             v0 = param(problem, params, t.param)[3:6]
             tau = torch.as_tensor((np.asarray(t.frames) - t.first) / fps, dtype=q.dtype)[:, None]
-            r = (mom.linear[f] - (v0 + constant(g * tau, q)) @ constant(ch.total_mass * np.eye(3), q)).reshape(-1)
+            r = (mom.linear[f] - (v0 + constant(g * tau, q)) * constant(ch.total_mass, q)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, GroundMomentum):
@@ -105,7 +105,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         eq[t.name] = r
     for t in problem.inequalities:
         if isinstance(t, GroundClearance):
-            pts = homog(torch.as_tensor(np.asarray(t.points), dtype=q.dtype).reshape(-1, 3))
+            pts = homogeneous(torch.as_tensor(np.asarray(t.points), dtype=q.dtype).reshape(-1, 3))
             y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
             ineq[t.name] = (y - constant(t.floor, q)).reshape(-1)
         elif isinstance(t, CurveShape):
