@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
-from torch.func import jacrev
 
 from .character.model import Character
 from .kinematics import body_coms, forward_kinematics
@@ -101,7 +100,10 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     ws = torch.as_tensor(w_sup)[..., None]
     w_ref = torch.as_tensor([float(np.sqrt(j.similarity)) for j in jobs])[:, None]
 
-    retract, nv, euler = _tangent(ch)
+    tg = _Tangent(ch)
+    anc = torch.as_tensor(ch.ancestry[:, tg.body.numpy()], dtype=torch.float64)     # (B, nv)
+    m_groups = W @ anc                                                            # (3, nv)
+    m_sup, m_sole = anc[idx_t], anc[sole_body]                                    # (P, S, nv), (K, nv)
     lo_np, hi_np = ch.dof_bounds()
     lo, hi = torch.as_tensor(lo_np), torch.as_tensor(hi_np)
     ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
@@ -122,6 +124,20 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         g, s, fk = points(q)
         return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_floor * depth(fk)], dim=1)
 
+    def jacobian(q):                                    # d kinematic(retract(q, d)) / d d at d = 0
+        fk = forward_kinematics(ch, q)
+        Wc, Oc = tg.axes(q, fk)
+        coms = body_coms(ch, fk)
+        Mg = torch.einsum("gb,bc,pbi->pgci", W, anc, coms)
+        s = torch.einsum("psij,psj->psi", fk.R[rows, idx_t], loc_t) + fk.p[rows, idx_t]
+        y = torch.einsum("pkij,kj->pki", fk.R[:, sole_body], sole_loc) + fk.p[:, sole_body]
+        Jg = _moment_jacobian(Wc, Oc, tg.is_trans, m_groups[None], Mg)
+        Js = _moment_jacobian(Wc, Oc, tg.is_trans, m_sup, m_sup[..., None] * s[:, :, None])
+        Jf = _moment_jacobian(Wc, Oc, tg.is_trans, m_sole[None], m_sole[None, ..., None] * y[:, :, None])[:, :, 1]
+        below = ((y[..., 1] - floor) <= 0).to(q.dtype)
+        return torch.cat([Jg.reshape(P, -1, tg.nv), (ws[..., None] * Js).reshape(P, -1, tg.nv),
+                          (w_floor * below)[..., None] * Jf], dim=1)
+
     def error(q):
         with torch.no_grad():
             return (points(q)[0] - tgt).norm(dim=-1).amax(dim=-1)
@@ -131,7 +147,7 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
     # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(kinematic, (w_ref, qr), retract, nv, euler, q, lo, hi, iterations, tol, todo)
+        q, it = _levenberg_marquardt(kinematic, jacobian, (w_ref, qr), tg, q, lo, hi, iterations, tol, todo)
         k += it
         todo = error(q) >= 5e-3
         if not todo.any():
@@ -155,54 +171,128 @@ def _qmul(a, b):
                         w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
 
 
-def _tangent(ch: Character):
+class _Tangent:
     """The pose manifold's local parametrization: a tangent vector holds 3 translations, then 3
     rotation-vector entries per quaternion joint (a body-frame increment) and the Euler angles;
-    ``retract(q, d)`` moves q along it and keeps every quaternion unit, so the solver sees no
-    redundant quaternion scale. Returns (retract, tangent size, (Euler q columns, their tangent
-    columns))."""
-    trans, quats, eulers = [], [], []
-    k = 0
-    for b, s in zip(ch.bodies, ch.q_start[:-1]):
-        j = b.joint
-        if j.type == "free":
-            trans.append((s, k))
-            k += 3
-            s += 3
-        if j.type in ("free", "ball"):
-            quats.append((s, k))
-            k += 3
-        elif j.type == "euler":
-            eulers += [(s + a, k + a) for a in range(len(j.axes))]
-            k += len(j.axes)
-    qs = torch.tensor([a for a, _ in quats], dtype=torch.long)
-    qd = torch.tensor([b for _, b in quats], dtype=torch.long)
-    es = torch.tensor([a for a, _ in eulers], dtype=torch.long)
-    ed = torch.tensor([b for _, b in eulers], dtype=torch.long)
+    :meth:`retract` moves q along it and keeps every quaternion unit, so the solver sees no
+    redundant quaternion scale. :meth:`axes` gives each tangent column's world axis and centre,
+    from which the Jacobian of any body point is a cross product (no autodiff)."""
 
-    def retract(q, d):                                  # q (..., n), d (..., nv)
+    def __init__(self, ch: Character):
+        trans, quats, eulers = [], [], []        # (q column, tangent column[, body])
+        body, kind, k = [], [], 0                # per tangent column: moving body, 0/1/2 = t/quat/Euler
+        eslots = {}                              # slot -> [(body, q column, tangent column, axis)]
+        for i, (b, s) in enumerate(zip(ch.bodies, ch.q_start[:-1])):
+            j = b.joint
+            if j.type == "free":
+                trans.append((s, k))
+                body += [i] * 3
+                kind += [0] * 3
+                k, s = k + 3, s + 3
+            if j.type in ("free", "ball"):
+                quats.append((s, k, i))
+                body += [i] * 3
+                kind += [1] * 3
+                k += 3
+            elif j.type == "euler":
+                for a, ax in enumerate(j.axes):
+                    eulers.append((s + a, k + a))
+                    eslots.setdefault(a, []).append((i, s + a, k + a, "xyz".index(ax)))
+                body += [i] * len(j.axes)
+                kind += [2] * len(j.axes)
+                k += len(j.axes)
+        self.nv, self.trans = k, trans
+        T = lambda x: torch.tensor(x, dtype=torch.long)            # noqa: E731
+        self.qs, self.qd, self.qb = (T([x[c] for x in quats]) for c in range(3))
+        self.es, self.ed = T([a for a, _ in eulers]), T([b for _, b in eulers])
+        self.body, self.kind = T(body), T(kind)
+        self.is_trans = self.kind == 0
+        self.trans_axis = torch.eye(3, dtype=torch.float64).repeat(len(trans), 1)
+        self.ebody = T(sorted({b for rows in eslots.values() for b, *_ in rows}))
+        pos = {b: e for e, b in enumerate(self.ebody.tolist())}
+        par = ch.parents[self.ebody.numpy()] if len(self.ebody) else np.zeros(0, int)
+        self.eparent = T(np.where(par < 0, ch.n_bodies, par))     # the root's parent: the identity
+        eye = np.eye(3)
+        self.eslots = [(T([pos[b] for b, *_ in rows]), T([c for _, c, _, _ in rows]), T([d for *_, d, _ in rows]),
+                        torch.as_tensor(eye[[a for *_, a in rows]]), _skew(eye[[a for *_, a in rows]]))
+                       for _, rows in sorted(eslots.items())]
+
+    @property
+    def euler(self):
+        return self.es, self.ed              # the bounded coordinates: q columns, tangent columns
+
+    def retract(self, q, d):                 # q (..., n), d (..., nv)
         out = q.clone()
-        for a, b in trans:
+        for a, b in self.trans:
             out[..., a:a + 3] = q[..., a:a + 3] + d[..., b:b + 3]
-        if len(qs):
-            v = d[..., qd[:, None] + torch.arange(3)]                  # (..., J, 3)
+        if len(self.qs):
+            v = d[..., self.qd[:, None] + torch.arange(3)]                 # (..., J, 3)
             th = torch.sqrt((v * v).sum(-1, keepdim=True) + 1e-24)
             e = torch.cat([torch.cos(th / 2), 0.5 * torch.sinc(th / (2 * torch.pi)) * v], -1)
-            u = q[..., qs[:, None] + torch.arange(4)]
-            u = _qmul(u / u.norm(dim=-1, keepdim=True), e)
-            out[..., qs[:, None] + torch.arange(4)] = u
-        if len(es):
-            out[..., es] = q[..., es] + d[..., ed]
+            cols = self.qs[:, None] + torch.arange(4)
+            u = q[..., cols]
+            out[..., cols] = _qmul(u / u.norm(dim=-1, keepdim=True), e)
+        if len(self.es):
+            out[..., self.es] = q[..., self.es] + d[..., self.ed]
         return out
-    return retract, k, (es, ed)      # with the bounded coordinates: q columns, tangent columns
+
+    def retract_jacobian(self, q):
+        """d retract(q, d) / d d at d = 0, (P, n, nv): identity on translations and Euler angles,
+        u * (0, e_i) / 2 on the quaternions."""
+        P = q.shape[0]
+        B = torch.zeros(P, q.shape[1], self.nv, dtype=q.dtype)
+        for a, b in self.trans:
+            B[:, a:a + 3, b:b + 3] = torch.eye(3, dtype=q.dtype)
+        if len(self.qs):
+            u = q[:, self.qs[:, None] + torch.arange(4)]
+            u = u / u.norm(dim=-1, keepdim=True)                            # (P, J, 4)
+            pure = torch.eye(4, dtype=q.dtype)[1:]                          # (0, e_i)
+            L = 0.5 * _qmul(u[:, :, None, :], pure)                          # (P, J, 3, 4)
+            B[:, self.qs[:, None, None] + torch.arange(4), self.qd[:, None, None] + torch.arange(3)[:, None]] = L
+        B[:, self.es, self.ed] = 1.0
+        return B
+
+    def axes(self, q, fk):
+        """World axis W and centre O (P, nv, 3) of every tangent column at poses q: moving
+        along column c turns the bodies below ``body[c]`` about W_c through O_c (a translation
+        column moves them along W_c)."""
+        R, p = fk.R, fk.p                                                  # (P, B, 3, 3), (P, B, 3)
+        P = q.shape[0]
+        W = torch.zeros(P, self.nv, 3, dtype=q.dtype)
+        W[:, self.is_trans] = self.trans_axis.to(q.dtype)
+        W[:, self.qd[:, None] + torch.arange(3)] = R.transpose(-1, -2)[:, self.qb]     # columns of R
+        if len(self.ebody):
+            Rx = torch.cat([R, torch.eye(3, dtype=q.dtype).expand(P, 1, 3, 3)], dim=1)
+            A = Rx[:, self.eparent]                                        # parent frames (P, E, 3, 3)
+            for sel, qc, tc, axis, K in self.eslots:                       # R_l = R_a1 R_a2 R_a3
+                As = A[:, sel]
+                W[:, tc] = (As @ axis.to(q.dtype)[..., None])[..., 0]
+                th = q[:, qc, None, None]
+                A = A.clone()
+                A[:, sel] = As @ (torch.eye(3, dtype=q.dtype) + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K))
+        return W, p[:, self.body]
 
 
-def _levenberg_marquardt(kinematic, reference, retract, nv, euler, q, lo, hi, iterations, tol, active):
+def _skew(a: np.ndarray) -> torch.Tensor:
+    K = np.zeros((len(a), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
+    return torch.as_tensor(K - K.transpose(0, 2, 1))
+
+
+def _moment_jacobian(W, O, is_trans, m, M):
+    """Jacobian (P, K, 3, nv) of K weighted point sums (sum of w_b x_b over the bodies moved by
+    each column: total weight m (P or 1, K, nv), weighted sum M (P, K, nv, 3)) given the column
+    axes and centres (P, nv, 3): a rotation moves the sum by W x (M - m O), a translation by m W."""
+    rot = torch.linalg.cross(W[:, None], M - m[..., None] * O[:, None])
+    return torch.where(is_trans[:, None], m[..., None] * W[:, None], rot).transpose(-1, -2)
+
+
+def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iterations, tol, active):
     """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
     (P, n) over the pose manifold (steps in the tangent space, Euler angles projected onto their
-    bounds), each pose with its own damping; ``reference`` = (w (P, 1), q_ref (P, n)); the
-    ``active`` ones move until they settle; ``euler`` = (q columns, tangent columns) of the
-    bounded Euler angles. Returns q and the iterations per pose."""
+    bounds), each pose with its own damping; ``jacobian(q)`` is kinematic's in the tangent space
+    of ``tg`` (:class:`_Tangent`); ``reference`` = (w (P, 1), q_ref (P, n)); the ``active`` ones
+    move until they settle. Returns q and the iterations per pose."""
     P = q.shape[0]
     w_ref, qr = reference
 
@@ -215,26 +305,19 @@ def _levenberg_marquardt(kinematic, reference, retract, nv, euler, q, lo, hi, it
     cost = (r * r).sum(1)
     active = active.clone()
     its = torch.zeros(P, dtype=torch.long)
-    eye = torch.eye(nv, dtype=q.dtype)
+    eye = torch.eye(tg.nv, dtype=q.dtype)
     history = []
     for _ in range(iterations):
         if not active.any():
             break
         its += active.long()
-        # column c of every pose's Jacobian at once: each pose's residual depends on its own q
-        # every pose's residual depends on its own q only, so the Jacobian of the residuals
-        # summed over poses holds each pose's Jacobian (reverse mode: one pass per row, not per pose)
-        zero = torch.zeros(P, nv, dtype=q.dtype)
-        J = jacrev(lambda d: kinematic(retract(q, d)).sum(0))(zero).permute(1, 0, 2)   # (P, rows, nv)
-        # the reference rows' Jacobian is the retraction's tangent map (no kinematics: cheap)
-        B = jacrev(lambda d: retract(q, d).sum(0))(zero).permute(1, 0, 2)            # (P, n, nv)
-        J = torch.cat([J, w_ref[..., None] * B], dim=1)
+        J = torch.cat([jacobian(q), w_ref[..., None] * tg.retract_jacobian(q)], dim=1)   # (P, rows, nv)
         A = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
         # active set: an Euler angle at a bound that the descent direction pushes outwards is
         # held (identity row), instead of stepping across and being clipped back every time
-        es, ed = euler
-        held = torch.zeros(P, nv, dtype=torch.bool)
+        es, ed = tg.euler
+        held = torch.zeros(P, tg.nv, dtype=torch.bool)
         held[:, ed] = (((q[:, es] <= lo[es] + 1e-12) & (g[:, ed] > 0))
                        | ((q[:, es] >= hi[es] - 1e-12) & (g[:, ed] < 0)))
         keep = (~held).to(q.dtype)
@@ -246,9 +329,21 @@ def _levenberg_marquardt(kinematic, reference, retract, nv, euler, q, lo, hi, it
             M = A + lam[:, None, None] * (torch.diag_embed(torch.diagonal(A, dim1=1, dim2=2)) + 1e-9 * eye)
             step = torch.linalg.solve(M, -g[..., None])[..., 0]
             with torch.no_grad():
-                qt = torch.clamp(retract(q, step), lo, hi)
+                qt = torch.clamp(tg.retract(q, step), lo, hi)
                 rt = residual(qt)
-            ct = (rt * rt).sum(1)
+                ct = (rt * rt).sum(1)
+                # geodesic acceleration (Transtrum & Sethna 2012): the residual's second
+                # directional derivative along the step, from one more evaluation, bends the
+                # step along the curved valley that the weak similarity term leaves
+                rh = residual(torch.clamp(tg.retract(q, 0.1 * step), lo, hi))
+                rvv = 20 * ((rh - r) / 0.1 - (J @ step[..., None])[..., 0])
+                acc = torch.linalg.solve(M, -(J.transpose(1, 2) @ rvv[..., None]))[..., 0] * keep
+                qg = torch.clamp(tg.retract(q, step + 0.5 * acc), lo, hi)
+                rg = residual(qg)
+                cg = (rg * rg).sum(1)
+                use = (2 * acc.norm(dim=1) <= 0.75 * step.norm(dim=1)) & (cg < ct)
+                qt, rt, ct = (torch.where(use[:, None], qg, qt), torch.where(use[:, None], rg, rt),
+                              torch.where(use, cg, ct))
             take = trying & ((ct < cost) | (lam > 1e8))
             q_new[take], r_new[take], c_new[take] = qt[take], rt[take], ct[take]
             trying &= ~take

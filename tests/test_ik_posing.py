@@ -110,12 +110,16 @@ def _standing_setup(ch):
 def test_equation_7_brings_adult_poses_within_the_childs_reach():
     from pose_prior import rescale
     from sketchmotion import preset
-    from sketchmotion.transitions import default_mass_points
+    from sketchmotion.transitions import default_mass_points, group_coms
     m = ballistic_jump()
     det = detect(m, ground=0.0)
     (tr,) = transitions(m, det)
     adult, child = m.character, preset("child")
-    learned = tr.mass_points[0] + SHIFT                               # an adult takeoff pose, crouched a little
+    # a pose the adult can really take (feet held): its IK answer to a crouch-lean-arms-up
+    # request (which the adult meets only to ~2 cm), measured back as mass points
+    sup, centre, frame = _standing_setup(adult)
+    crouch = solve_mass_point_ik(adult, tr.mass_points[0] + SHIFT, centre, frame, adult.default_q(), support_points=sup)
+    learned = (group_coms(adult, crouch.q[None])[0] - centre) @ frame.T
     da, dc = default_mass_points(adult), default_mass_points(child)
     np.testing.assert_allclose(rescale(learned, da, da), learned)     # identity for equal skeletons
     scaled = rescale(learned, da, dc)
@@ -139,3 +143,43 @@ def test_prior_rescales_neighbours_to_the_target_skeleton():
     s = pr.suggest(X[2], k=1, default=dc)
     np.testing.assert_allclose(s.mass_points, rescale(Y[2], da, dc), atol=1e-9)
     np.testing.assert_allclose(pr.suggest(X[2], k=1).mass_points, Y[2], atol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["adult-male", "stiff-knee", "three-legged"])
+def test_geometric_jacobians_equal_autodiff(name):
+    """IK's Jacobians from joint axes (cross products, no autodiff) equal torch's reverse mode
+    through the forward kinematics and the retraction, at random poses of each skeleton."""
+    import torch
+    from torch.func import jacrev
+    from sketchmotion import preset
+    from sketchmotion.ik import _moment_jacobian, _Tangent
+    from sketchmotion.kinematics import body_coms, forward_kinematics
+    ch = preset(name)
+    tg = _Tangent(ch)
+    rng = np.random.default_rng(5)
+    q = torch.as_tensor(ch.default_q()[None] + rng.normal(scale=0.4, size=(2, ch.n_dofs)))
+    zero = torch.zeros(2, tg.nv, dtype=torch.float64)
+    anc = torch.as_tensor(ch.ancestry[:, tg.body.numpy()], dtype=torch.float64)
+    wts = torch.as_tensor(rng.random((2, ch.n_bodies)))              # two weighted COM sums
+    bodies = torch.as_tensor([ch.n_bodies - 1, ch.n_bodies // 2])
+    local = torch.as_tensor(rng.normal(scale=0.1, size=(2, 3)))
+
+    def sums(qq):
+        return torch.einsum("kb,pbi->pki", wts, body_coms(ch, forward_kinematics(ch, qq)))
+
+    def points(qq):
+        fk = forward_kinematics(ch, qq)
+        return torch.einsum("pkij,kj->pki", fk.R[:, bodies], local) + fk.p[:, bodies]
+
+    fk = forward_kinematics(ch, q)
+    W, O = tg.axes(q, fk)
+    m = wts @ anc
+    M = torch.einsum("kb,bc,pbi->pkci", wts, anc, body_coms(ch, fk))
+    auto = jacrev(lambda d: sums(tg.retract(q, d)).sum(0))(zero).permute(2, 0, 1, 3)      # (P, K, 3, nv)
+    np.testing.assert_allclose(_moment_jacobian(W, O, tg.is_trans, m[None], M).numpy(), auto.numpy(), atol=1e-12)
+    ma = anc[bodies][None]
+    auto = jacrev(lambda d: points(tg.retract(q, d)).sum(0))(zero).permute(2, 0, 1, 3)
+    got = _moment_jacobian(W, O, tg.is_trans, ma, ma[..., None] * points(q)[:, :, None])
+    np.testing.assert_allclose(got.numpy(), auto.numpy(), atol=1e-12)
+    auto = jacrev(lambda d: tg.retract(q, d).sum(0))(zero).permute(1, 0, 2)
+    np.testing.assert_allclose(tg.retract_jacobian(q).numpy(), auto.numpy(), atol=1e-12)

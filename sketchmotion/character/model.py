@@ -184,6 +184,16 @@ class Character:
         return np.array([-1 if b.parent is None else idx[b.parent] for b in self.bodies])
 
     @cached_property
+    def ancestry(self) -> np.ndarray:
+        """(B, B) bool: ``[b, a]`` is true when body a is b or one of its ancestors (a's joint
+        moves b)."""
+        A = np.eye(len(self.bodies), dtype=bool)
+        for i, p in enumerate(self.parents):          # parents come first
+            if p >= 0:
+                A[i] |= A[p]
+        return A
+
+    @cached_property
     def depth(self) -> np.ndarray:
         d = np.zeros(len(self.bodies), dtype=int)
         for i, p in enumerate(self.parents):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from ..character.model import Character
-from .dual import is_transformed
+from .dual import constant, is_transformed
 from .fk import tables
 from .rotations import matmul_cm
 
@@ -25,6 +25,7 @@ def mass_points(ch: Character, X: torch.Tensor) -> torch.Tensor:
         return matmul_cm(X, F)                                            # fewest ops: one pass
     # vmapped over hundreds of tangents in the solver's Jacobian: four broadcast products, not
     # one (3, 4, 4, B, T) intermediate per tangent
+    F = constant(F, X)
     Y = X[:, 0:1] * F[0:1]
     for j in range(1, 4):
         Y = Y + X[:, j:j + 1] * F[j:j + 1]

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import torch
 
+from .dual import constant
+
 
 def _quat_tensor() -> torch.Tensor:
     """C (16, 9) with R(u) = (u u^T).flatten() @ C for unit quaternions u = (w, x, y, z)."""
@@ -52,8 +54,10 @@ def axis_matrix(theta: torch.Tensor, K: torch.Tensor, K2: torch.Tensor, dtheta: 
     """Component-major rotations (3, 3, k, T) by theta (k, T) about fixed unit axes with skew
     matrices K (3, 3, k), K2 = K @ K."""
     s, c = torch.sin(theta), torch.cos(theta)
-    K, K2 = K[..., None], K2[..., None]
-    R = torch.eye(3, dtype=theta.dtype)[:, :, None, None] + s * K + (1 - c) * K2
+    # constants at theta's AD level: under the solver's forward mode a plain operand costs a
+    # Python-level op (and imports torch._dynamo, 1.5 s, on first use)
+    K, K2 = constant(K, theta)[..., None], constant(K2, theta)[..., None]
+    R = constant(torch.eye(3, dtype=theta.dtype)[:, :, None, None], theta) + s * K + (1 - c) * K2
     if dtheta is None:
         return R, None
     return R, dtheta * (c * K + s * K2)

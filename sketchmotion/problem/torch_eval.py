@@ -125,7 +125,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = q[1:, d] - q[:-1, d]
         elif o.kind == "sketch":
             d = torch.as_tensor(o.dofs, dtype=torch.long)
-            r = q[:, d] - qs[:, d]          # big: the ZeroTensor path is cheaper than a dual constant
+            r = q[:, d] - constant(qs[:, d], q)
         elif o.kind == "static_balance":
             f = torch.as_tensor(o.frames, dtype=torch.long)
             tgt = torch.as_tensor(o.target, dtype=q.dtype)

@@ -119,6 +119,8 @@ class Residuals:
         self.me, self.mi = int(sum(self.eq_sizes.values())), int(sum(self.ineq_sizes.values()))
         self.mo = int(sum(self.obj_sizes.values()))
         self.m = self.me + self.mi + self.mo
+        self.row_scale = torch.cat([1.0 / self.eq_scale.reshape(-1), 1.0 / self.ineq_scale.reshape(-1),
+                                    torch.ones(self.mo, dtype=torch.float64)])
         self._build_pattern()
 
     # -- evaluation ---------------------------------------------------------------------------
@@ -131,10 +133,15 @@ class Residuals:
 
     def __call__(self, z: torch.Tensor, states: LevelStates | None = None) -> torch.Tensor:
         """All rows, [c; g; r] (``states``: the body transforms at z's poses, if known)."""
+        return self.unscaled(z, states) * self.row_scale
+
+    def unscaled(self, z: torch.Tensor, states: LevelStates | None = None) -> torch.Tensor:
+        """The rows in the terms' own units (the Jacobian scales them outside forward mode,
+        where a product with the plain scale vector is a native op)."""
         q, params = self.split_z(z)
         ev = evaluate(self.problem, q, params, states)
-        parts = [torch.cat(list(ev.equalities.values())) / self.eq_scale if self.me else z.new_zeros(0),
-                 torch.cat(list(ev.inequalities.values())) / self.ineq_scale if self.mi else z.new_zeros(0),
+        parts = [torch.cat(list(ev.equalities.values())) if self.me else z.new_zeros(0),
+                 torch.cat(list(ev.inequalities.values())) if self.mi else z.new_zeros(0),
                  torch.cat(list(ev.residuals.values())) if self.mo else z.new_zeros(0)]
         return torch.cat(parts)
 
@@ -183,13 +190,13 @@ class Residuals:
         # dX: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
         masked = self._frame_mask[:, None, None, None, None, :] * dX[None]
         tX = torch.cat([masked.reshape(3 * nt, *dX.shape[1:]), dX.new_zeros(self.n_colours - 3 * nt, *dX.shape[1:])])
-        f = lambda zz, XX: self(zz, LevelStates(XX))  # noqa: E731
+        f = lambda zz, XX: self.unscaled(zz, LevelStates(XX))  # noqa: E731
 
         def push(vz, vX):
             return torch.func.jvp(f, (z, X), (vz, vX))
 
         vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, tX)   # JV: (colours, m)
-        return Linearization(self, vals, JV)
+        return Linearization(self, vals * self.row_scale, JV * self.row_scale)
 
     # -- sparsity ---------------------------------------------------------------------------------
     def _row_layout(self):
