@@ -270,3 +270,12 @@ def test_crouched_start_flexes_every_leg_and_lowers_the_root():
     q3 = crouch_start(pb3)
     knees = [tri.dof_index(f"{p}_shank:rx") for p in "lrm"]
     assert np.all(np.abs(q3 - pb3.q_sketch)[:, knees].max(axis=0) > np.radians(30))
+
+
+def test_geodesic_steps_reach_the_tolerances(short_problem):
+    """With geodesic acceleration the solve still ends feasible (the bent steps are ordinary
+    Levenberg-Marquardt trials, kept only when they lower the merit)."""
+    from sketchmotion.solve import solve_torch
+    q, params, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, geodesic=True))
+    assert rep.status in ("converged", "max_iterations") and not rep.violated
+    assert rep.projections[-1]["ended"] == "target"

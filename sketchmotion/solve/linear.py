@@ -53,8 +53,13 @@ class BandedSystem:
 
     def solve(self, rhs: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> np.ndarray:
         """x with (H + diag(damping)) x = rhs on the free coordinates and x = 0 on the ``fixed`` ones."""
+        return self.factor(damping, fixed).solve(rhs)
+
+    def factor(self, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
+        """The factorization of H + diag(damping) with the ``fixed`` coordinates decoupled, for
+        several right-hand sides."""
         o, nq, u = self.order, self.nq, self.u
-        d, b, fx = damping[o], np.where(fixed, 0.0, rhs)[o], fixed[o]
+        d, fx = damping[o], fixed[o]
         ab, C = self.ab.copy(), self.C.copy()
         ab[u] += d[:nq]
         C[np.diag_indices_from(C)] += d[nq:]
@@ -76,24 +81,54 @@ class BandedSystem:
             # one BLAS thread: these factorizations are small, and OpenBLAS's threads otherwise
             # fight torch's OpenMP workers for the cores (2.4x slower measured on 2 cores)
             with threadpool_limits(1, user_api="blas"):
-                x = _banded_schur(ab, B, C, b)
+                return _BandedSchur(o, fixed, ab, B, C)
         except np.linalg.LinAlgError:
             free = ~fixed
             A = (self.H[free][:, free] + sp.diags(damping[free])).tocsc()
-            out = np.zeros(len(rhs))
-            out[free] = spla.splu(A, permc_spec="COLAMD").solve(rhs[free])
-            return out
+            return _SparseLU(fixed, spla.splu(A, permc_spec="COLAMD"))
+
+
+class Factor:
+    """A factorized system: :meth:`solve` gives x with x = 0 on the fixed coordinates."""
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class _BandedSchur(Factor):
+    """Banded Cholesky of A and the Cholesky of the Schur complement S = C - B' A^-1 B."""
+
+    def __init__(self, order, fixed, ab, B, C):
+        self.order, self.fixed = order, fixed
+        self.cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
+        self.nq = ab.shape[1]
+        if C.size:
+            self.AiB = sla.cho_solve_banded((self.cb, False), B.toarray(), check_finite=False)
+            self.B = B
+            self.cs = sla.cho_factor(C - B.T @ self.AiB, check_finite=False)
+
+    def solve(self, rhs):
+        with threadpool_limits(1, user_api="blas"):
+            b = np.where(self.fixed, 0.0, rhs)[self.order]
+            nq = self.nq
+            Aib = sla.cho_solve_banded((self.cb, False), b[:nq], check_finite=False)
+            if nq == len(b):
+                x = Aib
+            else:
+                y = sla.cho_solve(self.cs, b[nq:] - self.B.T @ Aib, check_finite=False)
+                x = np.concatenate([Aib - self.AiB @ y, y])
         out = np.empty_like(x)
-        out[o] = x
+        out[self.order] = x
         return out
 
 
-def _banded_schur(ab: np.ndarray, B: sp.csc_matrix, C: np.ndarray, b: np.ndarray) -> np.ndarray:
-    nq = ab.shape[1]
-    cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
-    if not C.size:
-        return sla.cho_solve_banded((cb, False), b, check_finite=False)
-    X = sla.cho_solve_banded((cb, False), np.column_stack([B.toarray(), b[:nq]]), check_finite=False)
-    AiB, Aib = X[:, :-1], X[:, -1]
-    y = sla.solve(C - B.T @ AiB, b[nq:] - B.T @ Aib, assume_a="pos", check_finite=False)
-    return np.concatenate([Aib - AiB @ y, y])
+class _SparseLU(Factor):
+    """SuperLU on the free coordinates (when the band is not numerically positive definite)."""
+
+    def __init__(self, fixed, lu):
+        self.fixed, self.lu = fixed, lu
+
+    def solve(self, rhs):
+        out = np.zeros(len(rhs))
+        out[~self.fixed] = self.lu.solve(rhs[~self.fixed])
+        return out

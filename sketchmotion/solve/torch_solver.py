@@ -61,6 +61,11 @@ class SolveOptions:
     # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
     # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
     project_start: bool = False
+    # Bend each step by its geodesic acceleration (:meth:`_Solver.accelerated`, about 70 ms more
+    # per iteration). Measured: the broad jump converges (24 iterations, 15.1 s, objective 28.49,
+    # stationarity 9e-3) where it otherwise stops at 40 (19.9 s, 28.46, stationarity ~1), but the
+    # twist jumps stop at 40 (29.0 s) instead of converging in 24 (15.8 s): off by default.
+    geodesic: bool = False
     progress: bool = True
     callback: Callable | None = None
 
@@ -93,16 +98,22 @@ class _Solver:
         down, up = self.space.box(z)
         return ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
 
-    def damped_step(self, H, grad, z, delta, merit, phi0):
+    def damped_step(self, H, grad, z, delta, merit, phi0, accel=None):
         """Levenberg-Marquardt trials: solve, retract, accept when the actual decrease of
         ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by 10.
+        With ``accel`` = (values at z, row weights of the model) each trial also tries the step
+        bent by its geodesic acceleration and keeps the better of the two.
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
         system = BandedSystem(H, self.frame)
         for _ in range(10):
-            d = self.solve_step(system, grad, z, delta)
+            d, factor = self.solve_step(system, grad, z, delta)
             zt = self.space.retract(z, d)
             vt = self.res(torch.as_tensor(zt))
             phi1 = merit(vt)
+            if accel is not None and np.isfinite(phi1):
+                za, va, phia = self.accelerated(factor, accel, z, d, merit)
+                if phia < phi1:
+                    zt, vt, phi1 = za, va, phia
             pred = -(grad @ d + 0.5 * d @ (H @ d))
             ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
             if ratio > 1e-4 and np.isfinite(phi1):
@@ -110,10 +121,29 @@ class _Solver:
             delta = max(delta * 10, 1e-8)
         return False, z, None, -1.0, delta
 
+    def accelerated(self, factor, accel, z, d, merit, h=0.1):
+        """The step d bent by its geodesic acceleration (Transtrum & Sethna 2012): with r_vv the
+        residuals' second directional derivative along d (central differences: two evaluations,
+        cheaper than J d), a = -(H + delta D)^-1 J^T W r_vv with the step's own factorization,
+        and the trial is z + d + a/2, kept only while |a| <= 0.375 |d|. Large penalties make the
+        merit a narrow curved valley around the constraints, where a straight Gauss-Newton step
+        must stay short. Returns (z trial, values, merit; inf when refused)."""
+        lin, w = accel
+        ev = lambda t: self.res(torch.as_tensor(self.space.retract(z, t * d))).numpy()  # noqa: E731
+        rvv = (ev(h) - 2.0 * lin.values.numpy() + ev(-h)) / (h * h)
+        a = factor.solve(-lin.rmatvec(w * rvv))
+        if not np.linalg.norm(a) <= 0.375 * np.linalg.norm(d):
+            return z, None, np.inf
+        down, up = self.space.box(z)
+        zt = self.space.retract(z, np.clip(d + 0.5 * a, down, up))
+        vt = self.res(torch.as_tensor(zt))
+        return zt, vt, merit(vt)
+
     def solve_step(self, system: BandedSystem, grad, z, delta):
         """Damped (Levenberg-Marquardt) Gauss-Newton step (H + delta D) d = -grad in step space,
         honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
-        step would cross one, are fixed (at the bound) and the rest re-solved."""
+        step would cross one, are fixed (at the bound) and the rest re-solved. Returns the step
+        and the last factorization."""
         H = system.H
         down, up = self.space.box(z)
         fixed = self.pushed_out(z, grad)
@@ -122,14 +152,15 @@ class _Solver:
         damping = delta * np.maximum(diag, 1e-12 * max(1.0, float(np.abs(diag).max(initial=1.0))))
         for _ in range(6):
             free = ~fixed
-            d = system.solve(-grad - H @ d_fix, damping, fixed)
+            factor = system.factor(damping, fixed)
+            d = factor.solve(-grad - H @ d_fix)
             d[fixed] = d_fix[fixed]
             cross = free & ((d < down) | (d > up))
             if not cross.any():
-                return d
+                return d, factor
             fixed |= cross
             d_fix[cross] = np.where(d[cross] < down[cross], down[cross], up[cross])
-        return np.clip(d, down, up)
+        return np.clip(d, down, up), factor
 
     def restore(self, z: np.ndarray, lin, steps: int, target: float, delta: float = 1e-8):
         """Levenberg-Marquardt on |c|^2 + |min(0, g)|^2 (zero residual at a feasible point, so
@@ -216,7 +247,8 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             wc = w.copy()
             wc[:me] = mu
             H = lin.gauss_newton(wc)
-            accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, merit(lin.values))
+            accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, merit(lin.values),
+                                                          (lin, wc) if opt.geodesic else None)
             f_old = 0.5 * float(r @ r)
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
