@@ -48,11 +48,12 @@ class SolveOptions:
     rel_gain: float = 1e-4
     handover: float = 1e-2
     mu0: float = 10.0
-    # three steps per penalty before mu grows (to at most 1e4): the broad jump converges in 24
-    # iterations instead of stopping at 40 (5 steps, mu <= 1e3), its objective 1.7% higher
-    # (Gauss-Newton ignores the constraints' curvature, so a stiffer penalty settles sooner
-    # and a little higher; SolveOptions(mu_max=1e3, inner_iterations=5) for the last percent)
-    mu_max: float = 1e4
+    # three steps per penalty before mu grows (to at most 1e5). Gauss-Newton ignores the
+    # constraints' curvature, so a stiffer penalty settles sooner and a little higher: with
+    # mu <= 1e4 the broad jump stops at 40 iterations (objective 28.46, still falling ~0.1% a
+    # step) and the twist jumps converge in 24 (34.43); with 1e5 they converge in 23 (29.03) and
+    # 20 (34.50). SolveOptions(mu_max=1e3, inner_iterations=5) buys the last percents.
+    mu_max: float = 1e5
     inner_iterations: int = 3
     damping: float = 1e-3
     feasibility: float = 1e-11
