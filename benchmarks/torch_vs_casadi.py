@@ -5,7 +5,9 @@ time ratio torch / IPOPT. IPOPT runs with a limited-memory Hessian and an iterat
 problem, and with the exact Hessian on the small one (on the broad jump, building the exact
 Hessian's expression takes minutes: set IPOPT_EXACT_ALL=1); a capped run is marked
 max_iterations, so compare objectives only where both converged. IPOPT's seconds include
-building the CasADi functions."""
+building the CasADi functions. For the broad jump a last row starts IPOPT from the torch solution
+(IpoptOptions(warm=True)): if torch's point were a KKT point, IPOPT would stop there at once;
+how far its objective still falls says how far from stationary the torch solver stopped."""
 from __future__ import annotations
 
 import os
@@ -40,16 +42,19 @@ def main():
           f"{'IPOPT Hessian':<14} {'it':>4} {'s':>6} {'objective':>10} {'viol':>8} | {'ratio':>5}")
     for name, pb, hessians in problems():
         t = time.perf_counter()
-        _, _, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions(progress=False))
+        qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions(progress=False))
         tt = time.perf_counter() - t
         vt = max(rt.violations.values())
-        for hess in hessians:
+        runs = [(hess, crouch_start(pb), None, IpoptOptions(max_iterations=CAP, hessian=hess)) for hess in hessians]
+        if name.startswith("broad-jump"):
+            runs.append(("l-m from torch", qt, pt, IpoptOptions(max_iterations=CAP, warm=True)))
+        for label, q0, p0, iopt in runs:
             t = time.perf_counter()
-            _, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=CAP, hessian=hess))
+            _, _, rc = solve_casadi(pb, q0, p0, options=iopt)
             tc = time.perf_counter() - t
             vc = max(rc.violations.values())
             print(f"{name:<24} {pb.n_variables:6d} | {rt.iterations:8d} {tt:6.1f} {rt.objective:10.4g} {vt:8.1e} | "
-                  f"{hess:<14} {rc.iterations:4d} {tc:6.1f} {rc.objective:10.4g} {vc:8.1e} | {tt / tc:5.2f}  "
+                  f"{label:<14} {rc.iterations:4d} {tc:6.1f} {rc.objective:10.4g} {vc:8.1e} | {tt / tc:5.2f}  "
                   f"({rt.status} / {rc.status})")
             sys.stdout.flush()
 

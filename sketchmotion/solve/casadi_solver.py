@@ -26,12 +26,15 @@ _STATUS = {"Solve_Succeeded": "converged", "Solved_To_Acceptable_Level": "conver
 @dataclass
 class IpoptOptions:
     """``hessian``: 'limited-memory' or 'exact'; ``tol``: IPOPT's overall tolerance;
-    ``max_seconds``: IPOPT's CPU-time limit."""
+    ``max_seconds``: IPOPT's CPU-time limit; ``warm``: the start is a solution (of the torch
+    solver, say): begin with a small barrier parameter (1e-6) and leave the start's bounds where
+    they are (bound_push 1e-9) instead of pushing the point into the interior."""
     max_iterations: int = 500
     hessian: str = "limited-memory"
     tol: float = 1e-8
     max_seconds: float = 600.0
     print_level: int = 0
+    warm: bool = False
 
 
 def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None):
@@ -52,7 +55,9 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
                        {"expand": True, "print_time": False, "ipopt.print_level": opt.print_level,
                         "ipopt.max_iter": opt.max_iterations, "ipopt.tol": opt.tol,
                         "ipopt.max_cpu_time": opt.max_seconds, "ipopt.hessian_approximation": opt.hessian,
-                        "ipopt.linear_solver": "mumps", "ipopt.sb": "yes"})
+                        "ipopt.linear_solver": "mumps", "ipopt.sb": "yes",
+                        **({"ipopt.mu_init": 1e-6, "ipopt.bound_push": 1e-9, "ipopt.bound_frac": 1e-9}
+                           if opt.warm else {})})
     lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
     ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
     q, p = pb.start_point(q0, params0)

@@ -21,7 +21,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
+
+# one controller: threadpool_limits() inspects the loaded libraries on every call (0.5 ms)
+_THREADS = ThreadpoolController()
 
 
 class BandedSystem:
@@ -80,7 +83,7 @@ class BandedSystem:
         try:
             # one BLAS thread: these factorizations are small, and OpenBLAS's threads otherwise
             # fight torch's OpenMP workers for the cores (2.4x slower measured on 2 cores)
-            with threadpool_limits(1, user_api="blas"):
+            with _THREADS.limit(limits=1, user_api="blas"):
                 return _BandedSchur(o, fixed, ab, B, C)
         except np.linalg.LinAlgError:
             free = ~fixed
@@ -108,7 +111,7 @@ class _BandedSchur(Factor):
             self.cs = sla.cho_factor(C - B.T @ self.AiB, check_finite=False)
 
     def solve(self, rhs):
-        with threadpool_limits(1, user_api="blas"):
+        with _THREADS.limit(limits=1, user_api="blas"):
             b = np.where(self.fixed, 0.0, rhs)[self.order]
             nq = self.nq
             Aib = sla.cho_solve_banded((self.cb, False), b[:nq], check_finite=False)

@@ -47,14 +47,18 @@ class SolveOptions:
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     rel_gain: float = 1e-4
     handover: float = 1e-2
-    mu0: float = 10.0
-    # three steps per penalty before mu grows (to at most 1e5). Gauss-Newton ignores the
-    # constraints' curvature, so a stiffer penalty settles sooner and a little higher: with
-    # mu <= 1e4 the broad jump stops at 40 iterations (objective 28.46, still falling ~0.1% a
-    # step) and the twist jumps converge in 24 (34.43); with 1e5 they converge in 23 (29.03) and
-    # 20 (34.50). SolveOptions(mu_max=1e3, inner_iterations=5) buys the last percents.
+    # The penalty starts soft and grows tenfold after two steps (or when the violation fell
+    # 4x: then the multipliers move instead), to at most 1e5. The start decides the basin.
+    # Broad jump (objective, iterations, end-to-end seconds) from mu0 = 10 with three steps per
+    # penalty: 29.03, 23, 11.6-12.5; mu0 = 2, two steps: 27.25, 20, 10.4-12.4; mu0 = 3, two
+    # steps: 28.24, 17, 8.3-9.7, but there the heuristic transition poses bend the hips deeper
+    # (105 deg) than the prior's (98), against tests/test_solve.py's prior-crouch check; mu0 = 1,
+    # two steps: 26.47, 23, 12.6. Twist jumps from mu0 = 2: 34.13 in 21 (34.50 in 20 from 10).
+    # Gauss-Newton ignores the constraints' curvature, so a stiffer final penalty settles
+    # sooner and a little higher (mu <= 1e4: the broad jump stops at 40, still falling).
+    mu0: float = 2.0
     mu_max: float = 1e5
-    inner_iterations: int = 3
+    inner_iterations: int = 2
     damping: float = 1e-3
     feasibility: float = 1e-11
     restoration_steps: int = 30
@@ -240,8 +244,8 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             act = ge < 0
             w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
             e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
-            grad_f = lin.rmatvec(w * e)
-            grad = grad_f + lin.rmatvec(np.concatenate([lam + mu * c, np.zeros(len(w) - me)]))  # of Phi
+            # the objective's and the merit's gradients in one pass
+            grad_f, grad = lin.rmatvec(np.column_stack([w * e, w * e + np.r_[lam + mu * c, np.zeros(len(w) - me)]])).T
             stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
