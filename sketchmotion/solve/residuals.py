@@ -376,22 +376,19 @@ class Linearization:
 
     def rmatvec(self, v: np.ndarray) -> np.ndarray:
         """J^T v (N_t,) straight from the compressed columns: row r's colour block k belongs to
-        the frame ``_frames[r, k]``; the parameter part from the parameter rows. ``v`` (m, k)
-        gives (N_t, k) in one pass."""
+        the frame ``_frames[r, k]``; the parameter part from the parameter rows."""
         R = self.res
         T, nt = R.T, R.space.nt
-        v2 = np.asarray(v).reshape(R.m, -1)
-        k2 = v2.shape[1]
-        vt = torch.as_tensor(v2)
-        M = (self.JV[:3 * nt, :, None] * vt).reshape(3, nt, R.m, k2)
-        out = torch.zeros(T, nt, k2, dtype=torch.float64)
+        vt = torch.as_tensor(v)
+        M = (self.JV[:3 * nt] * vt).reshape(3, nt, R.m)
+        out = torch.zeros(T, nt, dtype=torch.float64)
         for k in range(3):
-            out.index_add_(0, R._frames_t[:, k], M[k].permute(1, 0, 2))
-        g = np.concatenate([out.numpy().reshape(-1, k2), np.zeros((R.space.n_params, k2))])
+            out.index_add_(0, R._frames_t[:, k], M[k].T)
+        g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
         if len(R._param_rows):
-            gp = self.J_params.T @ v2[R._param_rows]
+            gp = self.J_params.T @ v[R._param_rows]
             g[R.space.nqt:] += gp[R.space.nqt:]
-        return g.reshape(-1) if np.ndim(v) == 1 else g
+        return g
 
     def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
         """J^T diag(weights) J (N_t, N_t): the q-q part from dense window blocks (one batched

@@ -244,8 +244,8 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
             act = ge < 0
             w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
             e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
-            # the objective's and the merit's gradients in one pass
-            grad_f, grad = lin.rmatvec(np.column_stack([w * e, w * e + np.r_[lam + mu * c, np.zeros(len(w) - me)]])).T
+            grad_f = lin.rmatvec(w * e)
+            grad = grad_f + lin.rmatvec(np.concatenate([lam + mu * c, np.zeros(len(w) - me)]))  # of Phi
             stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
