@@ -120,8 +120,8 @@ def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
 def test_the_prior_crouches_deeper_before_takeoff_than_the_heuristic(broad_jump):
     """Section 5's point: the broad jump with the prior's transition poses (the default) crouches
     deeper before takeoff and extends further at takeoff than with the crouched start alone.
-    Measured: deepest knee / hip flexion 121 / 107 deg against 109 / 90, at the takeoff frame
-    18 / 4 deg against 46 / 43."""
+    Measured: deepest knee / hip flexion 117 / 98 deg against 110 / 92, at the takeoff frame
+    3 / 2 deg against 48 / 50."""
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character
     (_, a0, b0) = broad_jump.problem.stages[0]
