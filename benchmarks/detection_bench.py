@@ -2,8 +2,9 @@
 independent marker-height/speed reference (tests/flight_reference.py) and timings.
 
 Prints, per clip: frames, F1 of 'in flight' and flight stages found vs the reference, for the
-default detector and its two noise options (Gaussian smoothing of 2 frames; tolerance raised to
-4x the measured jitter), plus the detection time.
+default detector (also with a 2-frame collar: frames within two frames of a reference take-off or
+touch-down not scored) and its two noise options (Gaussian smoothing of 2 frames; tolerance
+raised to 4x the measured jitter), plus the detection time.
 """
 from __future__ import annotations
 
@@ -27,8 +28,8 @@ def main():
         print(f"no clips in {MOCAP}: skipped")
         return
     variants = {"default": {}, "smooth=2": {"smooth": 2.0}, "noise_tol": {"noise_tol": True}}
-    head = f"{'clip':<44} {'frames':>6} {'ref st':>6} " + " ".join(f"{v + ' F1/st':>16}" for v in variants) \
-        + f" {'time s':>7}"
+    names = ["default F1/st", "F1 collar 2"] + [v + " F1/st" for v in variants if v != "default"]
+    head = f"{'clip':<44} {'frames':>6} {'ref st':>6} " + " ".join(f"{v:>16}" for v in names) + f" {'time s':>7}"
     print(head)
     print("-" * len(head))
     for f in files:
@@ -44,6 +45,8 @@ def main():
                 t_default = dt
             fl = det.in_flight()
             cells.append(f"{f1_score(fl, ref):.3f} / {count_runs(fl):3d}")
+            if name == "default":
+                cells.append(f"{f1_score(fl, ref, collar=2):.3f}")
         print(f"{f.stem[:44]:<44} {m.n_frames:6d} {count_runs(ref):6d} " + " ".join(f"{c:>16}" for c in cells)
               + f" {t_default:7.2f}")
     print()

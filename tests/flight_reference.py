@@ -41,9 +41,17 @@ def _rolling_low(h: np.ndarray, w: int) -> np.ndarray:
     return np.concatenate([np.repeat(low[:1], a, 0), low, np.repeat(low[-1:], T - len(low) - a, 0)])
 
 
-def f1_score(pred: np.ndarray, ref: np.ndarray) -> float:
-    tp = np.sum(pred & ref)
-    return float(2 * tp / max(2 * tp + np.sum(pred & ~ref) + np.sum(~pred & ref), 1))
+def f1_score(pred: np.ndarray, ref: np.ndarray, collar: int = 0) -> float:
+    """F1 of 'in flight' frames; with a ``collar``, the frames within that many frames of a
+    reference take-off or touch-down are not scored (event-detection practice: a boundary the
+    reference itself places to within a frame or two should not dominate a 5-frame flight)."""
+    keep = np.ones(len(ref), bool)
+    if collar:
+        for b in np.flatnonzero(np.diff(ref.astype(int))) + 1:        # first frame of the new state
+            keep[max(0, b - collar):b + collar] = False
+    p, r = pred[keep], ref[keep]
+    tp = np.sum(p & r)
+    return float(2 * tp / max(2 * tp + np.sum(p & ~r) + np.sum(~p & r), 1))
 
 
 def count_runs(x: np.ndarray) -> int:

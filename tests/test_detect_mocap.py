@@ -71,3 +71,15 @@ def test_noise_options_are_recorded_and_bounded():
     assert tol.params["e_used"] >= base.params["e_used"]
     for d in (smooth, tol):
         assert f1_score(d.in_flight(), ref) >= 0.9
+
+
+def test_collar_f1_ignores_only_the_frames_next_to_reference_boundaries():
+    import numpy as np
+    ref = np.zeros(40, bool)
+    ref[10:16] = ref[25:31] = True                     # two 6-frame flights
+    late = np.roll(ref, 1)                             # every boundary one frame late
+    assert f1_score(late, ref) == 2 * 10 / (2 * 10 + 2 + 2)
+    assert f1_score(late, ref, collar=1) == 1.0
+    missed = ref.copy()
+    missed[25:31] = False                              # a whole flight missed is still counted
+    assert f1_score(missed, ref, collar=2) == 2 * 2 / (2 * 2 + 2)
