@@ -4,9 +4,9 @@
 arms COMs, relative to the centre of support in the transition's frame) meet given targets while
 its support points stay put, its soles stay above the floor and the pose stays close to a
 reference pose (the sketch's pose at that frame), weighted by a similarity weight. It runs
-Levenberg-Marquardt on the stacked residuals with the exact Jacobian (torch.func), Euler angles
-held at a bound the step pushes against; :func:`solve_mass_point_ik_batch` solves several poses
-in one batched pass.
+Levenberg-Marquardt with geodesic acceleration on the stacked residuals, with exact Jacobians
+from the joint axes (no autodiff: :class:`_Tangent`), Euler angles held at a bound the step
+pushes against; :func:`solve_mass_point_ik_batch` solves several poses in one batched pass.
 """
 from __future__ import annotations
 
