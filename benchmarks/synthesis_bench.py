@@ -41,8 +41,13 @@ def row(name, sol, seconds):
 
 
 def main():
+    # the prior's scikit-learn import (about 1 s, once per process) is timed apart, so that the
+    # first example's row is comparable with the others
+    t = time.perf_counter()
+    import sklearn.neighbors  # noqa: F401
+    t_import = time.perf_counter() - t
     print(f"torch {__import__('torch').__version__}, {os.cpu_count()} cores; times include detection, "
-          "transition poses (prior + IK) and the solve")
+          f"transition poses (prior + IK) and the solve; importing scikit-learn first took {t_import:.1f} s")
     print(f"{'example':<22} {'frames':>6} {'dofs':>5} {'vars':>7} {'constr':>7} {'iters':>5} {'seconds':>8} "
           f"{'max viol':>10} {'acc err':>9} status")
     first = None
