@@ -67,9 +67,10 @@ class SolveOptions:
     # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
     project_start: bool = False
     # Bend each step by its geodesic acceleration (:meth:`_Solver.accelerated`, about 70 ms more
-    # per iteration). Measured: the broad jump converges (24 iterations, 15.1 s, objective 28.49,
-    # stationarity 9e-3) where it otherwise stops at 40 (19.9 s, 28.46, stationarity ~1), but the
-    # twist jumps stop at 40 (29.0 s) instead of converging in 24 (15.8 s): off by default.
+    # per iteration). Measured with the earlier continuation (mu0 = 10, three steps, mu <= 1e4):
+    # the broad jump converges (24 iterations, 15.1 s, objective 28.49, stationarity 9e-3) where
+    # it otherwise stopped at 40 (19.9 s, 28.46, stationarity ~1), but the twist jumps stop at 40
+    # (29.0 s) instead of converging in 24 (15.8 s): off by default.
     geodesic: bool = False
     progress: bool = True
     callback: Callable | None = None
