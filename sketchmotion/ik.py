@@ -17,6 +17,8 @@ import torch
 
 from .character.model import Character
 from .kinematics import body_coms, forward_kinematics
+from .kinematics.fk import tables
+from .kinematics.rotations import axis_matrix
 from .problem.build import sole_points
 from .transitions import group_masses
 
@@ -196,8 +198,9 @@ class _Tangent:
                 k += 3
             elif j.type == "euler":
                 for a, ax in enumerate(j.axes):
+                    # the coordinate's index among the Euler ones is its row in fk's axis tables
+                    eslots.setdefault(a, []).append((i, s + a, k + a, "xyz".index(ax), len(eulers)))
                     eulers.append((s + a, k + a))
-                    eslots.setdefault(a, []).append((i, s + a, k + a, "xyz".index(ax)))
                 body += [i] * len(j.axes)
                 kind += [2] * len(j.axes)
                 k += len(j.axes)
@@ -212,10 +215,12 @@ class _Tangent:
         pos = {b: e for e, b in enumerate(self.ebody.tolist())}
         par = ch.parents[self.ebody.numpy()] if len(self.ebody) else np.zeros(0, int)
         self.eparent = T(np.where(par < 0, ch.n_bodies, par))     # the root's parent: the identity
-        eye = np.eye(3)
-        self.eslots = [(T([pos[b] for b, *_ in rows]), T([c for _, c, _, _ in rows]), T([d for *_, d, _ in rows]),
-                        torch.as_tensor(eye[[a for *_, a in rows]]), _skew(eye[[a for *_, a in rows]]))
-                       for _, rows in sorted(eslots.items())]
+        tb, eye = tables(ch), np.eye(3)
+        self.eslots = []                        # per slot: Euler bodies, q columns, tangent columns, axes, K, K^2
+        for _, rows in sorted(eslots.items()):
+            b, qc, tc, ax, e = (list(x) for x in zip(*rows))
+            self.eslots.append((T([pos[x] for x in b]), T(qc), T(tc), torch.as_tensor(eye[ax]),
+                                tb.euler_K[e].permute(1, 2, 0), tb.euler_K2[e].permute(1, 2, 0)))
 
     @property
     def euler(self):
@@ -264,19 +269,13 @@ class _Tangent:
         if len(self.ebody):
             Rx = torch.cat([R, torch.eye(3, dtype=q.dtype).expand(P, 1, 3, 3)], dim=1)
             A = Rx[:, self.eparent]                                        # parent frames (P, E, 3, 3)
-            for sel, qc, tc, axis, K in self.eslots:                       # R_l = R_a1 R_a2 R_a3
+            for sel, qc, tc, axis, K, K2 in self.eslots:                   # R_l = R_a1 R_a2 R_a3
                 As = A[:, sel]
                 W[:, tc] = (As @ axis.to(q.dtype)[..., None])[..., 0]
-                th = q[:, qc, None, None]
+                Ra = axis_matrix(q[:, qc].T, K.to(q.dtype), K2.to(q.dtype))[0].permute(3, 2, 0, 1)  # (P, sel, 3, 3)
                 A = A.clone()
-                A[:, sel] = As @ (torch.eye(3, dtype=q.dtype) + torch.sin(th) * K + (1 - torch.cos(th)) * (K @ K))
+                A[:, sel] = As @ Ra
         return W, p[:, self.body]
-
-
-def _skew(a: np.ndarray) -> torch.Tensor:
-    K = np.zeros((len(a), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -a[:, 2], a[:, 1], -a[:, 0]
-    return torch.as_tensor(K - K.transpose(0, 2, 1))
 
 
 def _moment_jacobian(W, O, is_trans, m, M):
