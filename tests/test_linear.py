@@ -2,7 +2,9 @@
 import numpy as np
 import scipy.sparse as sp
 
-from sketchmotion.solve.linear import BandedSystem
+import pytest
+
+from sketchmotion.solve.linear import BandedSystem, SparseLDL
 
 
 def _gauss_newton_like(rng, T=12, n=5, p=4):
@@ -55,3 +57,27 @@ def test_indefinite_matrix_falls_back_on_lu():
     fixed[:3] = True
     x = BandedSystem(sp.csc_matrix(H), frame).solve(b, np.zeros(len(H)), fixed)
     np.testing.assert_allclose(x, _reference(H, np.zeros(len(H)), fixed, b), rtol=1e-7, atol=1e-9)
+
+
+def test_sparse_ldl_takes_many_parameters_and_equals_dense_solve():
+    """More parameters than band width: the sparse LDL^T path, its symbolic analysis reused
+    while held coordinates and damping change, a stale factorization refused."""
+    rng = np.random.default_rng(5)
+    H, frame = _gauss_newton_like(rng, T=10, n=2, p=12)       # band width 5 < 12 parameters
+    b = rng.normal(size=len(H))
+    ldl = SparseLDL()
+    system = BandedSystem(sp.csc_matrix(H), frame, ldl)
+    assert system.ldl is ldl and system.u < 12
+    none = np.zeros(len(H), bool)
+    damping = 0.1 * rng.random(len(H))
+    factors = []
+    for fixed in (none, rng.random(len(H)) < 0.2, frame < 0):
+        f = system.factor(damping, fixed)
+        np.testing.assert_allclose(f.solve(b), _reference(H, damping, fixed, b), rtol=1e-9, atol=1e-12)
+        factors.append(f)
+    assert ldl.generation == 3 and ldl.analyses == 1
+    with pytest.raises(RuntimeError, match="replaced"):
+        factors[0].solve(b)
+    # few parameters: the band and the Schur complement, even with an SparseLDL offered
+    H2, frame2 = _gauss_newton_like(rng)
+    assert BandedSystem(sp.csc_matrix(H2), frame2, ldl).ldl is None

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 import torch
@@ -47,12 +48,34 @@ def param(problem: Problem, params: torch.Tensor, name: str) -> torch.Tensor:
     return params[off:off + size]
 
 
+@lru_cache(maxsize=256)
+def _basis(t: tuple, t0: float, t1: float, fractions: tuple):
+    # a solve evaluates every curve at the same times hundreds of times (the basis is a Python loop)
+    return tuple(torch.as_tensor(a) for a in curve_basis(np.asarray(t), t0, t1, fractions))
+
+
 def curve(t, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: torch.Tensor,
           fractions=(0.0, 1 / 3, 2 / 3, 1.0)) -> torch.Tensor:
     """Figure 6's curve (:func:`~.terms.curve_basis`) at times t (F,) for knot values p (4, 3) and
     end slopes m_in, m_out (3,): (F, 3)."""
-    H, h_in, h_out = (torch.as_tensor(a, dtype=p.dtype) for a in curve_basis(np.asarray(t), t0, t1, fractions))
+    H, h_in, h_out = _basis(tuple(map(float, t)), float(t0), float(t1), tuple(fractions))
     return H.T @ p + constant(h_in[:, None] * m_in + h_out[:, None] * m_out, p)
+
+
+def _contact_residuals(problem: Problem, X: torch.Tensor, pos, like: torch.Tensor) -> dict:
+    """Every :class:`ContactPoint`'s residual (body point minus its world point, (F, 3) per term
+    flattened) from one gather over all terms: a problem has dozens of them, and each torch op
+    costs as much under the solver's vmapped forward mode as a whole batch."""
+    terms = [t for t in problem.equalities if isinstance(t, ContactPoint)]
+    if not terms:
+        return {}
+    sizes = [len(t.frames) for t in terms]
+    body = torch.as_tensor(np.repeat([int(pos[t.body]) for t in terms], sizes))
+    frame = torch.as_tensor(np.concatenate([t.frames for t in terms]))
+    loc = torch.as_tensor(np.repeat([(*t.local, 1.0) for t in terms], sizes, axis=0), dtype=like.dtype)
+    world = np.repeat([t.world for t in terms], sizes, axis=0)
+    r = (X[:, :, body, frame].permute(2, 0, 1) @ loc[:, :, None])[..., 0] - constant(world, like)   # (R, 3)
+    return {t.name: piece.reshape(-1) for t, piece in zip(terms, torch.split(r, sizes))}
 
 
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
@@ -62,24 +85,26 @@ def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
 
 
-def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: LevelStates | None = None) -> Evaluation:
+def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: LevelStates | None = None,
+             points: torch.Tensor | None = None) -> Evaluation:
     """All terms of ``problem`` at poses q (T, n) and parameters (n_params,); ``states`` are the
-    bodies' world transforms at q (:func:`world_states_by_level`), when the caller has them
-    (the solver differentiates through them separately)."""
+    bodies' world transforms at q (:func:`world_states_by_level`) and ``points`` their mass
+    points (:func:`mass_points`), when the caller has them (the solver differentiates these
+    per-frame quantities separately)."""
     ch, fps = problem.character, problem.fps
     st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
     X, pos = st.X, tables(ch).perm                                      # body b: X[:, :, pos[b]] (3, 4, T)
-    Y = mass_points(ch, X)
+    Y = mass_points(ch, X) if points is None else points
     mom = momentum_of_mass_points(ch, Y, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
+    contacts = _contact_residuals(problem, X, pos, q)
     for t in problem.equalities:
         f = torch.as_tensor(t.frames, dtype=torch.long) if hasattr(t, "frames") else None
         if isinstance(t, Keyframe):
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
         elif isinstance(t, ContactPoint):
-            loc = homogeneous(torch.as_tensor(t.local, dtype=q.dtype).reshape(1, 3))[0]
-            r = ((X[:, :, int(pos[t.body])][..., f].permute(2, 0, 1) @ loc) - constant(t.world, q)).reshape(-1)
+            r = contacts[t.name]
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
             tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]

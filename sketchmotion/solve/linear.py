@@ -14,10 +14,19 @@ Levenberg-Marquardt damping to its diagonal and decouples the coordinates held a
 (identity rows), so neither changes the structure. On the broad jump's systems (3,117 unknowns,
 bandwidth 128, 57 parameters) a solve takes about 23 ms against 85-95 ms for SuperLU with COLAMD;
 falls back on SuperLU when the matrix is not numerically positive definite.
+
+The Schur complement costs p banded solves, so with many stages (p grows with the motion's
+length) it grows quadratically: on 16 jumps in a row (25,707 unknowns, 552 parameters) 1.6 s of
+a factorization's 1.7 s are those solves. When the parameters outnumber the band's width
+(p > u) the system goes instead to a sparse LDL^T factorization (qdldl, AMD ordering), whose
+symbolic analysis a :class:`SparseLDL` keeps across the factorizations of one solve: 0.36 s
+there, linear in the length; on the broad jump (p = 57 < u) the band stays (20 ms against
+43 ms).
 """
 from __future__ import annotations
 
 import numpy as np
+import qdldl
 import scipy.linalg as sla
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -27,11 +36,20 @@ from threadpoolctl import ThreadpoolController
 _THREADS = ThreadpoolController()
 
 
+def single_blas_thread():
+    """A context in which numpy's and scipy's BLAS run one thread. The solver's small dense and
+    banded products take turns with torch's OpenMP-parallel ops every few milliseconds, and
+    two thread pools on the same cores then fight: on 2 cores the broad jump took 9.0-9.6 s with
+    both pools at two threads, 5.2-6.2 s with BLAS at one (torch keeping its two)."""
+    return _THREADS.limit(limits=1, user_api="blas")
+
+
 class BandedSystem:
     """The symmetric matrix H (N x N, sparse) with ``frame[i]`` the frame of coordinate i (-1 for
-    parameters), prepared for :meth:`solve`."""
+    parameters), prepared for :meth:`solve`. With ``ldl`` (the solve's :class:`SparseLDL`) a
+    matrix with more parameters than band width is factorized by it instead."""
 
-    def __init__(self, H: sp.spmatrix, frame: np.ndarray):
+    def __init__(self, H: sp.spmatrix, frame: np.ndarray, ldl: "SparseLDL | None" = None):
         frame = np.asarray(frame, dtype=np.int64)
         is_p = frame < 0
         self.H = H
@@ -53,6 +71,10 @@ class BandedSystem:
         self.Bq, self.Bp, self.Bv = r[inb], c[inb] - nq, v[inb]
         inc = (r >= nq) & (c >= nq)
         self.C[r[inc] - nq, c[inc] - nq] = v[inc]
+        self.ldl = ldl if ldl is not None and p > u else None
+        if self.ldl is not None:
+            keep = coo.row <= coo.col                             # the upper triangle, as stored
+            self.upper = (coo.row[keep], coo.col[keep], coo.data[keep])
 
     def solve(self, rhs: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> np.ndarray:
         """x with (H + diag(damping)) x = rhs on the free coordinates and x = 0 on the ``fixed`` ones."""
@@ -61,6 +83,8 @@ class BandedSystem:
     def factor(self, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
         """The factorization of H + diag(damping) with the ``fixed`` coordinates decoupled, for
         several right-hand sides."""
+        if self.ldl is not None:
+            return self.ldl.factor(self.upper, len(fixed), damping, fixed)
         o, nq, u = self.order, self.nq, self.u
         d, fx = damping[o], fixed[o]
         ab, C = self.ab.copy(), self.C.copy()
@@ -83,7 +107,7 @@ class BandedSystem:
         try:
             # one BLAS thread: these factorizations are small, and OpenBLAS's threads otherwise
             # fight torch's OpenMP workers for the cores (2.4x slower measured on 2 cores)
-            with _THREADS.limit(limits=1, user_api="blas"):
+            with single_blas_thread():
                 return _BandedSchur(o, fixed, ab, B, C)
         except np.linalg.LinAlgError:
             free = ~fixed
@@ -111,7 +135,7 @@ class _BandedSchur(Factor):
             self.cs = sla.cho_factor(C - B.T @ self.AiB, check_finite=False)
 
     def solve(self, rhs):
-        with _THREADS.limit(limits=1, user_api="blas"):
+        with single_blas_thread():
             b = np.where(self.fixed, 0.0, rhs)[self.order]
             nq = self.nq
             Aib = sla.cho_solve_banded((self.cb, False), b[:nq], check_finite=False)
@@ -135,3 +159,44 @@ class _SparseLU(Factor):
         out = np.zeros(len(rhs))
         out[~self.fixed] = self.lu.solve(rhs[~self.fixed])
         return out
+
+
+class SparseLDL:
+    """Sparse LDL^T factorizations (qdldl) of matrices with one sparsity pattern, the symbolic
+    analysis (AMD ordering, elimination tree) done once: the Gauss-Newton matrices of one solve
+    share their pattern, and the held coordinates and the damping change only values. A new
+    pattern starts a new analysis. Only the latest :meth:`factor` can solve."""
+
+    def __init__(self):
+        self._key = None
+        self._solver = None
+        self.generation = 0         # factorizations so far
+        self.analyses = 0           # symbolic analyses so far
+
+    def factor(self, upper, N: int, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
+        """(H + diag(damping)) with the ``fixed`` coordinates decoupled, from H's upper triangle
+        ``upper`` = (rows, cols, values)."""
+        r, c, v = upper
+        diag = np.arange(N)
+        rows, cols = np.concatenate([r, diag]), np.concatenate([c, diag])
+        vals = np.concatenate([np.where(fixed[r] | fixed[c], 0.0, v), np.where(fixed, 1.0, damping)])
+        A = sp.csc_matrix((vals, (rows, cols)), shape=(N, N))   # duplicates (the diagonal) summed
+        A.sort_indices()
+        key = (A.indptr.tobytes(), A.indices.tobytes())
+        if key == self._key:
+            self._solver.update(A, upper=True)
+        else:
+            self._solver, self._key = qdldl.Solver(A, upper=True), key
+            self.analyses += 1
+        self.generation += 1
+        return _LDLFactor(self, fixed)
+
+
+class _LDLFactor(Factor):
+    def __init__(self, ldl: SparseLDL, fixed):
+        self.ldl, self.generation, self.fixed = ldl, ldl.generation, fixed
+
+    def solve(self, rhs):
+        if self.generation != self.ldl.generation:
+            raise RuntimeError("this factorization was replaced by a later one of the same SparseLDL")
+        return self.ldl._solver.solve(np.where(self.fixed, 0.0, rhs))

@@ -21,7 +21,7 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import LevelStates, tables, world_states_by_level
+from ..kinematics import LevelStates, mass_points, tables, world_states_by_level
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -135,11 +135,11 @@ class Residuals:
         """All rows, [c; g; r] (``states``: the body transforms at z's poses, if known)."""
         return self.unscaled(z, states) * self.row_scale
 
-    def unscaled(self, z: torch.Tensor, states: LevelStates | None = None) -> torch.Tensor:
+    def unscaled(self, z: torch.Tensor, states: LevelStates | None = None, points=None) -> torch.Tensor:
         """The rows in the terms' own units (the Jacobian scales them outside forward mode,
         where a product with the plain scale vector is a native op)."""
         q, params = self.split_z(z)
-        ev = evaluate(self.problem, q, params, states)
+        ev = evaluate(self.problem, q, params, states, points)
         parts = [torch.cat(list(ev.equalities.values())) if self.me else z.new_zeros(0),
                  torch.cat(list(ev.inequalities.values())) if self.mi else z.new_zeros(0),
                  torch.cat(list(ev.residuals.values())) if self.mo else z.new_zeros(0)]
@@ -173,29 +173,34 @@ class Residuals:
     def jacobian(self, z) -> "Linearization":
         """Values at z and the exact Jacobian in step space, compressed (one column per colour).
 
-        A frame's body transforms depend on that frame's pose only, so their derivatives need
-        one forward-mode product per step coordinate (n_t), not per colour (3 n_t): they are
-        computed first and handed, masked to each colour's frames, to the products of the
-        terms (which couple neighbouring frames)."""
+        A frame's body transforms and mass points depend on that frame's pose only, so their
+        derivatives need one forward-mode product per step coordinate (n_t), not per colour
+        (3 n_t): they are computed first and handed, masked to each colour's frames, to the
+        products of the terms (which couple neighbouring frames)."""
         z = torch.as_tensor(z, dtype=torch.float64)
         seeds = self.seeds(z.numpy())
         nt, T, ch = self.space.nt, self.T, self.problem.character
         q = z[:self.nq].reshape(T, self.n)
         dirs = seeds[:3 * nt, :self.nq].reshape(3, nt, T, self.n).sum(0)      # (nt, T, n), all frames
 
-        def fk(qq):
-            return world_states_by_level(ch, qq).X
+        def per_frame(qq):
+            X = world_states_by_level(ch, qq).X
+            return X, mass_points(ch, X)
 
-        X, dX = torch.func.vmap(lambda v: torch.func.jvp(fk, (q,), (v,)), out_dims=(None, 0))(dirs)
-        # dX: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
-        masked = self._frame_mask[:, None, None, None, None, :] * dX[None]
-        tX = torch.cat([masked.reshape(3 * nt, *dX.shape[1:]), dX.new_zeros(self.n_colours - 3 * nt, *dX.shape[1:])])
-        f = lambda zz, XX: self.unscaled(zz, LevelStates(XX))  # noqa: E731
+        (X, Y), (dX, dY) = torch.func.vmap(lambda v: torch.func.jvp(per_frame, (q,), (v,)),
+                                           out_dims=((None, None), 0))(dirs)
+        # dX, dY: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
 
-        def push(vz, vX):
-            return torch.func.jvp(f, (z, X), (vz, vX))
+        def by_colour(d):
+            masked = self._frame_mask[:, None, None, None, None, :] * d[None]
+            return torch.cat([masked.reshape(3 * nt, *d.shape[1:]), d.new_zeros(self.n_colours - 3 * nt, *d.shape[1:])])
 
-        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, tX)   # JV: (colours, m)
+        f = lambda zz, XX, YY: self.unscaled(zz, LevelStates(XX), YY)  # noqa: E731
+
+        def push(vz, vX, vY):
+            return torch.func.jvp(f, (z, X, Y), (vz, vX, vY))
+
+        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour(dX), by_colour(dY))   # JV: (colours, m)
         return Linearization(self, vals * self.row_scale, JV * self.row_scale)
 
     # -- sparsity ---------------------------------------------------------------------------------

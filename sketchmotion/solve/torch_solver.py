@@ -28,7 +28,7 @@ import torch
 
 from ..problem import Problem, evaluate
 from .report import SolveReport, violated
-from .linear import BandedSystem
+from .linear import BandedSystem, SparseLDL, single_blas_thread
 from .residuals import Residuals
 
 # physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
@@ -87,6 +87,7 @@ class _Solver:
         self.frame = res.space.frame
         self.Nt = res.space.Nt
         self.projections: list[dict] = []
+        self.ldl = SparseLDL()          # symbolic analysis shared by this solve's sparse factorizations
 
     def split(self, vals):
         return self.res.split(vals.numpy() if isinstance(vals, torch.Tensor) else vals)
@@ -110,7 +111,7 @@ class _Solver:
         With ``accel`` = (values at z, row weights of the model) each trial also tries the step
         bent by its geodesic acceleration and keeps the better of the two.
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
-        system = BandedSystem(H, self.frame)
+        system = BandedSystem(H, self.frame, self.ldl)
         for _ in range(10):
             d, factor = self.solve_step(system, grad, z, delta)
             zt = self.space.retract(z, d)
@@ -205,6 +206,11 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     """Solve ``problem`` from q0 (default: the sketch) and params0 (default: fitted to the
     sketch). Returns (q (T, n), params, SolveReport, state) — pass ``multipliers=state`` back
     with a warm start to resume the continuation where it ended."""
+    with single_blas_thread():
+        return _solve_torch(problem, q0, params0, options, multipliers)
+
+
+def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, multipliers):
     opt = options or SolveOptions()
     t_start = time.perf_counter()
     state = multipliers or {}
