@@ -7,7 +7,7 @@ from sketchmotion import load_sketch
 from sketchmotion.examples import example_path
 from sketchmotion.motion import Keyframe, Sketch
 from sketchmotion.problem import build_problem, evaluate
-from sketchmotion.solve.casadi_solver import IpoptOptions, solve_casadi
+from sketchmotion.solve.casadi_solver import IpoptOptions, kkt_residual, solve_casadi
 
 
 @pytest.fixture(scope="module")
@@ -52,8 +52,13 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     # reaching the same minimum
     tight = SolveOptions(progress=False, max_iterations=80, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5)
     qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=tight)
-    qc, _, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
+    qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
+    # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
+    # 1.2e-6 of the objective gradient, torch's to 6.0e-5 (measured); the sketch is not (0.29)
+    k_ipopt, k_torch = kkt_residual(pb, qc, pc), kkt_residual(pb, qt, pt)
+    assert k_ipopt["relative"] < 1e-5 and k_torch["relative"] < 1e-3, (k_ipopt, k_torch)
+    assert kkt_residual(pb, *pb.start_point())["relative"] > 0.1
     assert not rt.violated and not rc.violated
     assert abs(rt.objective - rc.objective) <= 0.01 * rc.objective, (rt.objective, rc.objective)
     qw, _, rw = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=200))

@@ -37,13 +37,10 @@ class IpoptOptions:
     warm: bool = False
 
 
-def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None):
-    """IPOPT from q0 (default: the sketch) and params0 (default: fitted to the sketch). Returns
-    (q, params, SolveReport) with the report in the torch solver's shape."""
-    opt = options or IpoptOptions()
-    if opt.hessian not in ("limited-memory", "exact"):
-        raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {opt.hessian!r}")
-    t_start = time.perf_counter()
+def _nlp(pb: Problem):
+    """The problem as IPOPT sees it: variables x = [q.flatten(), params], objective, constraint
+    rows g (equalities first, then the inequalities, both divided by the torch solver's row
+    scales), the number of equality rows, and the bounds on x (+-1e20 for none)."""
     F = casadi_problem_function(pb)
     T, n, P = pb.n_frames, pb.character.n_dofs, pb.n_params
     X = ca.MX.sym("x", n * T + P)
@@ -51,6 +48,47 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
     eq_sizes, ineq_sizes, _ = term_sizes(pb)
     scale, iscale = pb.row_scales(eq_sizes), pb.inequality_scales(ineq_sizes)
     g = ca.vertcat(eq / ca.DM(scale), ineq / ca.DM(iscale)) if iscale.size else eq / ca.DM(scale)
+    lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
+    ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
+    return X, obj, g, int(eq.shape[0]), lbx, ubx
+
+
+def kkt_residual(pb: Problem, q, params, active: float = 1e-6) -> dict:
+    """How far (q, params) is from a KKT point of ``pb``, with CasADi's exact derivatives: the
+    smallest ``|grad f + J' y + z|`` (max norm) over multipliers y of the equalities and of the
+    inequalities within ``active`` of their bound, and z of the variables within ``active`` of
+    theirs, the multipliers' signs left free, so a lower bound on any KKT residual (a point
+    where contacts and ground clearance coincide has many multiplier splits, so a sign test
+    would say nothing). Returns the residual, the objective gradient's max norm, their ratio
+    ('relative'), the largest violation and the active counts. IPOPT's converged point of the
+    tests' small problem measures 1.2e-6 relative."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import lsmr
+    X, obj, g, neq, lbx, ubx = _nlp(pb)
+    f = ca.Function("kkt", [X], [g, ca.jacobian(g, X), ca.gradient(obj, X)])
+    x = np.concatenate([np.asarray(q, dtype=np.float64).reshape(-1), np.asarray(params, dtype=np.float64)])
+    gv, J, grad = f(x)
+    gv, grad, J = np.asarray(gv).ravel(), np.asarray(grad).ravel(), J.sparse()
+    rows = np.r_[np.ones(neq, bool), gv[neq:] < active]
+    at_bound = np.flatnonzero((x <= lbx + active) | (x >= ubx - active))
+    A = sp.hstack([J[rows].T, sp.identity(len(x), format="csc")[:, at_bound]]).tocsc()
+    y = lsmr(A, -grad, atol=1e-14, btol=1e-14, maxiter=20 * A.shape[1])[0]
+    r = float(np.abs(A @ y + grad).max(initial=0.0))
+    gmax = float(np.abs(grad).max(initial=0.0))
+    return {"residual": r, "gradient": gmax, "relative": r / max(gmax, 1e-300),
+            "violation": float(max(np.abs(gv[:neq]).max(initial=0.0), (-gv[neq:]).max(initial=0.0))),
+            "active_inequalities": int(rows[neq:].sum()), "active_bounds": int(len(at_bound))}
+
+
+def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None):
+    """IPOPT from q0 (default: the sketch) and params0 (default: fitted to the sketch). Returns
+    (q, params, SolveReport) with the report in the torch solver's shape."""
+    opt = options or IpoptOptions()
+    if opt.hessian not in ("limited-memory", "exact"):
+        raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {opt.hessian!r}")
+    t_start = time.perf_counter()
+    X, obj, g, neq, lbx, ubx = _nlp(pb)
+    T, n = pb.n_frames, pb.character.n_dofs
     solver = ca.nlpsol("ipopt", "ipopt", {"x": X, "f": obj, "g": g},
                        {"expand": True, "print_time": False, "ipopt.print_level": opt.print_level,
                         "ipopt.max_iter": opt.max_iterations, "ipopt.tol": opt.tol,
@@ -58,11 +96,9 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
                         "ipopt.linear_solver": "mumps", "ipopt.sb": "yes",
                         **({"ipopt.mu_init": 1e-6, "ipopt.bound_push": 1e-9, "ipopt.bound_frac": 1e-9}
                            if opt.warm else {})})
-    lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
-    ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
     q, p = pb.start_point(q0, params0)
     x0 = np.clip(np.concatenate([q.reshape(-1), p]), lbx, ubx)
-    neq, nin = eq.shape[0], ineq.shape[0]
+    nin = g.shape[0] - neq
     t_solve = time.perf_counter()
     sol = solver(x0=x0, lbx=lbx, ubx=ubx, lbg=np.zeros(neq + nin), ubg=np.r_[np.zeros(neq), np.full(nin, 1e20)])
     st = solver.stats()
