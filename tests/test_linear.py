@@ -81,3 +81,18 @@ def test_sparse_ldl_takes_many_parameters_and_equals_dense_solve():
     # few parameters: the band and the Schur complement, even with an SparseLDL offered
     H2, frame2 = _gauss_newton_like(rng)
     assert BandedSystem(sp.csc_matrix(H2), frame2, ldl).ldl is None
+
+
+def test_sparse_ldl_zero_pivot_falls_back_on_lu():
+    """A nonsingular matrix whose LDL^T without pivoting meets zero pivots is solved by SuperLU;
+    the next (definite) factorization starts a fresh analysis."""
+    K = np.kron(np.eye(3), [[0.0, 1.0], [1.0, 0.0]])
+    up = sp.triu(sp.coo_matrix(K)).tocoo()
+    b = np.random.default_rng(6).normal(size=6)
+    ldl, none = SparseLDL(), np.zeros(6, bool)
+    np.testing.assert_allclose(ldl.factor((up.row, up.col, up.data), 6, np.zeros(6), none).solve(b),
+                               np.linalg.solve(K, b), rtol=1e-12)
+    assert ldl.analyses == 0
+    f = ldl.factor((up.row, up.col, up.data), 6, np.full(6, 3.0), none)
+    np.testing.assert_allclose(f.solve(b), np.linalg.solve(K + 3.0 * np.eye(6), b), rtol=1e-12)
+    assert ldl.analyses == 1

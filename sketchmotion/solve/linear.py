@@ -183,12 +183,18 @@ class SparseLDL:
         A = sp.csc_matrix((vals, (rows, cols)), shape=(N, N))   # duplicates (the diagonal) summed
         A.sort_indices()
         key = (A.indptr.tobytes(), A.indices.tobytes())
-        if key == self._key:
-            self._solver.update(A, upper=True)
-        else:
-            self._solver, self._key = qdldl.Solver(A, upper=True), key
-            self.analyses += 1
         self.generation += 1
+        try:
+            if key == self._key:
+                self._solver.update(A, upper=True)
+            else:
+                self._solver, self._key = qdldl.Solver(A, upper=True), key
+                self.analyses += 1
+        except RuntimeError:                  # a zero pivot (LDL^T without pivoting): SuperLU instead
+            self._key = None
+            free = ~fixed
+            full = (A + sp.triu(A, k=1).T).tocsc()
+            return _SparseLU(fixed, spla.splu(full[free][:, free].tocsc(), permc_spec="COLAMD"))
         return _LDLFactor(self, fixed)
 
 
