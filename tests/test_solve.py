@@ -189,6 +189,19 @@ def test_callback_stops_and_ctrl_c_returns_the_last_iterate(short_problem):
     assert q.shape == short_problem.q_sketch.shape and np.all(np.isfinite(q))
 
 
+def test_blas_runs_one_thread_during_the_solve_and_is_restored(short_problem):
+    """numpy's and scipy's BLAS pools fight torch's OpenMP workers when they alternate every
+    few milliseconds (broad jump 9.0-9.6 s with both at two threads, 5.2-6.2 s with BLAS at one):
+    the solve holds BLAS at one thread and gives the caller's setting back."""
+    from threadpoolctl import threadpool_info
+    from sketchmotion.solve import solve_torch
+    blas = lambda: {i["filepath"]: i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}  # noqa
+    before, inside = blas(), []
+    solve_torch(short_problem, options=SolveOptions(progress=False, callback=lambda i: inside.append(blas()) or True))
+    assert inside and all(n == 1 for n in inside[0].values())
+    assert blas() == before
+
+
 def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     from sketchmotion.cli import main
     from sketchmotion.io import load_bvh
