@@ -68,10 +68,11 @@ def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momen
     C = _com(ch, Y)
     rate, four = constant(0.5 * float(fps), C), constant(4.0, C)     # (dual.py: fast under jvp)
     V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here
-    # Q(t, t + 1) for every t, then Q(0, 2) and Q(T - 3, T - 1), in one pass
-    Q = cross_sum(torch.cat([Y[..., :-1], Y[..., :1], Y[..., -3:-2]], dim=-1),
-                  torch.cat([Y[..., 1:], Y[..., 2:3], Y[..., -1:]], dim=-1))
-    q, q02, qend = Q[:, :T - 1], Q[:, T - 1:T], Q[:, T:]
+    # Q(t, t + 1) for every t, Q(0, 2) and Q(T - 3, T - 1), from views of Y: concatenating the
+    # pairs into one pass copied Y twice, and under the solver's vmap Y carries 141 tangents
+    # (Jacobian 84-111 -> 80-89 ms on the broad jump, 314-348 -> 294-316 ms at 4x)
+    q = cross_sum(Y[..., :-1], Y[..., 1:])
+    q02, qend = cross_sum(Y[..., :1], Y[..., 2:3]), cross_sum(Y[..., -3:-2], Y[..., -1:])
     # D_t,t+1 = 1, D_t,t-1 = -1 inside; -3 4 -1 / 1 -4 3 at the ends; Q(t, t) = 0, Q(s, t) = -Q(t, s)
     L0 = torch.cat([four * q[:, :1] - q02, q[:, :-1] + q[:, 1:], four * q[:, -1:] - qend], dim=1)
     return _about_com(ch, C, V, L0 * rate)

@@ -140,10 +140,9 @@ class Residuals:
         where a product with the plain scale vector is a native op)."""
         q, params = self.split_z(z)
         ev = evaluate(self.problem, q, params, states, points)
-        parts = [torch.cat(list(ev.equalities.values())) if self.me else z.new_zeros(0),
-                 torch.cat(list(ev.inequalities.values())) if self.mi else z.new_zeros(0),
-                 torch.cat(list(ev.residuals.values())) if self.mo else z.new_zeros(0)]
-        return torch.cat(parts)
+        # one concatenation: under the Jacobian's vmap every cat copies all tangents (65 MB at 4x)
+        parts = [*ev.equalities.values(), *ev.inequalities.values(), *ev.residuals.values()]
+        return torch.cat(parts) if parts else z.new_zeros(0)
 
     def split(self, v):
         return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
