@@ -199,6 +199,8 @@ class SparseLDL:
 
 
 class _LDLFactor(Factor):
+    """The current factorization of a :class:`SparseLDL` (refuses to solve once replaced)."""
+
     def __init__(self, ldl: SparseLDL, fixed):
         self.ldl, self.generation, self.fixed = ldl, ldl.generation, fixed
 
