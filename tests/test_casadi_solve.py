@@ -69,3 +69,8 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     print(f"objective torch {rt.objective:.6g} ipopt {rc.objective:.6g}; largest COM difference {d_com * 100:.2f} cm, "
           f"largest coordinate difference {d_q:.3f}")
     assert d_com < 0.03
+
+
+def test_kkt_residual_refuses_a_point_of_another_shape(short):
+    with pytest.raises(ValueError, match="a start needs q"):
+        kkt_residual(short, np.zeros((3, 3)), np.zeros(short.n_params))

@@ -11,7 +11,9 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 import torch
+from scipy.sparse.linalg import lsmr
 
 from ..problem import Problem, evaluate, term_sizes
 from ..problem.casadi_eval import casadi_problem_function
@@ -62,11 +64,10 @@ def kkt_residual(pb: Problem, q, params, active: float = 1e-6) -> dict:
     would say nothing). Returns the residual, the objective gradient's max norm, their ratio
     ('relative'), the largest violation and the active counts. IPOPT's converged point of the
     tests' small problem measures 1.2e-6 relative."""
-    import scipy.sparse as sp
-    from scipy.sparse.linalg import lsmr
+    q, params = pb.start_point(q, params)                   # checked against the problem's shapes
     X, obj, g, neq, lbx, ubx = _nlp(pb)
     f = ca.Function("kkt", [X], [g, ca.jacobian(g, X), ca.gradient(obj, X)])
-    x = np.concatenate([np.asarray(q, dtype=np.float64).reshape(-1), np.asarray(params, dtype=np.float64)])
+    x = np.concatenate([q.reshape(-1), params])
     gv, J, grad = f(x)
     gv, grad, J = np.asarray(gv).ravel(), np.asarray(grad).ravel(), J.sparse()
     rows = np.r_[np.ones(neq, bool), gv[neq:] < active]
