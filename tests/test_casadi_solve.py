@@ -57,7 +57,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
     # 1.2e-6 of the objective gradient, torch's to 6.0e-5 (measured); the sketch is not (0.29)
     k_ipopt, k_torch = kkt_residual(pb, qc, pc), kkt_residual(pb, qt, pt)
-    assert k_ipopt["relative"] < 1e-5 and k_torch["relative"] < 1e-3, (k_ipopt, k_torch)
+    assert k_ipopt["relative"] < 1e-5 and k_torch["relative"] < 3e-4, (k_ipopt, k_torch)
     assert kkt_residual(pb, *pb.start_point())["relative"] > 0.1
     assert not rt.violated and not rc.violated
     assert abs(rt.objective - rc.objective) <= 0.01 * rc.objective, (rt.objective, rc.objective)

@@ -61,20 +61,21 @@ class BandedSystem:
         r, c, v = rank[coo.row], rank[coo.col], coo.data
         up = (c >= r) & (c < nq)
         self.u = u = int((c[up] - r[up]).max(initial=0))
+        p = len(frame) - nq
+        self.ldl = ldl if ldl is not None and p > u else None
+        if self.ldl is not None:                                  # no band storage needed
+            keep = coo.row <= coo.col                             # the upper triangle, as stored
+            self.upper = (coo.row[keep], coo.col[keep], coo.data[keep])
+            return
         self.ab = np.zeros((u + 1, nq))
         self.ab[u + r[up] - c[up], c[up]] = v[up]             # LAPACK upper band storage
-        p = len(frame) - nq
         self.C = np.zeros((p, p))
         inb = (r < nq) & (c >= nq)
-        # B stays sparse: a stage's parameters couple to that stage's frames only, and the
-        # Schur product B' (A^-1 B) is then linear in the motion's length instead of quadratic
+        # B stays sparse: a stage's parameters couple to that stage's frames only, so the
+        # product B' (A^-1 B) costs what the nonzeros of B do (the p banded solves remain)
         self.Bq, self.Bp, self.Bv = r[inb], c[inb] - nq, v[inb]
         inc = (r >= nq) & (c >= nq)
         self.C[r[inc] - nq, c[inc] - nq] = v[inc]
-        self.ldl = ldl if ldl is not None and p > u else None
-        if self.ldl is not None:
-            keep = coo.row <= coo.col                             # the upper triangle, as stored
-            self.upper = (coo.row[keep], coo.col[keep], coo.data[keep])
 
     def solve(self, rhs: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> np.ndarray:
         """x with (H + diag(damping)) x = rhs on the free coordinates and x = 0 on the ``fixed`` ones."""
