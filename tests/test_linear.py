@@ -4,7 +4,7 @@ import scipy.sparse as sp
 
 import pytest
 
-from sketchmotion.solve.linear import BandedSystem, SparseLDL
+from sketchmotion.solve.linear import BandedSystem, SparseLDL, UpperPattern
 
 
 def _gauss_newton_like(rng, T=12, n=5, p=4):
@@ -78,6 +78,15 @@ def test_sparse_ldl_takes_many_parameters_and_equals_dense_solve():
     assert ldl.generation == 3 and ldl.analyses == 1
     with pytest.raises(RuntimeError, match="replaced"):
         factors[0].solve(b)
+    # a new matrix on the same index arrays (as the solver's Gauss-Newton matrices come): the
+    # structure and the symbolic analysis carry over, the values are the new ones
+    Hc = system.H
+    H3 = sp.csc_matrix((2.0 * Hc.data, Hc.indices, Hc.indptr), shape=Hc.shape)
+    s3 = BandedSystem(H3, frame, ldl)
+    assert ldl._structure.H is H3
+    np.testing.assert_allclose(s3.factor(damping, none).solve(b), _reference(2.0 * H, damping, none, b),
+                               rtol=1e-9, atol=1e-12)
+    assert ldl.analyses == 1
     # few parameters: the band and the Schur complement, even with an SparseLDL offered
     H2, frame2 = _gauss_newton_like(rng)
     assert BandedSystem(sp.csc_matrix(H2), frame2, ldl).ldl is None
@@ -87,12 +96,13 @@ def test_sparse_ldl_zero_pivot_falls_back_on_lu():
     """A nonsingular matrix whose LDL^T without pivoting meets zero pivots is solved by SuperLU;
     the next (definite) factorization starts a fresh analysis."""
     K = np.kron(np.eye(3), [[0.0, 1.0], [1.0, 0.0]])
-    up = sp.triu(sp.coo_matrix(K)).tocoo()
+    Kc = sp.csc_matrix(K)
+    pattern = UpperPattern(Kc.indices, np.repeat(np.arange(6), np.diff(Kc.indptr)), 6)   # adds the diagonal
     b = np.random.default_rng(6).normal(size=6)
     ldl, none = SparseLDL(), np.zeros(6, bool)
-    np.testing.assert_allclose(ldl.factor((up.row, up.col, up.data), 6, np.zeros(6), none).solve(b),
+    np.testing.assert_allclose(ldl.factor(pattern, Kc, np.zeros(6), none).solve(b),
                                np.linalg.solve(K, b), rtol=1e-12)
     assert ldl.analyses == 0
-    f = ldl.factor((up.row, up.col, up.data), 6, np.full(6, 3.0), none)
+    f = ldl.factor(pattern, Kc, np.full(6, 3.0), none)
     np.testing.assert_allclose(f.solve(b), np.linalg.solve(K + 3.0 * np.eye(6), b), rtol=1e-12)
     assert ldl.analyses == 1

@@ -23,7 +23,12 @@ def short_problem():
     return build_problem(short)
 
 
-def test_coloured_jacobian_equals_the_dense_one(short_problem):
+@pytest.mark.parametrize("chunk", [64, 5])
+def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatch):
+    """Coupled rows from the coloured products, separable ones (mass displacement, DOF velocity,
+    sketch) from the per-frame derivatives, these computed in one pass or in chunks of frames."""
+    from sketchmotion.solve import residuals
+    monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
     R = Residuals(short_problem)
     rng = np.random.default_rng(3)
     z = R.join(short_problem.q_sketch + rng.normal(scale=0.05, size=short_problem.q_sketch.shape),
@@ -43,9 +48,16 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem):
     assert kinds.keys() == ref_kinds.keys()
     assert all(abs(kinds[k] - ref_kinds[k]) <= 1e-12 * max(1.0, ref_kinds[k]) for k in kinds)
     w = rng.uniform(0.0, 2.0, size=R.m)
-    H = lin.gauss_newton(w).toarray()
+    Hs = lin.gauss_newton(w)
+    H = Hs.toarray()
     ref = dense.T @ (w[:, None] * dense)
     assert np.abs(H - ref).max() <= 1e-10 * np.abs(ref).max()
+    # the pattern is structural: rows weighted 0 (the projection's objective rows, inactive
+    # inequalities) leave explicit zeros, so the sparse LDL keeps one symbolic analysis
+    w0 = np.where(rng.random(R.m) < 0.5, 0.0, w)
+    H0 = lin.gauss_newton(w0)
+    assert np.array_equal(H0.indices, Hs.indices) and np.array_equal(H0.indptr, Hs.indptr)
+    assert np.abs(H0.toarray() - dense.T @ (w0[:, None] * dense)).max() <= 1e-10 * np.abs(ref).max()
 
 
 @pytest.fixture(scope="module")

@@ -50,32 +50,21 @@ class BandedSystem:
     matrix with more parameters than band width is factorized by it instead."""
 
     def __init__(self, H: sp.spmatrix, frame: np.ndarray, ldl: "SparseLDL | None" = None):
-        frame = np.asarray(frame, dtype=np.int64)
-        is_p = frame < 0
-        self.H = H
-        self.order = np.argsort(np.where(is_p, frame.max(initial=0) + 1, frame), kind="stable")
-        rank = np.empty_like(self.order)
-        rank[self.order] = np.arange(len(self.order))
-        self.nq = nq = int((~is_p).sum())
-        coo = H.tocoo()
-        r, c, v = rank[coo.row], rank[coo.col], coo.data
-        up = (c >= r) & (c < nq)
-        self.u = u = int((c[up] - r[up]).max(initial=0))
-        p = len(frame) - nq
-        self.ldl = ldl if ldl is not None and p > u else None
+        st = ldl.structure(H, frame) if ldl is not None else _Structure(H, frame)
+        self.H, self.order, self.nq, self.u = st.H, st.order, st.nq, st.u
+        p = len(st.rank) - st.nq
+        self.ldl = ldl if ldl is not None and p > st.u else None
         if self.ldl is not None:                                  # no band storage needed
-            keep = coo.row <= coo.col                             # the upper triangle, as stored
-            self.upper = (coo.row[keep], coo.col[keep], coo.data[keep])
+            self.pattern = st.upper()
             return
-        self.ab = np.zeros((u + 1, nq))
-        self.ab[u + r[up] - c[up], c[up]] = v[up]             # LAPACK upper band storage
+        u, v = self.u, st.H.data
+        self.ab = np.zeros((u + 1, self.nq))
+        self.ab[st.band_at] = v[st.band]                          # LAPACK upper band storage
         self.C = np.zeros((p, p))
-        inb = (r < nq) & (c >= nq)
         # B stays sparse: a stage's parameters couple to that stage's frames only, so the
         # product B' (A^-1 B) costs what the nonzeros of B do (the p banded solves remain)
-        self.Bq, self.Bp, self.Bv = r[inb], c[inb] - nq, v[inb]
-        inc = (r >= nq) & (c >= nq)
-        self.C[r[inc] - nq, c[inc] - nq] = v[inc]
+        self.Bq, self.Bp, self.Bv = st.Bq, st.Bp, v[st.B]
+        self.C[st.C_at] = v[st.C]
 
     def solve(self, rhs: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> np.ndarray:
         """x with (H + diag(damping)) x = rhs on the free coordinates and x = 0 on the ``fixed`` ones."""
@@ -85,7 +74,7 @@ class BandedSystem:
         """The factorization of H + diag(damping) with the ``fixed`` coordinates decoupled, for
         several right-hand sides."""
         if self.ldl is not None:
-            return self.ldl.factor(self.upper, len(fixed), damping, fixed)
+            return self.ldl.factor(self.pattern, self.H, damping, fixed)
         o, nq, u = self.order, self.nq, self.u
         d, fx = damping[o], fixed[o]
         ab, C = self.ab.copy(), self.C.copy()
@@ -162,6 +151,75 @@ class _SparseLU(Factor):
         return out
 
 
+class _Structure:
+    """What a :class:`BandedSystem` needs of H's sparsity pattern and the coordinates' frames
+    (the ordering, the band width, where each stored entry goes), computed once per pattern:
+    a solve's Gauss-Newton matrices share one (:meth:`SparseLDL.structure` keeps it)."""
+
+    def __init__(self, H: sp.spmatrix, frame: np.ndarray):
+        self.frame = frame = np.asarray(frame, dtype=np.int64)
+        self.H = H = H.tocsc()
+        H.sort_indices()
+        is_p = frame < 0
+        self.order = np.argsort(np.where(is_p, frame.max(initial=0) + 1, frame), kind="stable")
+        self.rank = rank = np.empty_like(self.order)
+        rank[self.order] = np.arange(len(self.order))
+        self.nq = nq = int((~is_p).sum())
+        self.rows, self.cols = H.indices, np.repeat(np.arange(H.shape[1]), np.diff(H.indptr))
+        r, c = rank[self.rows], rank[self.cols]
+        self.band = np.flatnonzero((c >= r) & (c < nq))
+        self.u = u = int((c[self.band] - r[self.band]).max(initial=0))
+        self.band_at = (u + r[self.band] - c[self.band], c[self.band])
+        self.B = np.flatnonzero((r < nq) & (c >= nq))
+        self.Bq, self.Bp = r[self.B], c[self.B] - nq
+        self.C = np.flatnonzero((r >= nq) & (c >= nq))
+        self.C_at = (r[self.C] - nq, c[self.C] - nq)
+        self._upper = None
+
+    def same(self, H: sp.spmatrix, frame: np.ndarray) -> bool:
+        """Whether H (CSC, sorted) has this pattern and the coordinates the same frames (the
+        Gauss-Newton matrices of one solve share theirs)."""
+        same = lambda a, b: a is b or (a.shape == b.shape and np.array_equal(a, b))  # noqa: E731
+        return (isinstance(H, sp.csc_matrix) and H.has_sorted_indices and same(H.indptr, self.H.indptr)
+                and same(H.indices, self.H.indices) and same(np.asarray(frame), self.frame))
+
+    def upper(self) -> "UpperPattern":
+        if self._upper is None:
+            self._upper = UpperPattern(self.rows, self.cols, self.H.shape[0])
+        return self._upper
+
+
+class UpperPattern:
+    """The upper triangle plus the diagonal of a symmetric pattern (entries at ``rows``,
+    ``cols`` of H's data), as one sorted CSC, with each entry's source in H's data (-1: a
+    diagonal entry H lacks) and the diagonal's positions: every factorization of
+    H + diag(damping) with held coordinates then only rewrites values (assembling the CSC anew
+    each time cost as much as qdldl's numeric factorization)."""
+
+    def __init__(self, rows: np.ndarray, cols: np.ndarray, N: int):
+        keep = np.flatnonzero(rows <= cols)
+        diag = np.arange(N)
+        # scipy sorts and merges: the source positions (+1) ride along as the values
+        A = sp.csc_matrix((np.concatenate([keep + 1.0, np.zeros(N)]),
+                           (np.concatenate([rows[keep], diag]), np.concatenate([cols[keep], diag]))), shape=(N, N))
+        A.sum_duplicates()
+        A.sort_indices()
+        self.indices, self.indptr, self.N = A.indices, A.indptr, N
+        self.src = A.data.astype(np.int64) - 1
+        self.rows = A.indices
+        self.cols = np.repeat(np.arange(N), np.diff(A.indptr))
+        self.diag = np.flatnonzero(self.rows == self.cols)
+        self.key = (A.indptr.tobytes(), A.indices.tobytes())
+
+    def matrix(self, data: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> sp.csc_matrix:
+        """The upper triangle of H + diag(damping) (H's stored values ``data``), the ``fixed``
+        coordinates decoupled (identity rows and columns)."""
+        base = np.where(self.src >= 0, data[self.src], 0.0)
+        v = np.where(fixed[self.rows] | fixed[self.cols], 0.0, base)
+        v[self.diag] = np.where(fixed, 1.0, base[self.diag] + damping)
+        return sp.csc_matrix((v, self.indices, self.indptr), shape=(self.N, self.N))
+
+
 class SparseLDL:
     """Sparse LDL^T factorizations (qdldl) of matrices with one sparsity pattern, the symbolic
     analysis (AMD ordering, elimination tree) done once: the Gauss-Newton matrices of one solve
@@ -171,25 +229,28 @@ class SparseLDL:
     def __init__(self):
         self._key = None
         self._solver = None
+        self._structure = None
         self.generation = 0         # factorizations so far
         self.analyses = 0           # symbolic analyses so far
 
-    def factor(self, upper, N: int, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
-        """(H + diag(damping)) with the ``fixed`` coordinates decoupled, from H's upper triangle
-        ``upper`` = (rows, cols, values)."""
-        r, c, v = upper
-        diag = np.arange(N)
-        rows, cols = np.concatenate([r, diag]), np.concatenate([c, diag])
-        vals = np.concatenate([np.where(fixed[r] | fixed[c], 0.0, v), np.where(fixed, 1.0, damping)])
-        A = sp.csc_matrix((vals, (rows, cols)), shape=(N, N))   # duplicates (the diagonal) summed
-        A.sort_indices()
-        key = (A.indptr.tobytes(), A.indices.tobytes())
+    def structure(self, H: sp.spmatrix, frame: np.ndarray) -> _Structure:
+        """H's :class:`_Structure`, kept while the matrices come with the same pattern."""
+        if self._structure is None or not self._structure.same(H, frame):
+            self._structure = _Structure(H, frame)
+        elif self._structure.H is not H:
+            self._structure.H = H
+        return self._structure
+
+    def factor(self, pattern: UpperPattern, H: sp.csc_matrix, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
+        """(H + diag(damping)) with the ``fixed`` coordinates decoupled, H's upper triangle
+        laid out by ``pattern``."""
+        A = pattern.matrix(H.data, damping, fixed)
         self.generation += 1
         try:
-            if key == self._key:
+            if pattern.key == self._key:
                 self._solver.update(A, upper=True)
             else:
-                self._solver, self._key = qdldl.Solver(A, upper=True), key
+                self._solver, self._key = qdldl.Solver(A, upper=True), pattern.key
                 self.analyses += 1
         except RuntimeError:                  # a zero pivot (LDL^T without pivoting): SuperLU instead
             self._key = None

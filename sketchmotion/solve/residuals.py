@@ -16,15 +16,26 @@ products, and no sparse chain-rule product afterwards).
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import LevelStates, mass_points, tables, world_states_by_level
+from ..kinematics import LevelStates, displacement_residuals, mass_points, tables, world_states_by_level
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
+
+# Objective terms made of per-frame features F_t (of one frame's pose only): 'pair' terms are
+# the differences F_{t+1} - F_t of consecutive frames, 'unary' terms F_t itself. Their Jacobian
+# rows follow from the per-frame derivatives (G_t = dF_t), so they stay out of the coloured
+# products: they are 83% of the human's rows (mass displacement alone 212 of 376 per frame).
+SEPARABLE = {"mass_displacement": "pair", "dof_velocity": "pair", "sketch": "unary"}
+# frames per forward-mode pass of the per-frame kinematics: one pass over the 585 frames of 16
+# broad jumps took twice as long as chunks (every intermediate carries the 43 tangents)
+FRAME_CHUNK = 64
 
 
 class StepSpace:
@@ -121,7 +132,31 @@ class Residuals:
         self.m = self.me + self.mi + self.mo
         self.row_scale = torch.cat([1.0 / self.eq_scale.reshape(-1), 1.0 / self.ineq_scale.reshape(-1),
                                     torch.ones(self.mo, dtype=torch.float64)])
+        self._split_separable()
         self._build_pattern()
+
+    def _split_separable(self):
+        """The :data:`SEPARABLE` objective terms apart from the rest ('coupled': every equality,
+        inequality and other objective): two sub-problems, the coupled rows' positions in [c; g; r]
+        (``_c_rows``) and per separable term (kind, its rows (slice), features per frame K, term)."""
+        pb = self.problem
+        sep = [o for o in pb.objectives if getattr(o, "kind", None) in SEPARABLE]
+        ids = {id(o) for o in sep}
+        self._coupled = replace(pb, objectives=[o for o in pb.objectives if id(o) not in ids])
+        self._separate = replace(pb, equalities=[], inequalities=[], objectives=sep)
+        rows, self._sep, start = [np.arange(self.me + self.mi)], [], self.me + self.mi
+        for o in pb.objectives:
+            size = self.obj_sizes[o.name]
+            if id(o) in ids:
+                kind = SEPARABLE[o.kind]
+                self._sep.append((kind, slice(start, start + size), size // (self.T - (kind == "pair")), o))
+            else:
+                rows.append(np.arange(start, start + size))
+            start += size
+        self._c_rows = np.concatenate(rows)
+        self._s_rows = np.concatenate([np.arange(self.m)[sl] for _, sl, _, _ in self._sep]) if sep \
+            else np.zeros(0, np.int64)
+        self.mc = len(self._c_rows)
 
     # -- evaluation ---------------------------------------------------------------------------
     def split_z(self, z: torch.Tensor):
@@ -138,11 +173,7 @@ class Residuals:
     def unscaled(self, z: torch.Tensor, states: LevelStates | None = None, points=None) -> torch.Tensor:
         """The rows in the terms' own units (the Jacobian scales them outside forward mode,
         where a product with the plain scale vector is a native op)."""
-        q, params = self.split_z(z)
-        ev = evaluate(self.problem, q, params, states, points)
-        # one concatenation: under the Jacobian's vmap every cat copies all tangents (65 MB at 4x)
-        parts = [*ev.equalities.values(), *ev.inequalities.values(), *ev.residuals.values()]
-        return torch.cat(parts) if parts else z.new_zeros(0)
+        return _rows(self.problem, z, states, points)
 
     def split(self, v):
         return v[:self.me], v[self.me:self.me + self.mi], v[self.me + self.mi:]
@@ -170,12 +201,13 @@ class Residuals:
         return seeds
 
     def jacobian(self, z) -> "Linearization":
-        """Values at z and the exact Jacobian in step space, compressed (one column per colour).
+        """Values at z and the exact Jacobian in step space.
 
         A frame's body transforms and mass points depend on that frame's pose only, so their
         derivatives need one forward-mode product per step coordinate (n_t), not per colour
-        (3 n_t): they are computed first and handed, masked to each colour's frames, to the
-        products of the terms (which couple neighbouring frames)."""
+        (3 n_t): they are computed first (in chunks of frames) and give the separable terms'
+        rows directly; masked to each colour's frames they are handed to the products of the
+        coupled terms (which couple neighbouring frames), compressed to one column per colour."""
         z = torch.as_tensor(z, dtype=torch.float64)
         seeds = self.seeds(z.numpy())
         nt, T, ch = self.space.nt, self.T, self.problem.character
@@ -186,26 +218,43 @@ class Residuals:
             X = world_states_by_level(ch, qq).X
             return X, mass_points(ch, X)
 
-        (X, Y), (dX, dY) = torch.func.vmap(lambda v: torch.func.jvp(per_frame, (q,), (v,)),
-                                           out_dims=((None, None), 0))(dirs)
+        def chunk(a):
+            return torch.func.vmap(lambda v: torch.func.jvp(per_frame, (q[a:a + FRAME_CHUNK],), (v,)),
+                                   out_dims=((None, None), 0))(dirs[:, a:a + FRAME_CHUNK])
+        parts = [chunk(a) for a in range(0, T, FRAME_CHUNK)]
+        X, Y, dX, dY = (torch.cat([p[i][j] for p in parts], dim=-1) for i in range(2) for j in range(2))
         # dX, dY: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
 
         def by_colour(d):
             masked = self._frame_mask[:, None, None, None, None, :] * d[None]
             return torch.cat([masked.reshape(3 * nt, *d.shape[1:]), d.new_zeros(self.n_colours - 3 * nt, *d.shape[1:])])
 
-        f = lambda zz, XX, YY: self.unscaled(zz, LevelStates(XX), YY)  # noqa: E731
+        f = lambda zz, XX, YY: _rows(self._coupled, zz, LevelStates(XX), YY)  # noqa: E731
 
         def push(vz, vX, vY):
             return torch.func.jvp(f, (z, X, Y), (vz, vX, vY))
 
-        vals, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour(dX), by_colour(dY))   # JV: (colours, m)
-        return Linearization(self, vals * self.row_scale, JV * self.row_scale)
+        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour(dX), by_colour(dY))  # (colours, mc)
+        values = torch.empty(self.m, dtype=torch.float64)
+        values[self._c_rows] = vals_c
+        values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
+        return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
+                             [(kind, sl, self._features(o, dY, dirs)) for kind, sl, _, o in self._sep])
+
+    def _features(self, o, dY: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
+        """G (T, K, n_t): the derivative of a separable term's per-frame features along each
+        step coordinate of that frame (weight included)."""
+        w = float(np.sqrt(o.weight))
+        if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent
+            G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY)   # (nt, T, K)
+            return w * G.permute(1, 2, 0)
+        return w * dirs[:, :, list(o.dofs)].permute(1, 2, 0)                # dof_velocity, sketch: q[:, dofs]
 
     # -- sparsity ---------------------------------------------------------------------------------
     def _row_layout(self):
-        """Per row: anchor frame and parameter block (offset, size) or (-1, 0), in [c; g; r] order."""
-        pb, T = self.problem, self.T
+        """Per coupled row: anchor frame (-1: the row depends on parameters only) and parameter
+        block (offset, size) or (-1, 0), in the coupled problem's [c; g; r] order."""
+        pb, T = self._coupled, self.T
         anchors, poff, psize = [], [], []
 
         def add(frames, per_frame, param=None):
@@ -231,29 +280,22 @@ class Residuals:
             if isinstance(t, GroundClearance):
                 add(range(T), len(t.points))
             elif isinstance(t, CurveShape):
-                add([0] * 9, 1, t.param)
+                add([-1] * 9, 1, t.param)      # parameters only: no frame
             else:
                 raise NotImplementedError(f"no sparsity layout for the inequality term {type(t).__name__}")
         for o in pb.objectives:
             if isinstance(o, Keyframe):
                 add(o.frames, 1)
             elif isinstance(o, CurveShape):
-                add([0] * 9, 1, o.param)
-            elif o.kind == "mass_displacement":
-                add(range(T - 1), 12 * pb.character.n_bodies)
-            elif o.kind == "dof_velocity":
-                add(range(T - 1), len(o.dofs))
-            elif o.kind == "sketch":
-                add(range(T), len(o.dofs))
+                add([-1] * 9, 1, o.param)
             elif o.kind == "static_balance":
                 add(o.frames, 2)
             else:
                 raise NotImplementedError(f"no sparsity layout for the objective {o.kind!r}")
         cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0, np.int64)  # noqa: E731
         a, po, ps = cat(anchors), cat(poff), cat(psize)
-        sizes = [*self.eq_sizes.values(), *self.ineq_sizes.values(), *self.obj_sizes.values()]
-        if len(a) != sum(sizes):
-            raise AssertionError(f"row layout has {len(a)} rows, the evaluator {sum(sizes)}")
+        if len(a) != self.mc:
+            raise AssertionError(f"row layout has {len(a)} rows, the evaluator {self.mc}")
         return a, po, ps
 
     def _build_gn_pattern(self, w):
@@ -270,23 +312,77 @@ class Residuals:
         order = np.argsort(w, kind="stable")
         start = np.concatenate([[0], np.cumsum(counts)])
         ww = w[order]
-        pos = np.arange(self.m) - start[ww]                                 # rank within its window
-        pad = np.full((int(first[-1]), width), self.m, dtype=np.int64)     # index m = a zero row
+        pos = np.arange(self.mc) - start[ww]                                # rank within its window
+        pad = np.full((int(first[-1]), width), self.mc, dtype=np.int64)    # index mc = a zero row
         pad[first[ww] + pos // width, pos % width] = order
         self._pad = torch.as_tensor(pad)
         fk = _colour_frames(np.repeat(np.arange(T - 2), per))               # (slots, 3) frame of colour k
         blk = fk[:, :, None] * 5 + (fk[:, None, :] - fk[:, :, None] + 2)  # block (f, f'-f+2)
         self._blk = torch.as_tensor(blk.reshape(-1))
-        # CSR of the q-q part from the (T, 5, n, n) block store
+
+    def _param_pairs(self):
+        """The (parameter block, frame) pairs that rows couple: per parameter row its block, per
+        row that depends on frames the pair of each of its window frames."""
+        T = self.T
+        blocks = sorted(self.problem.params.values())
+        self._boff = np.array([o for o, _ in blocks], np.int64)
+        self._bsize = np.array([b for _, b in blocks], np.int64)
+        pmax = int(self._bsize.max(initial=0))
+        P = self._param_rows
+        blk = np.searchsorted(self._boff, self._poff[P])                    # block of each parameter row
+        self._pp_block = torch.as_tensor(blk)
+        # rows that depend on frames only: a curve-shape row would otherwise couple its stage's
+        # parameters to frames 0..2 (fill-in for the LDL)
+        self._pq_rows = np.flatnonzero(~self._q_free[P])                   # among the parameter rows
+        Q = P[self._pq_rows]
+        self._pairs, pair_idx = np.unique(blk[self._pq_rows, None] * T + self._frames[Q], return_inverse=True)
+        self._pq_pair = torch.as_tensor(pair_idx.reshape(-1))              # (|Q| 3,) pair of (row, k)
+        self._h_sizes = (len(self._pairs), len(blocks), pmax)
+        self._pq_live = None                                               # (pairs, pmax): see _h_pattern
+        self._h = None
+
+    def _h_pattern(self, live: np.ndarray):
+        """The Gauss-Newton matrix's pattern for the parameter-frame entries ``live`` (pairs,
+        pmax): every entry of the q-q frame blocks and of the parameter blocks, zeros included,
+        and the rows (parameter, frame) of ``live``, dense over the frame's coordinates. Returns
+        (indices, indptr, take): CSC arrays and, per stored entry, its position in the
+        concatenated block stores [q-q (T, 5, n, n); parameter-q (pairs, pmax, n); parameter
+        blocks (blocks, pmax, pmax)]. A fixed pattern lets the sparse LDL keep its symbolic
+        analysis for a whole solve (scipy's products drop the zeros that a weight of 0 leaves)."""
+        if self._h is not None and np.array_equal(live, self._pq_live):
+            return self._h
+        T, n, nqt = self.T, self.space.nt, self.space.nqt
+        npairs, nblocks, pmax = self._h_sizes
+        boff, bsize = self._boff, self._bsize
+        rows, cols, src = [], [], []
         f, o, i, j = np.meshgrid(np.arange(T), np.arange(5), np.arange(n), np.arange(n), indexing="ij")
         g = f + o - 2
         keep = (g >= 0) & (g < T)
-        rows, cols = (f * n + i)[keep], (g * n + j)[keep]
-        flat = np.flatnonzero(keep.reshape(-1))
-        srt = np.lexsort((cols, rows))
-        self._qq_take = flat[srt]
-        self._qq_indices = cols[srt]
-        self._qq_indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=self.space.nqt))])
+        rows.append((f * n + i)[keep])
+        cols.append((g * n + j)[keep])
+        src.append(np.flatnonzero(keep.reshape(-1)))
+        base = T * 5 * n * n
+        pb_, pf = self._pairs // T, self._pairs % T
+        k, a, j = np.meshgrid(np.arange(npairs), np.arange(pmax), np.arange(n), indexing="ij")
+        keep = live[k, a]
+        prow, qcol = (nqt + boff[pb_[k]] + a)[keep], (pf[k] * n + j)[keep]
+        flat = base + np.flatnonzero(keep.reshape(-1))
+        rows += [prow, qcol]
+        cols += [qcol, prow]
+        src += [flat, flat]
+        base += npairs * pmax * n
+        b, a, c = np.meshgrid(np.arange(nblocks), np.arange(pmax), np.arange(pmax), indexing="ij")
+        keep = (a < bsize[b]) & (c < bsize[b])
+        rows.append((nqt + boff[b] + a)[keep])
+        cols.append((nqt + boff[b] + c)[keep])
+        src.append(base + np.flatnonzero(keep.reshape(-1)))
+        # scipy sorts: the source positions (+1) ride along as the values
+        S = sp.csc_matrix((np.concatenate(src) + 1.0, (np.concatenate(rows), np.concatenate(cols))),
+                          shape=(self.space.Nt, self.space.Nt))
+        S.sort_indices()
+        self._pq_live = live.copy()
+        self._h = (S.indices, S.indptr, S.data.astype(np.int64) - 1)
+        return self._h
 
     def _build_pattern(self):
         T, n, sp_ = self.T, self.n, self.space
@@ -313,6 +409,7 @@ class Residuals:
         self._quat_col = torch.as_tensor(col.reshape(-1))
         # q entries: for each row, the frames w..w+2 of its window, every step coordinate
         w = np.clip(anchor - 1, 0, T - 3)                                   # window start of each row
+        self._q_free = anchor < 0
         self._frames = frames = _colour_frames(w)                           # (m, 3): frame of colour k
         self._frames_t = torch.as_tensor(frames)
         self._frame_mask = torch.as_tensor((np.arange(T)[None] % 3 == np.arange(3)[:, None]).astype(np.float64))
@@ -323,6 +420,7 @@ class Residuals:
         self._p_row, self._p_colour, self._p_indices, self._p_indptr = self._csr_pattern(has)
         self._full = None
         self._build_gn_pattern(w)
+        self._param_pairs()
 
     def _csr_pattern(self, rows: np.ndarray):
         """For the Jacobian rows ``rows`` (sorted): per stored entry, its row, its colour, its
@@ -345,17 +443,28 @@ class Residuals:
         return rows[rk[order]], colour[order], cols[order], indptr
 
 
+def _rows(problem: Problem, z: torch.Tensor, states: LevelStates | None = None, points=None) -> torch.Tensor:
+    """All rows of ``problem`` at z in the terms' own units, [c; g; r]."""
+    T, n = problem.q_sketch.shape
+    ev = evaluate(problem, z[:T * n].reshape(T, n), z[T * n:], states, points)
+    # one concatenation: under the Jacobian's vmap every cat copies all tangents (65 MB at 4x)
+    parts = [*ev.equalities.values(), *ev.inequalities.values(), *ev.residuals.values()]
+    return torch.cat(parts) if parts else z.new_zeros(0)
+
+
 def _colour_frames(w: np.ndarray) -> np.ndarray:
     """(len(w), 3): in the window of frames w..w+2, the frame whose index mod 3 is k."""
     return w[:, None] + (np.arange(3)[None] - w[:, None]) % 3
 
 
 class Linearization:
-    """Residual values and the compressed step-space Jacobian at one point, with the products a
-    Gauss-Newton step needs."""
+    """Residual values and the step-space Jacobian at one point, with the products a
+    Gauss-Newton step needs: the coupled rows compressed (one column per colour), the separable
+    terms as per-frame feature derivatives G_t (rows F_{t+1} - F_t or F_t)."""
 
-    def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor):
+    def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor, separable=()):
         self.res, self.values, self.JV = res, values, JV
+        self.separable = list(separable)          # (kind, rows (slice), G (T, K, n_t))
         self._J = self._Jp = None
 
     @property
@@ -364,14 +473,35 @@ class Linearization:
         if self._J is None:
             R = self.res
             if R._full is None:
-                R._full = R._csr_pattern(np.arange(R.m))
+                R._full = R._csr_pattern(np.arange(R.mc))
             row, colour, indices, indptr = R._full
-            self._J = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.m, R.space.Nt))
+            Jc = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.mc, R.space.Nt))
+            blocks = [Jc] + [self._separable_csr(kind, G) for kind, _, G in self.separable]
+            order = np.empty(R.m, np.int64)
+            order[R._c_rows] = np.arange(R.mc)
+            order[R._s_rows] = R.mc + np.arange(len(R._s_rows))
+            self._J = sp.vstack(blocks, format="csr")[order]
         return self._J
+
+    def _separable_csr(self, kind: str, G: torch.Tensor) -> sp.csr_matrix:
+        R = self.res
+        T, K, nt = G.shape
+        g = G.numpy()
+        frame_cols = np.arange(T)[:, None, None] * nt + np.arange(nt)        # (T, 1, nt)
+        if kind == "unary":
+            cols = np.broadcast_to(frame_cols, g.shape).reshape(T * K, nt)
+            data = g.reshape(T * K, nt)
+        else:                                    # row (t, k): -G_t[k] on frame t, G_{t+1}[k] on t + 1
+            cols = np.concatenate([np.broadcast_to(frame_cols[:-1], (T - 1, K, nt)),
+                                   np.broadcast_to(frame_cols[1:], (T - 1, K, nt))], axis=2).reshape(-1, 2 * nt)
+            data = np.concatenate([-g[:-1], g[1:]], axis=2).reshape(-1, 2 * nt)
+        rows, width = data.shape
+        return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), np.arange(rows + 1) * width),
+                             shape=(rows, R.space.Nt))
 
     @property
     def J_params(self) -> sp.csr_matrix:
-        """The rows of :attr:`J` that touch parameters (``res._param_rows``)."""
+        """The coupled rows that touch parameters (``res._param_rows``, indices of coupled rows)."""
         if self._Jp is None:
             R = self.res
             data = self.JV.numpy()[R._p_colour, R._p_row]
@@ -379,40 +509,86 @@ class Linearization:
         return self._Jp
 
     def rmatvec(self, v: np.ndarray) -> np.ndarray:
-        """J^T v (N_t,) straight from the compressed columns: row r's colour block k belongs to
-        the frame ``_frames[r, k]``; the parameter part from the parameter rows."""
+        """J^T v (N_t,): the coupled rows straight from the compressed columns (row r's colour
+        block k belongs to the frame ``_frames[r, k]``; the parameter part from the parameter
+        rows), the separable ones from their G."""
         R = self.res
         T, nt = R.T, R.space.nt
-        vt = torch.as_tensor(v)
-        M = (self.JV[:3 * nt] * vt).reshape(3, nt, R.m)
+        v = np.asarray(v, dtype=np.float64)
+        vc = v[R._c_rows]
+        M = (self.JV[:3 * nt] * torch.as_tensor(vc)).reshape(3, nt, R.mc)
         out = torch.zeros(T, nt, dtype=torch.float64)
         for k in range(3):
             out.index_add_(0, R._frames_t[:, k], M[k].T)
+        for kind, sl, G in self.separable:
+            u = torch.as_tensor(v[sl]).reshape(-1, G.shape[1])
+            out += torch.einsum("tkn,tk->tn", G, _on_frames(kind, u, -1.0))
         g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
         if len(R._param_rows):
-            gp = self.J_params.T @ v[R._param_rows]
+            gp = self.J_params.T @ vc[R._param_rows]
             g[R.space.nqt:] += gp[R.space.nqt:]
         return g
 
     def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
-        """J^T diag(weights) J (N_t, N_t): the q-q part from dense window blocks (one batched
-        matmul), the parameter parts from the few rows that touch parameters."""
+        """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
+        the coupled q-q part from dense window blocks (one batched matmul) plus the separable
+        terms' frame blocks (G_t^T W G_t and, for pair terms, -G_t^T W G_{t+1}), the parameter
+        parts from outer products of the few rows that touch parameters."""
         R = self.res
-        T, n, nqt = R.T, R.space.nt, R.space.nqt
-        sw = torch.as_tensor(np.sqrt(weights))
-        # rows (m + 1, 3n), then each window's rows gathered as contiguous rows (gathering
-        # columns of the (3n, m) layout instead was the slowest part of the assembly)
+        T, n = R.T, R.space.nt
+        weights = np.asarray(weights, dtype=np.float64)
+        wc = weights[R._c_rows]
+        sw = torch.as_tensor(np.sqrt(wc))
+        # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
+        # columns of the (3n, mc) layout instead was the slowest part of the assembly)
         A = torch.cat([self.JV[:3 * n].T * sw[:, None], torch.zeros(1, 3 * n, dtype=torch.float64)])
         A = A[R._pad]                                                 # (slots, width, 3n)
         G = (A.transpose(1, 2) @ A).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
         store = torch.zeros(T * 5, n * n, dtype=torch.float64).index_add_(0, R._blk, G)
-        Hqq = sp.csr_matrix((store.numpy().reshape(-1)[R._qq_take], R._qq_indices, R._qq_indptr),
-                            shape=(nqt, nqt))
-        if R.space.n_params == 0:
-            return Hqq.tocsc()
-        Jp = self.J_params
-        Wp = sp.diags(weights[R._param_rows])
-        Jq, Jpp = Jp[:, :nqt], Jp[:, nqt:]
-        Hpq = (Jpp.T @ Wp @ Jq)
-        Hpp = (Jpp.T @ Wp @ Jpp)
-        return sp.bmat([[Hqq, Hpq.T], [Hpq, Hpp]], format="csc")
+        blocks = store.view(T, 5, n, n)                               # (frame, frame offset + 2)
+        for kind, sl, F in self.separable:
+            w = torch.as_tensor(weights[sl]).reshape(-1, F.shape[1])
+            blocks[:, 2] += (F * _on_frames(kind, w, 1.0)[..., None]).transpose(1, 2) @ F
+            if kind == "pair":
+                U = -(F[:-1] * w[..., None]).transpose(1, 2) @ F[1:]   # rows frame t, columns t + 1
+                blocks[:-1, 3] += U
+                blocks[1:, 1] += U.transpose(1, 2)
+        pieces = [store.reshape(-1)]
+        if R.space.n_params:
+            npairs, nblocks, pmax = R._h_sizes
+            P = torch.as_tensor(R._param_rows)
+            Jp = self.JV[3 * n:3 * n + pmax, P].T                          # (|P|, pmax)
+            WJp = Jp * torch.as_tensor(wc[R._param_rows])[:, None]
+            pp = torch.zeros(nblocks, pmax, pmax, dtype=torch.float64).index_add_(
+                0, R._pp_block, WJp[:, :, None] * Jp[:, None, :])
+            Q = torch.as_tensor(R._pq_rows)
+            Jq = self.JV[:3 * n, P[Q]].T.reshape(-1, 3, n)                 # (|Q|, frame k, n)
+            pq = torch.zeros(npairs, pmax, n, dtype=torch.float64).index_add_(
+                0, R._pq_pair, (WJp[Q][:, None, :, None] * Jq[:, :, None, :]).reshape(-1, pmax, n))
+            # which (parameter, frame) rows of H can be nonzero, from the unweighted products:
+            # a parameter enters its rows linearly with constant coefficients (the curves are
+            # linear in their knots), so Jp's pattern is fixed, and a row either depends on a
+            # window frame or not; grown (a new analysis) should a later point show more
+            coupled = torch.zeros(npairs, pmax, dtype=torch.float64).index_add_(
+                0, R._pq_pair, (Jp[Q].abs()[:, None, :] * (Jq.abs().sum(-1) > 0)[:, :, None]).reshape(-1, pmax))
+            live = coupled.numpy() > 0
+            if R._pq_live is not None:
+                live |= R._pq_live
+            indices, indptr, take = R._h_pattern(live)
+            pieces += [pq.reshape(-1), pp.reshape(-1)]
+        else:
+            indices, indptr, take = R._h_pattern(np.zeros((0, 0), bool))
+        data = torch.cat(pieces).numpy()[take]
+        return sp.csc_matrix((data, indices, indptr), shape=(R.space.Nt, R.space.Nt))
+
+
+def _on_frames(kind: str, u: torch.Tensor, sign: float) -> torch.Tensor:
+    """Per-row values u of a separable term gathered onto the frames (T, K): a pair row (t, t+1)
+    goes to frame t + 1 and, times ``sign``, to frame t (-1 for J^T v, +1 for the weights of
+    the diagonal blocks); a unary row stays on its frame."""
+    if kind == "unary":
+        return u
+    out = u.new_zeros(u.shape[0] + 1, u.shape[1])
+    out[1:] += u
+    out[:-1] += sign * u
+    return out
