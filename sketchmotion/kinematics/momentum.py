@@ -9,6 +9,7 @@ differences in time of the bodies' world transforms (no quaternion sign issues, 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import torch
 
@@ -53,26 +54,56 @@ def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
     return momentum_of_mass_points(ch, mass_points(ch, world_states_by_level(ch, q).X), fps)
 
 
+class Moments(NamedTuple):
+    """What the momentum of a sampled motion needs of its mass points (:func:`mass_moments`):
+    the COM ``C`` (3, T) of each frame and ``Q`` (3, T - 1), the integral of ``x_t x x_{t+1}``
+    over the mass for each pair of neighbouring frames, with ``q02`` = Q(0, 2) and ``qend`` =
+    Q(T - 3, T - 1) (3, 1) for the one-sided ends. Each depends on one frame or one pair: the
+    solver differentiates them per frame, not per colour."""
+    C: torch.Tensor
+    Q: torch.Tensor
+    q02: torch.Tensor
+    qend: torch.Tensor
+
+
+def mass_moments(ch: Character, Y: torch.Tensor) -> Moments:
+    """:class:`Moments` of the mass points Y (3, 4, B, T) (needs at least 3 frames)."""
+    T = Y.shape[-1]
+    if T < 3:
+        raise ValueError(f"velocities need at least 3 frames, got {T}")
+    # from views of Y: concatenating the pairs into one pass copied Y twice (Jacobian 84-111 ->
+    # 80-89 ms on the broad jump when the solver still pushed Y's 141 tangents through here)
+    return Moments(_com(ch, Y), cross_sum(Y[..., :-1], Y[..., 1:]), cross_sum(Y[..., :1], Y[..., 2:3]),
+                   cross_sum(Y[..., -3:-2], Y[..., -1:]))
+
+
+def moment_tangents(ch: Character, Y: torch.Tensor, dY: torch.Tensor):
+    """The derivatives of :func:`mass_moments` along a tangent dY of the mass points Y, split by
+    the frame that moves: (dC; dQ through the first frame of each pair, through the second;
+    dq02 through frames 0 and 2; dqend through frames T - 3 and T - 1). The solver maps each
+    part onto the frames of its colours."""
+    return (_com(ch, dY), cross_sum(dY[..., :-1], Y[..., 1:]), cross_sum(Y[..., :-1], dY[..., 1:]),
+            cross_sum(dY[..., :1], Y[..., 2:3]), cross_sum(Y[..., :1], dY[..., 2:3]),
+            cross_sum(dY[..., -3:-2], Y[..., -1:]), cross_sum(Y[..., -3:-2], dY[..., -1:]))
+
+
 def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momentum:
     """:func:`motion_momentum` from the bodies' :func:`~.mass_points.mass_points` (3, 4, B, T),
-    for callers that also need them (mass displacement, the solver's Jacobian).
+    for callers that also need them (mass displacement, the solver's Jacobian)."""
+    return momentum_of_moments(ch, mass_moments(ch, Y), fps)
+
+
+def momentum_of_moments(ch: Character, mo: Moments, fps: float) -> Momentum:
+    """:func:`motion_momentum` from the mass points' :class:`Moments`.
 
     It is the momentum of the mass moving at the finite-difference velocities of its points:
     with the stencil D of :func:`time_derivative`, the momentum about the origin at frame t is
     the integral of ``x_t x sum_s D_ts x_s`` = ``sum_s D_ts Q(t, s)``, where ``Q(t, s)``, the
     integral of ``x_t x x_s``, is needed for neighbouring frames only (and two pairs two apart
     at the ends): no time derivative of the transforms themselves."""
-    T = Y.shape[-1]
-    if T < 3:
-        raise ValueError(f"velocities need at least 3 frames, got {T}")
-    C = _com(ch, Y)
+    C, q, q02, qend = mo
     rate, four = constant(0.5 * float(fps), C), constant(4.0, C)     # (dual.py: fast under jvp)
     V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here
-    # Q(t, t + 1) for every t, Q(0, 2) and Q(T - 3, T - 1), from views of Y: concatenating the
-    # pairs into one pass copied Y twice, and under the solver's vmap Y carries 141 tangents
-    # (Jacobian 84-111 -> 80-89 ms on the broad jump, 314-348 -> 294-316 ms at 4x)
-    q = cross_sum(Y[..., :-1], Y[..., 1:])
-    q02, qend = cross_sum(Y[..., :1], Y[..., 2:3]), cross_sum(Y[..., -3:-2], Y[..., -1:])
     # D_t,t+1 = 1, D_t,t-1 = -1 inside; -3 4 -1 / 1 -4 3 at the ends; Q(t, t) = 0, Q(s, t) = -Q(t, s)
     L0 = torch.cat([four * q[:, :1] - q02, q[:, :-1] + q[:, 1:], four * q[:, -1:] - qend], dim=1)
     return _about_com(ch, C, V, L0 * rate)

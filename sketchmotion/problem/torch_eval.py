@@ -7,8 +7,8 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from ..kinematics import (LevelStates, displacement_residuals, mass_points, momentum_of_mass_points, tables,
-                          world_states_by_level)
+from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points,
+                          momentum_of_moments, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
@@ -86,16 +86,19 @@ def curve_shape(knots: torch.Tensor) -> torch.Tensor:
 
 
 def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: LevelStates | None = None,
-             points: torch.Tensor | None = None) -> Evaluation:
+             points: torch.Tensor | None = None, moments: Moments | None = None) -> Evaluation:
     """All terms of ``problem`` at poses q (T, n) and parameters (n_params,); ``states`` are the
-    bodies' world transforms at q (:func:`world_states_by_level`) and ``points`` their mass
-    points (:func:`mass_points`), when the caller has them (the solver differentiates these
-    per-frame quantities separately)."""
+    bodies' world transforms at q (:func:`world_states_by_level`), ``points`` their mass
+    points (:func:`mass_points`) and ``moments`` the points' :func:`mass_moments`, when the
+    caller has them (the solver differentiates these per-frame quantities separately)."""
     ch, fps = problem.character, problem.fps
     st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
     X, pos = st.X, tables(ch).perm                                      # body b: X[:, :, pos[b]] (3, 4, T)
-    Y = mass_points(ch, X) if points is None else points
-    mom = momentum_of_mass_points(ch, Y, fps)
+    Y = points
+    if moments is None:
+        Y = mass_points(ch, X) if Y is None else Y
+        moments = mass_moments(ch, Y)
+    mom = momentum_of_moments(ch, moments, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
@@ -144,6 +147,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
             r = torch.clamp(curve_shape(param(problem, params, o.param)) / constant(o.units(), q), max=0.0)
         elif o.kind == "mass_displacement":
+            Y = mass_points(ch, X) if Y is None else Y
             r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
             d = torch.as_tensor(o.dofs, dtype=torch.long)

@@ -21,7 +21,9 @@ a factorization's 1.7 s are those solves. When the parameters outnumber the band
 (p > u) the system goes instead to a sparse LDL^T factorization (qdldl, AMD ordering), whose
 symbolic analysis a :class:`SparseLDL` keeps across the factorizations of one solve: 0.36 s
 there, linear in the length; on the broad jump (p = 57 < u) the band stays (20 ms against
-43 ms).
+43 ms). The solver's Gauss-Newton matrices all have one pattern (zeros stored), so what depends
+on the pattern only (ordering, band width, where each stored entry goes, the LDL's upper
+triangle) is worked out once per solve (:class:`_Structure`, kept by the ``SparseLDL``).
 """
 from __future__ import annotations
 

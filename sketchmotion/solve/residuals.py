@@ -6,7 +6,10 @@ a-1..a+1 (central differences in time; one-sided three-frame stencils at the end
 most one named parameter block. So the Jacobian is block-banded, and colouring the columns by
 (frame mod 3, step coordinate) plus (index inside a parameter block) lets ``3 n_t + max block
 size`` forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever
-the number of frames: the cost grows linearly with the motion's length.
+the number of frames: the cost grows linearly with the motion's length. The objective terms
+made of per-frame features (mass displacement, DOF velocity, closeness to the sketch:
+:data:`SEPARABLE`, most of the rows) need no colours: their rows follow from each frame's own
+derivatives, which the products compute first.
 
 Steps live in the tangent space (:class:`StepSpace`): quaternion joints move by rotation vectors
 (3 numbers instead of 4, unit length kept exactly), every other variable by addition. The seeds
@@ -23,7 +26,8 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import LevelStates, displacement_residuals, mass_points, tables, world_states_by_level
+from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points, moment_tangents,
+                          tables, world_states_by_level)
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -223,18 +227,29 @@ class Residuals:
                                    out_dims=((None, None), 0))(dirs[:, a:a + FRAME_CHUNK])
         parts = [chunk(a) for a in range(0, T, FRAME_CHUNK)]
         X, Y, dX, dY = (torch.cat([p[i][j] for p in parts], dim=-1) for i in range(2) for j in range(2))
-        # dX, dY: (nt, 3, 4, B, T); colour r nt + k moves step coordinate k on the frames t = r (mod 3)
+        # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
+        # the moments of the mass points likewise, split by the frame that moves (pairs: two)
+        dM = torch.func.vmap(lambda d: moment_tangents(ch, Y, d))(dY)
+        frames = [np.arange(T), np.arange(T - 1), np.arange(1, T), [0], [2], [T - 3], [T - 1]]
 
-        def by_colour(d):
-            masked = self._frame_mask[:, None, None, None, None, :] * d[None]
-            return torch.cat([masked.reshape(3 * nt, *d.shape[1:]), d.new_zeros(self.n_colours - 3 * nt, *d.shape[1:])])
+        def by_colour(*parts):
+            """Colour r nt + k moves step coordinate k on the frames t = r (mod 3): each part
+            (tangent (nt, ..., F), the frames its last axis comes from) masked to them."""
+            out = 0.0
+            for d, f in parts:
+                m = self._frame_mask[:, f].reshape(3, 1, *[1] * (d.ndim - 2), len(f))
+                out = out + m * d[None]
+            out = out.reshape(3 * nt, *out.shape[2:])
+            return torch.cat([out, out.new_zeros(self.n_colours - 3 * nt, *out.shape[1:])])
 
-        f = lambda zz, XX, YY: _rows(self._coupled, zz, LevelStates(XX), YY)  # noqa: E731
+        vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])),
+              by_colour((dM[3], frames[3]), (dM[4], frames[4])), by_colour((dM[5], frames[5]), (dM[6], frames[6])))
+        f = lambda zz, XX, MM: _rows(self._coupled, zz, LevelStates(XX), moments=Moments(*MM))  # noqa: E731
 
-        def push(vz, vX, vY):
-            return torch.func.jvp(f, (z, X, Y), (vz, vX, vY))
+        def push(vz, vX, vM):
+            return torch.func.jvp(f, (z, X, tuple(mass_moments(ch, Y))), (vz, vX, vM))
 
-        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour(dX), by_colour(dY))  # (colours, mc)
+        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour((dX, frames[0])), vM)  # (colours, mc)
         values = torch.empty(self.m, dtype=torch.float64)
         values[self._c_rows] = vals_c
         values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
@@ -242,13 +257,15 @@ class Residuals:
                              [(kind, sl, self._features(o, dY, dirs)) for kind, sl, _, o in self._sep])
 
     def _features(self, o, dY: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
-        """G (T, K, n_t): the derivative of a separable term's per-frame features along each
-        step coordinate of that frame (weight included)."""
+        """G (T, n_t, K): the derivative of a separable term's K per-frame features along each
+        step coordinate of that frame (weight included), a view of (n_t, T, K) memory."""
         w = float(np.sqrt(o.weight))
         if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent
-            G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY)   # (nt, T, K)
-            return w * G.permute(1, 2, 0)
-        return w * dirs[:, :, list(o.dofs)].permute(1, 2, 0)                # dof_velocity, sketch: q[:, dofs]
+            # (nt, T, K), K innermost for the products (the vmapped output has T innermost)
+            G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY).contiguous()
+        else:                                   # dof_velocity, sketch: q[:, dofs]
+            G = dirs[:, :, list(o.dofs)]
+        return (w * G).permute(1, 0, 2)
 
     # -- sparsity ---------------------------------------------------------------------------------
     def _row_layout(self):
@@ -299,9 +316,9 @@ class Residuals:
         return a, po, ps
 
     def _build_gn_pattern(self, w):
-        """Index tables for J^T W J: rows grouped by window start w (padded), the frame blocks
-        each window's colour blocks land in, the CSR layout of the q-q part."""
-        T, n = self.T, self.space.nt
+        """Index tables for J^T W J: coupled rows grouped by window start w (padded), and the
+        frame blocks each window's colour blocks land in."""
+        T = self.T
         counts = np.bincount(w, minlength=T - 2)
         # a window with many rows (the end windows take two frames' rows each) is split into
         # several slots of a common width, so that padding to one width wastes little
@@ -443,10 +460,11 @@ class Residuals:
         return rows[rk[order]], colour[order], cols[order], indptr
 
 
-def _rows(problem: Problem, z: torch.Tensor, states: LevelStates | None = None, points=None) -> torch.Tensor:
+def _rows(problem: Problem, z: torch.Tensor, states: LevelStates | None = None, points=None,
+          moments=None) -> torch.Tensor:
     """All rows of ``problem`` at z in the terms' own units, [c; g; r]."""
     T, n = problem.q_sketch.shape
-    ev = evaluate(problem, z[:T * n].reshape(T, n), z[T * n:], states, points)
+    ev = evaluate(problem, z[:T * n].reshape(T, n), z[T * n:], states, points, moments)
     # one concatenation: under the Jacobian's vmap every cat copies all tangents (65 MB at 4x)
     parts = [*ev.equalities.values(), *ev.inequalities.values(), *ev.residuals.values()]
     return torch.cat(parts) if parts else z.new_zeros(0)
@@ -485,8 +503,8 @@ class Linearization:
 
     def _separable_csr(self, kind: str, G: torch.Tensor) -> sp.csr_matrix:
         R = self.res
-        T, K, nt = G.shape
-        g = G.numpy()
+        T, nt, K = G.shape
+        g = G.transpose(1, 2).numpy()                                        # (T, K, nt)
         frame_cols = np.arange(T)[:, None, None] * nt + np.arange(nt)        # (T, 1, nt)
         if kind == "unary":
             cols = np.broadcast_to(frame_cols, g.shape).reshape(T * K, nt)
@@ -521,8 +539,8 @@ class Linearization:
         for k in range(3):
             out.index_add_(0, R._frames_t[:, k], M[k].T)
         for kind, sl, G in self.separable:
-            u = torch.as_tensor(v[sl]).reshape(-1, G.shape[1])
-            out += torch.einsum("tkn,tk->tn", G, _on_frames(kind, u, -1.0))
+            u = torch.as_tensor(v[sl]).reshape(-1, G.shape[2])
+            out += torch.einsum("tnk,tk->tn", G, _on_frames(kind, u, -1.0))
         g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
         if len(R._param_rows):
             gp = self.J_params.T @ vc[R._param_rows]
@@ -542,17 +560,26 @@ class Linearization:
         # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
         # columns of the (3n, mc) layout instead was the slowest part of the assembly)
         A = torch.cat([self.JV[:3 * n].T * sw[:, None], torch.zeros(1, 3 * n, dtype=torch.float64)])
-        A = A[R._pad]                                                 # (slots, width, 3n)
-        G = (A.transpose(1, 2) @ A).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
-        store = torch.zeros(T * 5, n * n, dtype=torch.float64).index_add_(0, R._blk, G)
+        store = torch.zeros(T * 5, n * n, dtype=torch.float64)
+        # slots (windows) in chunks, so that the products stay in cache (16x: 0.41 s a call at once)
+        for s0 in range(0, len(R._pad), FRAME_CHUNK):
+            Ac = A[R._pad[s0:s0 + FRAME_CHUNK]]                      # (slots, width, 3n)
+            G = (Ac.transpose(1, 2) @ Ac).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
+            store.index_add_(0, R._blk[9 * s0:9 * (s0 + FRAME_CHUNK)], G)
         blocks = store.view(T, 5, n, n)                               # (frame, frame offset + 2)
         for kind, sl, F in self.separable:
-            w = torch.as_tensor(weights[sl]).reshape(-1, F.shape[1])
-            blocks[:, 2] += (F * _on_frames(kind, w, 1.0)[..., None]).transpose(1, 2) @ F
-            if kind == "pair":
-                U = -(F[:-1] * w[..., None]).transpose(1, 2) @ F[1:]   # rows frame t, columns t + 1
-                blocks[:-1, 3] += U
-                blocks[1:, 1] += U.transpose(1, 2)
+            if not weights[sl].any():
+                continue
+            w = torch.as_tensor(weights[sl]).reshape(-1, F.shape[2])
+            wd = _on_frames(kind, w, 1.0)                             # (T, K) weights of G_t^T G_t
+            for a in range(0, T, FRAME_CHUNK):                        # in chunks of frames (cache)
+                b = min(a + FRAME_CHUNK, T)
+                blocks[a:b, 2] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
+                if kind == "pair":                                    # rows frame t, columns t + 1
+                    e = min(b, T - 1)
+                    U = -(F[a:e] * w[a:e, None, :]) @ F[a + 1:e + 1].transpose(1, 2)
+                    blocks[a:e, 3] += U
+                    blocks[a + 1:e + 1, 1] += U.transpose(1, 2)
         pieces = [store.reshape(-1)]
         if R.space.n_params:
             npairs, nblocks, pmax = R._h_sizes
