@@ -26,7 +26,7 @@ def short_problem():
 @pytest.mark.parametrize("chunk", [64, 5])
 def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatch):
     """Coupled rows from the coloured products, separable ones (mass displacement, DOF velocity,
-    sketch) from the per-frame derivatives, these computed in one pass or in chunks of frames."""
+    sketch) from the per-frame derivatives; the Gauss-Newton products in one chunk or several."""
     from sketchmotion.solve import residuals
     monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
     R = Residuals(short_problem)

@@ -138,10 +138,12 @@ class BodyStates:
 class LevelStates:
     """The hot-path layout of the same transforms: component-major, bodies in tree-level order.
     ``X`` (3, 4, B, T): ``X[:, :, k, t]`` is ``[R | p]`` of body ``tables(ch).level_order[k]``
-    (body b sits at k = ``tables(ch).perm[b]``) at frame t; ``dX`` its time derivative."""
+    (body b sits at k = ``tables(ch).perm[b]``) at frame t; ``dX`` its time derivative. With
+    ``perm`` the states hold only some bodies: body b sits at k = ``perm[b]`` (-1: absent)."""
 
     X: torch.Tensor
     dX: torch.Tensor | None = None
+    perm: torch.Tensor | None = None
 
 
 def forward_kinematics(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> BodyStates:

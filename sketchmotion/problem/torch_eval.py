@@ -93,10 +93,15 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     caller has them (the solver differentiates these per-frame quantities separately)."""
     ch, fps = problem.character, problem.fps
     st = world_states_by_level(ch, q) if states is None else states   # one FK pass for all terms
-    X, pos = st.X, tables(ch).perm                                      # body b: X[:, :, pos[b]] (3, 4, T)
+    X, pos = st.X, tables(ch).perm if st.perm is None else st.perm   # body b: X[:, :, pos[b]] (3, 4, T)
     Y = points
+
+    def all_points():
+        if st.perm is not None:
+            raise ValueError("mass points need every body's transform, the states hold some bodies only")
+        return mass_points(ch, X)
     if moments is None:
-        Y = mass_points(ch, X) if Y is None else Y
+        Y = all_points() if Y is None else Y
         moments = mass_moments(ch, Y)
     mom = momentum_of_moments(ch, moments, fps)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
@@ -147,7 +152,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
             r = torch.clamp(curve_shape(param(problem, params, o.param)) / constant(o.units(), q), max=0.0)
         elif o.kind == "mass_displacement":
-            Y = mass_points(ch, X) if Y is None else Y
+            Y = all_points() if Y is None else Y
             r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
             d = torch.as_tensor(o.dofs, dtype=torch.long)

@@ -28,6 +28,7 @@ import torch
 from ..problem import Keyframe, Problem, evaluate, term_sizes
 from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points, moment_tangents,
                           tables, world_states_by_level)
+from ..kinematics.axes import CoordinateAxes
 from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -37,8 +38,8 @@ from ..rotations import quat_multiply
 # rows follow from the per-frame derivatives (G_t = dF_t), so they stay out of the coloured
 # products: they are 83% of the human's rows (mass displacement alone 212 of 376 per frame).
 SEPARABLE = {"mass_displacement": "pair", "dof_velocity": "pair", "sketch": "unary"}
-# frames per forward-mode pass of the per-frame kinematics: one pass over the 585 frames of 16
-# broad jumps took twice as long as chunks (every intermediate carries the 43 tangents)
+# frames per chunk of the Gauss-Newton products, which then stay in cache (one pass over the 585
+# frames of 16 broad jumps took twice as long)
 FRAME_CHUNK = 64
 
 
@@ -137,7 +138,36 @@ class Residuals:
         self.row_scale = torch.cat([1.0 / self.eq_scale.reshape(-1), 1.0 / self.ineq_scale.reshape(-1),
                                     torch.ones(self.mo, dtype=torch.float64)])
         self._split_separable()
+        self._step_axes()
+        # bodies whose transforms the coupled terms read (contacts, clearances): their level
+        # positions, and each body's column among them (-1: not read)
+        used = sorted({t.body for t in [*self._coupled.equalities, *self._coupled.inequalities]
+                       if isinstance(t, (ContactPoint, GroundClearance))})
+        perm = tables(pb.character).perm
+        self._x_levels = perm[torch.as_tensor(used, dtype=torch.long)]
+        self._x_perm = torch.full((pb.character.n_bodies,), -1, dtype=torch.long)
+        self._x_perm[torch.as_tensor(used, dtype=torch.long)] = torch.arange(len(used))
         self._build_pattern()
+
+    def _step_axes(self):
+        """Per step coordinate: its column of the character's :class:`CoordinateAxes`, whether
+        it translates, and which bodies (level order) it moves (n_t, 1, 1, B, 1)."""
+        ch, sp_ = self.problem.character, self.space
+        self._axes = ax = CoordinateAxes(ch)
+        of_q = {int(a) + i: int(b) + i for a, b in ax.trans for i in range(3)}
+        of_q.update({int(a): int(b) for a, b in zip(ax.es, ax.ed)})
+        of_quat = {int(a): int(b) for a, b in zip(ax.qs, ax.qd)}
+        missing = [ch.dof_names[c] for c in sp_.lin if int(c) not in of_q]
+        if missing:
+            raise NotImplementedError(f"no joint axis for the coordinates {missing}")
+        cols = [of_q[int(c)] for c in sp_.lin]
+        cols += [of_quat[int(j[0])] + i for j in tables(ch).quat_cols.numpy() for i in range(3)]
+        self._axis_cols = torch.as_tensor(cols)
+        self._axis_trans = ax.is_trans[self._axis_cols]
+        level_body = np.empty(ch.n_bodies, np.int64)
+        level_body[tables(ch).perm.numpy()] = np.arange(ch.n_bodies)
+        moved = ch.ancestry[level_body][:, ax.body.numpy()[cols]].T          # (nt, B level)
+        self._axis_moved = torch.as_tensor(moved, dtype=torch.float64)[:, None, None, :, None]
 
     def _split_separable(self):
         """The :data:`SEPARABLE` objective terms apart from the rest ('coupled': every equality,
@@ -207,26 +237,17 @@ class Residuals:
     def jacobian(self, z) -> "Linearization":
         """Values at z and the exact Jacobian in step space.
 
-        A frame's body transforms and mass points depend on that frame's pose only, so their
-        derivatives need one forward-mode product per step coordinate (n_t), not per colour
-        (3 n_t): they are computed first (in chunks of frames) and give the separable terms'
-        rows directly; masked to each colour's frames they are handed to the products of the
-        coupled terms (which couple neighbouring frames), compressed to one column per colour."""
+        A frame's body transforms and mass points depend on that frame's pose only: their
+        derivatives along each step coordinate of that frame come first, from the joint axes
+        (:meth:`_frame_tangents`), and give the separable terms' rows directly; masked to each
+        colour's frames they are handed to the products of the coupled terms (which couple
+        neighbouring frames), compressed to one column per colour."""
         z = torch.as_tensor(z, dtype=torch.float64)
         seeds = self.seeds(z.numpy())
         nt, T, ch = self.space.nt, self.T, self.problem.character
         q = z[:self.nq].reshape(T, self.n)
         dirs = seeds[:3 * nt, :self.nq].reshape(3, nt, T, self.n).sum(0)      # (nt, T, n), all frames
-
-        def per_frame(qq):
-            X = world_states_by_level(ch, qq).X
-            return X, mass_points(ch, X)
-
-        def chunk(a):
-            return torch.func.vmap(lambda v: torch.func.jvp(per_frame, (q[a:a + FRAME_CHUNK],), (v,)),
-                                   out_dims=((None, None), 0))(dirs[:, a:a + FRAME_CHUNK])
-        parts = [chunk(a) for a in range(0, T, FRAME_CHUNK)]
-        X, Y, dX, dY = (torch.cat([p[i][j] for p in parts], dim=-1) for i in range(2) for j in range(2))
+        X, Y, dX, dY = self._frame_tangents(q)
         # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
         # the moments of the mass points likewise, split by the frame that moves (pairs: two)
         dM = torch.func.vmap(lambda d: moment_tangents(ch, Y, d))(dY)
@@ -244,17 +265,43 @@ class Residuals:
 
         vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])),
               by_colour((dM[3], frames[3]), (dM[4], frames[4])), by_colour((dM[5], frames[5]), (dM[6], frames[6])))
-        f = lambda zz, XX, MM: _rows(self._coupled, zz, LevelStates(XX), moments=Moments(*MM))  # noqa: E731
+        # the coupled terms read the transforms of the bodies in contact terms only
+        lv = self._x_levels
+        f = lambda zz, XX, MM: _rows(self._coupled, zz, LevelStates(XX, perm=self._x_perm),  # noqa: E731
+                                     moments=Moments(*MM))
 
         def push(vz, vX, vM):
-            return torch.func.jvp(f, (z, X, tuple(mass_moments(ch, Y))), (vz, vX, vM))
+            return torch.func.jvp(f, (z, X[:, :, lv], tuple(mass_moments(ch, Y))), (vz, vX, vM))
 
-        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour((dX, frames[0])), vM)  # (colours, mc)
+        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour((dX[:, :, :, lv], frames[0])), vM)
         values = torch.empty(self.m, dtype=torch.float64)
         values[self._c_rows] = vals_c
         values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
                              [(kind, sl, self._features(o, dY, dirs)) for kind, sl, _, o in self._sep])
+
+    def _frame_tangents(self, q: torch.Tensor):
+        """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, and their
+        derivatives dX, dY (n_t, 3, 4, B, T) along each step coordinate of each frame: a
+        rotation about the world axis W through O moves a body's frame by W x [R | p - O], a
+        translation by [0 | W], for the bodies below the coordinate's joint (the IK's screws,
+        :class:`~sketchmotion.kinematics.axes.CoordinateAxes`; the forward-mode product through
+        the kinematics cost 5x more)."""
+        ch, T, nt = self.problem.character, self.T, self.space.nt
+        X = world_states_by_level(ch, q).X
+        Y = mass_points(ch, X)
+        Xb = X[:, :, tables(ch).perm]                                       # body order
+        W, O = self._axes.world_axes(q, Xb[:, :3].permute(3, 2, 0, 1), Xb[:, 3].permute(2, 1, 0))
+        W, O = W[:, self._axis_cols].permute(1, 2, 0), O[:, self._axis_cols].permute(1, 2, 0)   # (nt, 3, T)
+        B = X.shape[2]
+        dX = torch.linalg.cross(W[:, :, None, None, :].expand(nt, 3, 4, B, T), X[None].expand(nt, 3, 4, B, T), dim=1)
+        dX[:, :, 3] -= torch.linalg.cross(W, O, dim=1)[:, :, None, :]
+        tr = self._axis_trans
+        dX[tr] = 0.0
+        dX[tr, :, 3] = W[tr][:, :, None, :]
+        dX = dX * self._axis_moved
+        dY = mass_points(ch, dX.permute(1, 2, 3, 0, 4).reshape(3, 4, B, nt * T))
+        return X, Y, dX, dY.reshape(3, 4, B, nt, T).permute(3, 0, 1, 2, 4)
 
     def _features(self, o, dY: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
         """G (T, n_t, K): the derivative of a separable term's K per-frame features along each
