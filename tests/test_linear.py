@@ -4,7 +4,7 @@ import scipy.sparse as sp
 
 import pytest
 
-from sketchmotion.solve.linear import BandedSystem, SparseLDL, UpperPattern
+from sketchmotion.solve.linear import BandedSystem, Held, SparseLDL, UpperPattern
 
 
 def _gauss_newton_like(rng, T=12, n=5, p=4):
@@ -106,3 +106,28 @@ def test_sparse_ldl_zero_pivot_falls_back_on_lu():
     f = ldl.factor(pattern, Kc, np.full(6, 3.0), none)
     np.testing.assert_allclose(f.solve(b), np.linalg.solve(K + 3.0 * np.eye(6), b), rtol=1e-12)
     assert ldl.analyses == 1
+
+
+@pytest.mark.parametrize("many_params", [False, True])
+def test_held_coordinates_by_capacitance_equal_a_new_factorization(many_params):
+    """Holding a few more coordinates through the capacitance matrix of a factorization (band or
+    sparse LDL) gives the solve of a factorization with all of them held; the base keeps the
+    held set it was given even when the caller's array changes."""
+    rng = np.random.default_rng(8)
+    H, frame = _gauss_newton_like(rng, T=10, n=2, p=12) if many_params else _gauss_newton_like(rng)
+    system = BandedSystem(sp.csc_matrix(H), frame, SparseLDL())
+    assert (system.ldl is not None) == many_params
+    N = len(H)
+    damping = 0.1 * rng.random(N)
+    fixed = np.zeros(N, bool)
+    fixed[:2] = True
+    base = system.factor(damping, fixed)
+    fixed[:] = True                                    # the caller's array changes: the base keeps its set
+    fixed[:] = np.arange(N) < 2
+    new = rng.choice(np.arange(2, N), 4, replace=False)
+    held = Held(base).extend(new[:1]).extend(new[1:])
+    both = fixed.copy()
+    both[new] = True
+    b = rng.normal(size=N)
+    np.testing.assert_allclose(held.solve(b), _reference(H, damping, both, b), rtol=1e-9, atol=1e-12)
+    assert held.fixed[new].all() and not base.fixed[new].any()

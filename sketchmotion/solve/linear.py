@@ -75,6 +75,7 @@ class BandedSystem:
     def factor(self, damping: np.ndarray, fixed: np.ndarray) -> "Factor":
         """The factorization of H + diag(damping) with the ``fixed`` coordinates decoupled, for
         several right-hand sides."""
+        fixed = np.array(fixed, dtype=bool)          # the factorization's own copy
         if self.ldl is not None:
             return self.ldl.factor(self.pattern, self.H, damping, fixed)
         o, nq, u = self.order, self.nq, self.u
@@ -113,6 +114,47 @@ class Factor:
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
+    def solve_many(self, rhs: np.ndarray) -> np.ndarray:
+        """:meth:`solve` for the columns of rhs (N, k)."""
+        return np.stack([self.solve(r) for r in rhs.T], axis=1) if rhs.shape[1] else np.zeros(rhs.shape)
+
+
+class Held(Factor):
+    """A factorization ``base`` with the further coordinates ``extra`` held at 0 as well, without
+    factorizing again: x = M^-1 (b + E lam), E the unit columns of ``extra``, lam chosen so that
+    x vanishes there (the capacitance matrix E' M^-1 E, k x k). Costs k solves with M: the
+    solver's active set fixes a few more coordinates at a time (median 6 of 3,117 on the broad
+    jump), where a new factorization cost 25 solves."""
+
+    def __init__(self, base: Factor, extra=(), Z=None):
+        self.base = base
+        self.extra = np.asarray(extra, dtype=np.int64)
+        self.Z = np.zeros((0, 0)) if Z is None else Z               # M^-1 E (N, k)
+        self._S = None
+
+    def extend(self, new: np.ndarray) -> "Held":
+        """This factor with the coordinates ``new`` held too."""
+        E = np.zeros((len(self.base.fixed), len(new)))
+        E[new, np.arange(len(new))] = 1.0
+        Zn = self.base.solve_many(E)
+        Z = np.concatenate([self.Z, Zn], axis=1) if self.Z.size else Zn
+        return Held(self.base, np.concatenate([self.extra, new]), Z)
+
+    @property
+    def fixed(self):
+        out = self.base.fixed.copy()
+        out[self.extra] = True
+        return out
+
+    def solve(self, rhs):
+        x = self.base.solve(rhs)
+        if len(self.extra):
+            if self._S is None:
+                self._S = sla.lu_factor(self.Z[self.extra])
+            x = x - self.Z @ sla.lu_solve(self._S, x[self.extra])
+            x[self.extra] = 0.0
+        return x
+
 
 class _BandedSchur(Factor):
     """Banded Cholesky of A and the Cholesky of the Schur complement S = C - B' A^-1 B."""
@@ -126,9 +168,9 @@ class _BandedSchur(Factor):
             self.B = B
             self.cs = sla.cho_factor(C - B.T @ self.AiB, check_finite=False)
 
-    def solve(self, rhs):
+    def solve(self, rhs):            # rhs (N,) or (N, k)
         with single_blas_thread():
-            b = np.where(self.fixed, 0.0, rhs)[self.order]
+            b = np.where(self.fixed if rhs.ndim == 1 else self.fixed[:, None], 0.0, rhs)[self.order]
             nq = self.nq
             Aib = sla.cho_solve_banded((self.cb, False), b[:nq], check_finite=False)
             if nq == len(b):
@@ -139,6 +181,8 @@ class _BandedSchur(Factor):
         out = np.empty_like(x)
         out[self.order] = x
         return out
+
+    solve_many = solve
 
 
 class _SparseLU(Factor):

@@ -28,7 +28,7 @@ import torch
 
 from ..problem import Problem, evaluate
 from .report import SolveReport, violated
-from .linear import BandedSystem, SparseLDL, single_blas_thread
+from .linear import BandedSystem, Held, SparseLDL, single_blas_thread
 from .residuals import Residuals
 
 # physical tolerances per term kind, in the term's own units (m, rad, kg m/s, kg m^2/s; the
@@ -74,6 +74,11 @@ class SolveOptions:
     geodesic: bool = False
     progress: bool = True
     callback: Callable | None = None
+
+
+# coordinates held beyond a factorization's own through its capacitance matrix (one solve each)
+# before factorizing again: a factorization costs about 25 solves on the broad jump
+HELD_MAX = 16
 
 
 class _Solver:
@@ -149,24 +154,28 @@ class _Solver:
     def solve_step(self, system: BandedSystem, grad, z, delta):
         """Damped (Levenberg-Marquardt) Gauss-Newton step (H + delta D) d = -grad in step space,
         honouring the bounds by an active set: coordinates pushed outwards at a bound, or whose
-        step would cross one, are fixed (at the bound) and the rest re-solved. Returns the step
-        and the last factorization."""
+        step would cross one, are fixed (at the bound) and the rest re-solved (a few more held
+        through the capacitance matrix of the first factorization, :class:`.linear.Held`; many,
+        by factorizing again). Returns the step and the last factorization."""
         H = system.H
         down, up = self.space.box(z)
         fixed = self.pushed_out(z, grad)
         d_fix = np.zeros(self.Nt)
         diag = H.diagonal()
         damping = delta * np.maximum(diag, 1e-12 * max(1.0, float(np.abs(diag).max(initial=1.0))))
+        factor = Held(system.factor(damping, fixed))
         for _ in range(6):
             free = ~fixed
-            factor = system.factor(damping, fixed)
             d = factor.solve(-grad - H @ d_fix)
             d[fixed] = d_fix[fixed]
             cross = free & ((d < down) | (d > up))
             if not cross.any():
                 return d, factor
-            fixed |= cross
+            fixed = fixed | cross                # (the factorizations keep the set they were given)
             d_fix[cross] = np.where(d[cross] < down[cross], down[cross], up[cross])
+            new = np.flatnonzero(cross)
+            factor = factor.extend(new) if len(factor.extra) + len(new) <= HELD_MAX \
+                else Held(system.factor(damping, fixed))
         return np.clip(d, down, up), factor
 
     def restore(self, z: np.ndarray, lin, steps: int, target: float, delta: float = 1e-8):
