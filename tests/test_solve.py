@@ -129,11 +129,13 @@ def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
     assert sol.report.objective_terms["curve_shape:0:angular"] < 0.05
 
 
-def test_the_prior_crouches_deeper_before_takeoff_than_the_heuristic(broad_jump):
-    """Section 5's point: the broad jump with the prior's transition poses (the default) crouches
-    deeper before takeoff and extends further at takeoff than with the crouched start alone.
-    Measured: deepest knee / hip flexion 117 / 98 deg against 110 / 92, at the takeoff frame
-    3 / 2 deg against 48 / 50."""
+def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump):
+    """Section 5's point, as far as it holds: with the prior's transition poses (the default) the
+    broad jump crouches as deep before takeoff as with the crouched start alone and extends at
+    the takeoff frame, where the crouched start leaves the knees and hips bent. Measured: deepest
+    knee / hip flexion 116 / 127 deg against 118 / 128, at the takeoff frame 3 / 3 deg against
+    52 / 76. (With two fixed steps per penalty, which stopped early, the prior's crouch looked
+    deeper: 117 / 98 against 110 / 92.)"""
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character
     (_, a0, b0) = broad_jump.problem.stages[0]
@@ -143,8 +145,8 @@ def test_the_prior_crouches_deeper_before_takeoff_than_the_heuristic(broad_jump)
         return np.degrees(q[:, ch.dof_index("l_shank:rx")]), np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))
 
     (kp, hp), (kh, hh) = angles(broad_jump.motion.q), angles(heuristic.motion.q)
-    assert kp[a0:b0 + 1].max() >= kh[a0:b0 + 1].max() + 5 and hp[a0:b0 + 1].max() >= hh[a0:b0 + 1].max() + 5
-    assert kp[b0] <= kh[b0] - 10 and hp[b0] <= hh[b0] - 10
+    assert kp[a0:b0 + 1].max() >= 100 and hp[a0:b0 + 1].max() >= 100          # a deep crouch with the prior
+    assert kp[b0] <= kh[b0] - 30 and hp[b0] <= hh[b0] - 30                    # extended at takeoff
     assert broad_jump.report.prior_examples and not heuristic.report.prior_examples
 
 

@@ -10,8 +10,9 @@ minimizes, for a continuation stage with multipliers lambda (equalities c = 0), 
 a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the block-banded
 Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters,
 :mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
-predicted decrease. Every few steps the multipliers are updated (first order) when
-the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
+predicted decrease. When a subproblem has settled (at most a few steps, ended early when the
+merit stops falling) the multipliers are updated (first order) if the violation fell by 4x,
+else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
 phase 2 therefore projects the iterate onto the constraints again (Levenberg-Marquardt on
 |c|^2 + |min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to
@@ -47,9 +48,10 @@ class SolveOptions:
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     rel_gain: float = 1e-4
     handover: float = 1e-2
-    # The penalty starts soft and grows tenfold after two steps (or when the violation fell
-    # 4x: then the multipliers move instead), to at most 1e5. The start decides the basin.
-    # Broad jump (objective, iterations, end-to-end seconds) from mu0 = 10 with three steps per
+    # The penalty starts soft and grows tenfold after each subproblem (or, when the violation
+    # fell 4x, the multipliers move instead), to at most 1e5. The start decides the basin.
+    # Measured with two fixed steps per subproblem: broad jump (objective, iterations,
+    # end-to-end seconds) from mu0 = 10 with three steps per
     # penalty: 29.03, 23, 11.6-12.5; mu0 = 2, two steps: 27.25, 20, 10.4-12.4; mu0 = 3, two
     # steps: 28.24, 17, 8.3-9.7, but there the heuristic transition poses bend the hips deeper
     # (105 deg) than the prior's (98), against tests/test_solve.py's prior-crouch check; mu0 = 1,
@@ -58,7 +60,16 @@ class SolveOptions:
     # sooner and a little higher (mu <= 1e4: the broad jump stops at 40, still falling).
     mu0: float = 2.0
     mu_max: float = 1e5
-    inner_iterations: int = 2
+    # A penalty's subproblem ends after ``inner_iterations`` accepted steps, or sooner when a
+    # step lowered the merit by less than ``inner_gain`` of it (settled), or the violation fell
+    # 4x. Two fixed steps per penalty stopped longer motions far above their minimum (4 jumps:
+    # objective 161 at the 40-step cap; 16 jumps: 638) while the broad jump converged in 20
+    # (27.25); ending on a settled merit, at most 4 steps: broad jump 37 steps, 26.53; 2 jumps
+    # 32, 63.35 (was 21, 66.97); 4 jumps 28, 124.1; 16 jumps 29, 532.9; twist jumps 31, 33.85
+    # (was 21, 34.13). A gain of 3e-2 settled the broad jump in 25 steps but left 4 jumps at 133
+    # after 40; three steps at most sent 2 jumps to 78.5.
+    inner_iterations: int = 4
+    inner_gain: float = 1e-2
     damping: float = 1e-3
     feasibility: float = 1e-11
     restoration_steps: int = 30
@@ -268,16 +279,19 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             wc = w.copy()
             wc[:me] = mu
             H = lin.gauss_newton(wc)
-            accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, merit(lin.values),
+            phi0 = merit(lin.values)
+            accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, phi0,
                                                           (lin, wc) if opt.geodesic else None)
             f_old = 0.5 * float(r @ r)
+            settled = False
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
                 z = zt
                 lin = res.jacobian(z)
                 inner += 1
+                settled = opt.inner_gain > 0 and phi0 - merit(lin.values) < opt.inner_gain * abs(phi0)
             viol = S.violation(lin.values)
-            if not accepted or inner >= opt.inner_iterations or viol <= 0.25 * viol_ref:
+            if not accepted or inner >= opt.inner_iterations or viol <= 0.25 * viol_ref or settled:
                 if viol <= 0.25 * viol_ref or mu >= opt.mu_max:
                     c1, g1, _ = S.split(lin.values)
                     lam = lam + mu * c1
