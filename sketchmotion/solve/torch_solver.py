@@ -258,7 +258,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
     history, status, message = [], "max_iterations", ""
     delta = opt.damping
     it = inner = 0
-    stat, gains = np.inf, []
+    stat, gains, objs = np.inf, [], []
     try:
         lin = res.jacobian(z)
         if opt.project_start and not multipliers:    # phase 0: the start projected onto the constraints
@@ -313,8 +313,13 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             if opt.callback is not None and opt.callback(info):
                 status = "stopped"
                 break
-            # near feasible and the objective settled: hand over to the projection
-            if viol <= opt.handover and len(gains) >= 3 and max(gains[-3:]) < opt.rel_gain:
+            # near feasible and the objective settled (three small steps, or, as the multiplier
+            # updates make it swing by about 1e-4 a step, two-step means that no longer move):
+            # hand over to the projection
+            objs.append(obj)
+            steady = len(objs) >= 4 and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
+                opt.rel_gain * (objs[-3] + objs[-4])
+            if viol <= opt.handover and ((len(gains) >= 3 and max(gains[-3:]) < opt.rel_gain) or steady):
                 status = "converged"
                 break
         if status in ("converged", "max_iterations"):
