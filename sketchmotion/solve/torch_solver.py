@@ -66,8 +66,9 @@ class SolveOptions:
     # objective 161 at the 40-step cap; 16 jumps: 638) while the broad jump converged in 20
     # (27.25); ending on a settled merit, at most 4 steps: broad jump 37 steps, 26.53; 2 jumps
     # 32, 63.35 (was 21, 66.97); 4 jumps 28, 124.1; 16 jumps 29, 532.9; twist jumps 31, 33.85
-    # (was 21, 34.13). A gain of 3e-2 settled the broad jump in 25 steps but left 4 jumps at 133
-    # after 40; three steps at most sent 2 jumps to 78.5.
+    # (was 21, 34.13); with the steady-mean stop below, 23, 30, 28, 28 and 26 steps. A gain of
+    # 3e-2 settled the broad jump in 25 steps but left 4 jumps at 133 after 40; three steps at
+    # most sent 2 jumps to 78.5.
     inner_iterations: int = 4
     inner_gain: float = 1e-2
     damping: float = 1e-3
