@@ -82,8 +82,9 @@ def test_sparse_ldl_takes_many_parameters_and_equals_dense_solve():
     # structure and the symbolic analysis carry over, the values are the new ones
     Hc = system.H
     H3 = sp.csc_matrix((2.0 * Hc.data, Hc.indices, Hc.indptr), shape=Hc.shape)
+    structure = ldl._structure
     s3 = BandedSystem(H3, frame, ldl)
-    assert ldl._structure.H is H3
+    assert ldl._structure is structure and s3.H is H3
     np.testing.assert_allclose(s3.factor(damping, none).solve(b), _reference(2.0 * H, damping, none, b),
                                rtol=1e-9, atol=1e-12)
     assert ldl.analyses == 1

@@ -52,14 +52,16 @@ class BandedSystem:
     matrix with more parameters than band width is factorized by it instead."""
 
     def __init__(self, H: sp.spmatrix, frame: np.ndarray, ldl: "SparseLDL | None" = None):
+        H = H.tocsc()                                # (a CSC matrix itself, its indices sorted)
+        H.sort_indices()
         st = ldl.structure(H, frame) if ldl is not None else _Structure(H, frame)
-        self.H, self.order, self.nq, self.u = st.H, st.order, st.nq, st.u
+        self.H, self.order, self.nq, self.u = H, st.order, st.nq, st.u
         p = len(st.rank) - st.nq
         self.ldl = ldl if ldl is not None and p > st.u else None
         if self.ldl is not None:                                  # no band storage needed
             self.pattern = st.upper()
             return
-        u, v = self.u, st.H.data
+        u, v = self.u, H.data
         self.ab = np.zeros((u + 1, self.nq))
         self.ab[st.band_at] = v[st.band]                          # LAPACK upper band storage
         self.C = np.zeros((p, p))
@@ -202,10 +204,9 @@ class _Structure:
     (the ordering, the band width, where each stored entry goes), computed once per pattern:
     a solve's Gauss-Newton matrices share one (:meth:`SparseLDL.structure` keeps it)."""
 
-    def __init__(self, H: sp.spmatrix, frame: np.ndarray):
+    def __init__(self, H: sp.csc_matrix, frame: np.ndarray):
         self.frame = frame = np.asarray(frame, dtype=np.int64)
-        self.H = H = H.tocsc()
-        H.sort_indices()
+        self.indices, self.indptr, self.N = H.indices, H.indptr, H.shape[0]
         is_p = frame < 0
         self.order = np.argsort(np.where(is_p, frame.max(initial=0) + 1, frame), kind="stable")
         self.rank = rank = np.empty_like(self.order)
@@ -222,16 +223,15 @@ class _Structure:
         self.C_at = (r[self.C] - nq, c[self.C] - nq)
         self._upper = None
 
-    def same(self, H: sp.spmatrix, frame: np.ndarray) -> bool:
+    def same(self, H: sp.csc_matrix, frame: np.ndarray) -> bool:
         """Whether H (CSC, sorted) has this pattern and the coordinates the same frames (the
         Gauss-Newton matrices of one solve share theirs)."""
         same = lambda a, b: a is b or (a.shape == b.shape and np.array_equal(a, b))  # noqa: E731
-        return (isinstance(H, sp.csc_matrix) and H.has_sorted_indices and same(H.indptr, self.H.indptr)
-                and same(H.indices, self.H.indices) and same(np.asarray(frame), self.frame))
+        return same(H.indptr, self.indptr) and same(H.indices, self.indices) and same(np.asarray(frame), self.frame)
 
     def upper(self) -> "UpperPattern":
         if self._upper is None:
-            self._upper = UpperPattern(self.rows, self.cols, self.H.shape[0])
+            self._upper = UpperPattern(self.rows, self.cols, self.N)
         return self._upper
 
 
@@ -279,12 +279,10 @@ class SparseLDL:
         self.generation = 0         # factorizations so far
         self.analyses = 0           # symbolic analyses so far
 
-    def structure(self, H: sp.spmatrix, frame: np.ndarray) -> _Structure:
-        """H's :class:`_Structure`, kept while the matrices come with the same pattern."""
+    def structure(self, H: sp.csc_matrix, frame: np.ndarray) -> _Structure:
+        """H's :class:`_Structure` (H CSC, sorted), kept while the matrices come with the same pattern."""
         if self._structure is None or not self._structure.same(H, frame):
             self._structure = _Structure(H, frame)
-        elif self._structure.H is not H:
-            self._structure.H = H
         return self._structure
 
     def factor(self, pattern: UpperPattern, H: sp.csc_matrix, damping: np.ndarray, fixed: np.ndarray) -> "Factor":

@@ -172,7 +172,7 @@ class Residuals:
     def _split_separable(self):
         """The :data:`SEPARABLE` objective terms apart from the rest ('coupled': every equality,
         inequality and other objective): two sub-problems, the coupled rows' positions in [c; g; r]
-        (``_c_rows``) and per separable term (kind, its rows (slice), features per frame K, term)."""
+        (``_c_rows``) and per separable term (kind, its rows (slice), the term)."""
         pb = self.problem
         sep = [o for o in pb.objectives if getattr(o, "kind", None) in SEPARABLE]
         ids = {id(o) for o in sep}
@@ -182,13 +182,12 @@ class Residuals:
         for o in pb.objectives:
             size = self.obj_sizes[o.name]
             if id(o) in ids:
-                kind = SEPARABLE[o.kind]
-                self._sep.append((kind, slice(start, start + size), size // (self.T - (kind == "pair")), o))
+                self._sep.append((SEPARABLE[o.kind], slice(start, start + size), o))
             else:
                 rows.append(np.arange(start, start + size))
             start += size
         self._c_rows = np.concatenate(rows)
-        self._s_rows = np.concatenate([np.arange(self.m)[sl] for _, sl, _, _ in self._sep]) if sep \
+        self._s_rows = np.concatenate([np.arange(self.m)[sl] for _, sl, _ in self._sep]) if sep \
             else np.zeros(0, np.int64)
         self.mc = len(self._c_rows)
 
@@ -278,7 +277,7 @@ class Residuals:
         values[self._c_rows] = vals_c
         values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
-                             [(kind, sl, self._features(o, dY, dirs)) for kind, sl, _, o in self._sep])
+                             [(kind, sl, self._features(o, dY, dirs)) for kind, sl, o in self._sep])
 
     def _frame_tangents(self, q: torch.Tensor):
         """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, and their
