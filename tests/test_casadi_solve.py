@@ -47,9 +47,9 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     from sketchmotion.problem.initial import crouch_start
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short
-    # the tight continuation (mu from 10 to 1e3, 5 steps per penalty, never ended early): the default one ends 1.2%
-    # above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and this check is about
-    # reaching the same minimum
+    # the tight continuation (mu from 10 to 1e3, 5 steps per penalty, never ended early): the
+    # default one ends 0.96% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
+    # this check is about reaching the same minimum
     tight = SolveOptions(progress=False, max_iterations=80, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5,
                          inner_gain=0.0)
     qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=tight)

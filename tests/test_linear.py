@@ -123,12 +123,13 @@ def test_held_coordinates_by_capacitance_equal_a_new_factorization(many_params):
     fixed = np.zeros(N, bool)
     fixed[:2] = True
     base = system.factor(damping, fixed)
-    fixed[:] = True                                    # the caller's array changes: the base keeps its set
-    fixed[:] = np.arange(N) < 2
     new = rng.choice(np.arange(2, N), 4, replace=False)
-    held = Held(base).extend(new[:1]).extend(new[1:])
     both = fixed.copy()
     both[new] = True
+    fixed[new] = True                                  # the caller's array changes: the base keeps its set
+    b0 = rng.normal(size=N)
+    np.testing.assert_allclose(base.solve(b0), _reference(H, damping, np.arange(N) < 2, b0), rtol=1e-9, atol=1e-12)
+    held = Held(base).extend(new[:1]).extend(new[1:])
     b = rng.normal(size=N)
     np.testing.assert_allclose(held.solve(b), _reference(H, damping, both, b), rtol=1e-9, atol=1e-12)
     assert held.fixed[new].all() and not base.fixed[new].any()

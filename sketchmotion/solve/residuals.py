@@ -528,7 +528,7 @@ class Linearization:
 
     def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor, separable=()):
         self.res, self.values, self.JV = res, values, JV
-        self.separable = list(separable)          # (kind, rows (slice), G (T, K, n_t))
+        self.separable = list(separable)          # (kind, rows (slice), G (T, n_t, K))
         self._J = self._Jp = None
 
     @property
@@ -595,7 +595,7 @@ class Linearization:
 
     def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
         """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
-        the coupled q-q part from dense window blocks (one batched matmul) plus the separable
+        the coupled q-q part from dense window blocks (batched products, in chunks) plus the separable
         terms' frame blocks (G_t^T W G_t and, for pair terms, -G_t^T W G_{t+1}), the parameter
         parts from outer products of the few rows that touch parameters."""
         R = self.res

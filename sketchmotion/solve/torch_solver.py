@@ -259,7 +259,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
     history, status, message = [], "max_iterations", ""
     delta = opt.damping
     it = inner = 0
-    stat, gains, objs = np.inf, [], []
+    stat, objs = np.inf, []                      # objs: the objective before the first step and after each
     try:
         lin = res.jacobian(z)
         if opt.project_start and not multipliers:    # phase 0: the start projected onto the constraints
@@ -268,6 +268,8 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
         while it < opt.max_iterations:
             it += 1
             c, g, r = S.split(lin.values)
+            if not objs:
+                objs.append(float(r @ r))
             ge = g - nu / mu
             act = ge < 0
             w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
@@ -283,7 +285,6 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             phi0 = merit(lin.values)
             accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, phi0,
                                                           (lin, wc) if opt.geodesic else None)
-            f_old = 0.5 * float(r @ r)
             settled = False
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
@@ -303,7 +304,6 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
                 inner = 0
             r1 = S.split(lin.values)[2]
             obj = float(r1 @ r1)
-            gains.append(abs(f_old - 0.5 * obj) / max(f_old, 1e-12))
             kinds, bad = kinds_of(lin)
             info = {"iteration": it, "objective": obj, "violation": viol, "mu": mu, "delta": delta,
                     "stationarity": stat, "violations": kinds, "seconds": time.perf_counter() - t_start}
@@ -318,9 +318,11 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             # updates make it swing by about 1e-4 a step, two-step means that no longer move):
             # hand over to the projection
             objs.append(obj)
-            steady = len(objs) >= 4 and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
+            small = len(objs) >= 4 and all(abs(a - b) < opt.rel_gain * max(a, 1e-12)
+                                           for a, b in zip(objs[-4:], objs[-3:]))
+            steady = len(objs) >= 5 and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
                 opt.rel_gain * (objs[-3] + objs[-4])
-            if viol <= opt.handover and ((len(gains) >= 3 and max(gains[-3:]) < opt.rel_gain) or steady):
+            if viol <= opt.handover and (small or steady):
                 status = "converged"
                 break
         if status in ("converged", "max_iterations"):
