@@ -8,7 +8,7 @@ from conftest import needs_mocap, random_q
 from sketchmotion.character import PRESETS, preset
 from sketchmotion.io.mjcf import from_mujoco, to_mujoco
 from sketchmotion.kinematics import (center_of_mass, forward_kinematics, mass_displacement, momentum,
-                                     motion_momentum)
+                                     motion_interval_momentum, motion_momentum)
 
 
 def mujoco_quantities(ch, model, data, q, qdot):
@@ -161,6 +161,32 @@ def test_sampled_momentum_is_that_of_the_mass_moving_at_its_difference_velocitie
     np.testing.assert_allclose(m.com.numpy(), C, rtol=0, atol=1e-12)
     np.testing.assert_allclose(m.com_velocity.numpy(), V, rtol=0, atol=1e-10 * np.abs(V).max())
     np.testing.assert_allclose(m.angular.numpy(), L, rtol=0, atol=1e-10 * np.abs(L).max())
+
+
+def test_interval_momentum_is_that_of_the_mass_moving_straight_between_frames(rng):
+    """interval_momentum against a point cloud with the bodies' exact moments, each point moving
+    in a straight line from its place at frame t to its place at t + 1: the angular momentum
+    about the moving COM is the same at every instant of the interval. Inside the motion, the
+    per-frame central-difference momentum is the average of the two intervals around the frame."""
+    ch, fps, T = preset("adult-male"), 30.0, 7
+    q = random_q(ch, rng, T)
+    m = motion_interval_momentum(ch, torch.tensor(q), fps)
+    pts, ms, owner = _point_cloud(ch)
+    fk = forward_kinematics(ch, torch.tensor(q))
+    x = np.einsum("tpij,pj->tpi", fk.R[:, owner].numpy(), pts) + fk.p[:, owner].numpy()
+    M, v = ms.sum(), (x[1:] - x[:-1]) * fps
+    V = np.einsum("p,tpi->ti", ms, v) / M
+    for s in (0.0, 0.3, 1.0):                                  # instants inside the interval
+        xs = x[:-1] + s * (x[1:] - x[:-1])
+        C = np.einsum("p,tpi->ti", ms, xs) / M
+        L = np.einsum("p,tpi->ti", ms, np.cross(xs - C[:, None], v - V[:, None]))
+        np.testing.assert_allclose(m.angular.numpy(), L, rtol=0, atol=1e-10 * np.abs(L).max())
+    np.testing.assert_allclose(m.linear.numpy(), M * V, rtol=0, atol=1e-10 * M * np.abs(V).max())
+    np.testing.assert_allclose(m.com.numpy(), np.einsum("p,tpi->ti", ms, 0.5 * (x[1:] + x[:-1])) / M, atol=1e-12)
+    c = motion_momentum(ch, torch.tensor(q), fps)
+    for a, b in ((c.angular, m.angular), (c.linear, m.linear)):
+        a, b = a.numpy(), b.numpy()
+        np.testing.assert_allclose(a[1:-1], 0.5 * (b[:-1] + b[1:]), rtol=0, atol=1e-10 * np.abs(b).max())
 
 
 def test_dual_constants_give_the_same_values_and_tangents():

@@ -9,9 +9,9 @@ import torch
 import sketchmotion as sm
 from sketchmotion import SketchError, load_sketch
 from sketchmotion.examples import example_path
-from sketchmotion.kinematics import body_points, motion_momentum
+from sketchmotion.kinematics import body_points, center_of_mass, motion_momentum
 from sketchmotion.motion import Keyframe, Sketch
-from sketchmotion.problem import ContactPoint, GroundClearance, build_problem
+from sketchmotion.problem import ContactPoint, GroundClearance, GroundMomentum, build_problem, curve
 from sketchmotion.solve import Residuals, SolveOptions, quality
 
 
@@ -129,13 +129,35 @@ def test_broad_jump_crouches_and_follows_the_momentum_pattern(broad_jump):
     assert sol.report.objective_terms["curve_shape:0:angular"] < 0.05
 
 
+def test_the_com_moves_as_the_ground_momentum_curves_say(broad_jump):
+    """On every interval of a ground stage the COM's displacement (kinematics module) times
+    M fps is the stage's curve at the interval's middle: the momentum the problem constrains is
+    the one the body has. Per-frame central differences left an every-other-frame zigzag beside
+    it (at the broad jump's touch-down 4.6 cm off the chord, 86 m/s^2 for one frame)."""
+    sol = broad_jump
+    pb = sol.problem
+    M = pb.character.total_mass
+    C = center_of_mass(pb.character, torch.tensor(sol.motion.q)).numpy()
+    curves = [t for t in pb.equalities if isinstance(t, GroundMomentum) and t.quantity == "linear"]
+    assert len(curves) == 2
+    for t in curves:
+        f = np.asarray(t.intervals)
+        off, _ = pb.params[t.param]
+        mid = (f + 0.5) / pb.fps
+        S = curve(mid, mid[0], mid[-1], torch.tensor(sol.params[off:off + 12]).reshape(4, 3),
+                  torch.tensor(t.slope_in), torch.tensor(t.slope_out), t.knots).numpy()
+        assert np.abs(M * pb.fps * (C[f + 1] - C[f]) - S).max() <= 1e-6 * M       # kg m/s
+
+
 def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump):
     """Section 5's point, as far as it holds: with the prior's transition poses (the default) the
-    broad jump crouches as deep before takeoff as with the crouched start alone and extends at
-    the takeoff frame, where the crouched start leaves the knees and hips bent. Measured: deepest
-    knee / hip flexion 116 / 127 deg against 118 / 128, at the takeoff frame 3 / 3 deg against
-    52 / 76. (With two fixed steps per penalty, which stopped early, the prior's crouch looked
-    deeper: 117 / 98 against 110 / 92.)"""
+    broad jump crouches deep before takeoff (knee and hip past a right angle) and extends at
+    the takeoff frame, where the crouched start alone leaves the knees and hips bent. Measured
+    (momentum on the intervals between frames, geodesic steps): deepest knee / hip flexion
+    99.6 / 119 deg against 106 / 91 without the prior, at the takeoff frame 3 / 3 deg against
+    51 / 56. (With central differences, whose zigzag freedom the solve used at the touch-down:
+    116 / 127 against 118 / 128; with two fixed steps per penalty, which stopped early,
+    117 / 98 against 110 / 92.)"""
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character
     (_, a0, b0) = broad_jump.problem.stages[0]
@@ -145,7 +167,7 @@ def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump)
         return np.degrees(q[:, ch.dof_index("l_shank:rx")]), np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))
 
     (kp, hp), (kh, hh) = angles(broad_jump.motion.q), angles(heuristic.motion.q)
-    assert kp[a0:b0 + 1].max() >= 100 and hp[a0:b0 + 1].max() >= 100          # a deep crouch with the prior
+    assert kp[a0:b0 + 1].max() >= 90 and hp[a0:b0 + 1].max() >= 90            # a deep crouch with the prior
     assert kp[b0] <= kh[b0] - 30 and hp[b0] <= hh[b0] - 30                    # extended at takeoff
     assert broad_jump.report.prior_examples and not heuristic.report.prior_examples
 
@@ -299,10 +321,10 @@ def test_crouched_start_flexes_every_leg_and_lowers_the_root():
     assert np.all(np.abs(q3 - pb3.q_sketch)[:, knees].max(axis=0) > np.radians(30))
 
 
-def test_geodesic_steps_reach_the_tolerances(short_problem):
-    """With geodesic acceleration the solve still ends feasible (the bent steps are ordinary
-    Levenberg-Marquardt trials, kept only when they lower the merit)."""
+def test_straight_steps_reach_the_tolerances(short_problem):
+    """Without geodesic acceleration (the default bends the steps) the solve still ends
+    feasible: the bent steps are an option of ordinary Levenberg-Marquardt trials."""
     from sketchmotion.solve import solve_torch
-    q, params, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, geodesic=True))
+    q, params, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, geodesic=False))
     assert rep.status in ("converged", "max_iterations") and not rep.violated
     assert rep.projections[-1]["ended"] == "target"

@@ -4,7 +4,9 @@
 equivalent mass points (:mod:`.mass_points`); per body it equals ``R I R^T w + m (c - C) x (c' - C')``
 and the paper's mass-matrix-tensor form. Velocities come either from given joint velocities
 ``qdot`` (exact, propagated through the kinematic tree) or, for a sampled motion, from finite
-differences in time of the bodies' world transforms (no quaternion sign issues, O(h^2)).
+differences in time of the bodies' world transforms (no quaternion sign issues, O(h^2)): per
+frame from central differences (:func:`motion_momentum`, for reports and plots) or per interval
+between two frames (:func:`interval_momentum`, what the spacetime problem constrains).
 """
 from __future__ import annotations
 
@@ -57,51 +59,66 @@ def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
 class Moments(NamedTuple):
     """What the momentum of a sampled motion needs of its mass points (:func:`mass_moments`):
     the COM ``C`` (3, T) of each frame and ``Q`` (3, T - 1), the integral of ``x_t x x_{t+1}``
-    over the mass for each pair of neighbouring frames, with ``q02`` = Q(0, 2) and ``qend`` =
-    Q(T - 3, T - 1) (3, 1) for the one-sided ends. Each depends on one frame or one pair: the
-    solver differentiates them per frame, not per colour."""
+    over the mass for each pair of neighbouring frames. Each depends on one frame or one pair:
+    the solver differentiates them per frame, not per colour."""
     C: torch.Tensor
     Q: torch.Tensor
-    q02: torch.Tensor
-    qend: torch.Tensor
 
 
 def mass_moments(ch: Character, Y: torch.Tensor) -> Moments:
-    """:class:`Moments` of the mass points Y (3, 4, B, T) (needs at least 3 frames)."""
-    T = Y.shape[-1]
-    if T < 3:
-        raise ValueError(f"velocities need at least 3 frames, got {T}")
+    """:class:`Moments` of the mass points Y (3, 4, B, T) (needs at least 2 frames)."""
+    if Y.shape[-1] < 2:
+        raise ValueError(f"momentum needs at least 2 frames, got {Y.shape[-1]}")
     # from views of Y: concatenating the pairs into one pass copied Y twice (Jacobian 84-111 ->
     # 80-89 ms on the broad jump when the solver still pushed Y's 141 tangents through here)
-    return Moments(_com(ch, Y), cross_sum(Y[..., :-1], Y[..., 1:]), cross_sum(Y[..., :1], Y[..., 2:3]),
-                   cross_sum(Y[..., -3:-2], Y[..., -1:]))
+    return Moments(_com(ch, Y), cross_sum(Y[..., :-1], Y[..., 1:]))
 
 
 def moment_tangents(ch: Character, Y: torch.Tensor, dY: torch.Tensor):
     """The derivatives of :func:`mass_moments` along a tangent dY of the mass points Y, split by
-    the frame that moves: (dC; dQ through the first frame of each pair, through the second;
-    dq02 through frames 0 and 2; dqend through frames T - 3 and T - 1). The solver maps each
-    part onto the frames of its colours."""
-    return (_com(ch, dY), cross_sum(dY[..., :-1], Y[..., 1:]), cross_sum(Y[..., :-1], dY[..., 1:]),
-            cross_sum(dY[..., :1], Y[..., 2:3]), cross_sum(Y[..., :1], dY[..., 2:3]),
-            cross_sum(dY[..., -3:-2], Y[..., -1:]), cross_sum(Y[..., -3:-2], dY[..., -1:]))
+    the frame that moves: (dC; dQ through the first frame of each pair, through the second).
+    The solver maps each part onto the frames of its colours."""
+    return _com(ch, dY), cross_sum(dY[..., :-1], Y[..., 1:]), cross_sum(Y[..., :-1], dY[..., 1:])
+
+
+def interval_momentum(ch: Character, mo: Moments, fps: float) -> Momentum:
+    """Momentum over each of the T - 1 intervals between neighbouring frames (interval t: frames
+    t, t + 1, time (t + 1/2) / fps), from the mass points' :class:`Moments`: that of the mass
+    moving in a straight line at constant speed from each point's place at frame t to its place
+    at t + 1. It is exact for that motion and constant over the interval: the angular momentum
+    about the origin is the integral of ``x_t x (x_{t+1} - x_t) fps`` = ``fps Q(t, t + 1)``, and
+    about the COM ``fps (Q(t, t + 1) - M C_t x C_{t+1})``. ``com`` is the interval's midpoint.
+
+    The spacetime problem's momentum terms use it: one difference per interval leaves no motion
+    that the momentum cannot see. Central differences per frame (:func:`motion_momentum`, the
+    average of the two intervals around the frame) do: shifting every other frame's COM leaves
+    them all unchanged, and a solve used that freedom to put a 4.6 cm zigzag (86 m/s^2) into the
+    broad jump's touch-down."""
+    C, Q = mo
+    rate, M = constant(float(fps), C), constant(tables(ch).total_mass, C)
+    V = (C[:, 1:] - C[:, :-1]) * rate
+    L = (Q - M * torch.linalg.cross(C[:, :-1], C[:, 1:], dim=0)) * rate
+    return Momentum((0.5 * (C[:, 1:] + C[:, :-1])).T, V.T, (M * V).T, L.T)
+
+
+def motion_interval_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
+    """:func:`interval_momentum` of a sampled motion q (T, n)."""
+    return interval_momentum(ch, mass_moments(ch, mass_points(ch, world_states_by_level(ch, q).X)), fps)
 
 
 def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momentum:
-    """:func:`motion_momentum` from the bodies' :func:`~.mass_points.mass_points` (3, 4, B, T),
-    for callers that also need them (mass displacement, the solver's Jacobian)."""
-    return momentum_of_moments(ch, mass_moments(ch, Y), fps)
-
-
-def momentum_of_moments(ch: Character, mo: Moments, fps: float) -> Momentum:
-    """:func:`motion_momentum` from the mass points' :class:`Moments`.
+    """:func:`motion_momentum` from the bodies' :func:`~.mass_points.mass_points` (3, 4, B, T).
 
     It is the momentum of the mass moving at the finite-difference velocities of its points:
     with the stencil D of :func:`time_derivative`, the momentum about the origin at frame t is
     the integral of ``x_t x sum_s D_ts x_s`` = ``sum_s D_ts Q(t, s)``, where ``Q(t, s)``, the
     integral of ``x_t x x_s``, is needed for neighbouring frames only (and two pairs two apart
-    at the ends): no time derivative of the transforms themselves."""
-    C, q, q02, qend = mo
+    at the ends): no time derivative of the transforms themselves. Inside, it is the average of
+    the :func:`interval_momentum` of the two intervals around the frame."""
+    if Y.shape[-1] < 3:
+        raise ValueError(f"velocities need at least 3 frames, got {Y.shape[-1]}")
+    C, q = mass_moments(ch, Y)
+    q02, qend = cross_sum(Y[..., :1], Y[..., 2:3]), cross_sum(Y[..., -3:-2], Y[..., -1:])
     rate, four = constant(0.5 * float(fps), C), constant(4.0, C)     # (dual.py: fast under jvp)
     V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here
     # D_t,t+1 = 1, D_t,t-1 = -1 inside; -3 4 -1 / 1 -4 3 at the ends; Q(t, t) = 0, Q(s, t) = -Q(t, s)

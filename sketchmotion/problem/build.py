@@ -9,7 +9,7 @@ import torch
 
 from ..detect import Detection, detect
 from ..detect.geometry import surface_samples
-from ..kinematics import forward_kinematics, motion_momentum, tables
+from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
@@ -23,12 +23,15 @@ DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.0
                    "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0}
 
 
-# Knot times (fractions of a ground stage) of figure 6's curve. Between two flights the paper's
-# even thirds; a takeoff from rest stores momentum late and peaks just before leaving the ground
-# (the push of a countermovement jump lasts about a third of a second); a landing into rest
-# absorbs at once and settles. Even thirds there would hold the peak momentum for the stage's
-# last third, a rise no planted leg can make.
-KNOTS = {(True, True): (0.0, 1 / 3, 2 / 3, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
+# Knot times (fractions of a ground stage) of figure 6's curve. A takeoff from rest stores
+# momentum late and peaks just before leaving the ground (the push of a countermovement jump
+# lasts about a third of a second); a landing into rest absorbs at once and settles; a hop
+# between two flights does both: absorbs at once, peaks just before the takeoff. Even thirds
+# would hold the peak momentum for a takeoff's last third, a rise no planted leg can make, and
+# between flights they ask the falling body to fall faster for a third of the stage: the twist
+# jumps' middle stage then misses p2 < p1 by 2.6 m/s (shape penalty 17.6 of an objective of 55,
+# not settled in 40 steps; with these knots 0.6 of 27.2, 36 steps).
+KNOTS = {(True, True): (0.0, 0.07, 0.93, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
          (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
 
 
@@ -115,7 +118,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     # positional contacts that support the body: their points stay where the sketch put them
     with torch.no_grad():
         fk = forward_kinematics(ch, motion.tensor())
-        mom = motion_momentum(ch, motion.tensor(), fps)
+        mom = motion_interval_momentum(ch, motion.tensor(), fps)
     R, p = fk.R.numpy(), fk.p.numpy()
     for c in contacts:
         if c.category != "positional" or not c.support:
@@ -134,29 +137,33 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             world[1] = max(world[1], 0.0)     # on the floor, not a hair below it (clearance holds too)
             pb.equalities.append(ContactPoint(f"contact:{c.body}:{c.first}:{k}", b, tuple(map(float, x)),
                                               tuple(map(float, world)), tuple(range(c.first, c.last + 1))))
-    # momentum per stage (section 6)
-    M = ch.total_mass
+    # momentum per stage (section 6), over the intervals between neighbouring frames (interval t:
+    # frames t, t + 1); the intervals that span a take-off or touch-down belong to the flight
+    # and to the ground stage next to it (C1 continuity); between two constrained stages, to the
+    # first
+    M, T = ch.total_mass, motion.n_frames
     st = detection.stages
     for i, s in enumerate(st):
         frames = tuple(range(s.first, s.last + 1))
         if s.kind == "flight":
             com = pb.add_param(f"flight{i}.com", 6)
             pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, com))
-            # momentum is continuous into the neighbouring ground frames (C1 curves, section 6.2)
-            ends = tuple(f for f in (s.first - 1, s.last + 1) if 0 <= f < motion.n_frames)
+            ends = tuple(k for k in (s.first - 1, s.last) if 0 <= k < T - 1)
             if ends:
                 pb.equalities.append(FlightMomentum(f"flight_momentum:{i}", ends, s.first, com, scale=M))
             pb.equalities.append(FlightAngularMomentum(
-                f"flight_angmom:{i}", tuple(range(max(s.first - 1, 0), min(s.last + 2, motion.n_frames))),
+                f"flight_angmom:{i}", tuple(range(max(s.first - 1, 0), min(s.last, T - 2) + 1)),
                 pb.add_param(f"flight{i}.L", 3), scale=0.1 * M))
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
+            intervals = tuple(range(s.first - 1 if flight_in else s.first,
+                                    s.last + 1 if i + 1 < len(st) else s.last))
             knots = KNOTS[(flight_in, flight_out)]
             for qty, slope in (("linear", M * GRAVITY), ("angular", np.zeros(3))):
                 name = pb.add_param(f"ground{i}.{qty}", 12)
                 pb.equalities.append(GroundMomentum(
-                    f"ground_{qty}:{i}", frames, qty, name,
+                    f"ground_{qty}:{i}", intervals, qty, name,
                     tuple(map(float, slope if flight_in else np.zeros(3))),
                     tuple(map(float, slope if flight_out else np.zeros(3))),
                     scale=M if qty == "linear" else 0.1 * M, knots=knots))
@@ -195,15 +202,16 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                 pb.objectives.append(Objective(f"static_balance:{i}", "static_balance", w["static_balance"],
                                                frames=tuple(range(s.first, s.last + 1)),
                                                target=tuple(map(float, centre))))
-    pb.initial_params = initial_params(pb, mom)
+    pb.initial_params = initial_params(pb, center_of_mass(ch, motion.tensor()).numpy(), mom)
     return pb
 
 
-def initial_params(pb: Problem, mom) -> np.ndarray:
-    """Parameters fitted to the sketch's own momentum: flight parabola by least squares, mean
-    angular momentum, curve knots sampled from the sketch's momentum."""
+def initial_params(pb: Problem, C: np.ndarray, mom) -> np.ndarray:
+    """Parameters fitted to the sketch's COM C (T, 3) and :func:`interval_momentum` ``mom``:
+    flight parabola by least squares, mean angular momentum, curve knots sampled from the
+    sketch's momentum."""
     x = np.zeros(pb.n_params)
-    C, P, L = mom.com.numpy(), mom.linear.numpy(), mom.angular.numpy()
+    P, L = mom.linear.numpy(), mom.angular.numpy()
     for t in pb.equalities:
         if isinstance(t, FlightCOM):
             f = np.asarray(t.frames)
@@ -215,9 +223,9 @@ def initial_params(pb: Problem, mom) -> np.ndarray:
             x[off:off + 6] = sol.reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             off, _ = pb.params[t.param]
-            x[off:off + 3] = L[list(t.frames)].mean(axis=0)
+            x[off:off + 3] = L[list(t.intervals)].mean(axis=0)
         elif isinstance(t, GroundMomentum):
-            f = np.asarray(t.frames)
+            f = np.asarray(t.intervals)
             val = P if t.quantity == "linear" else L
             knots = [f[0] + round(k * (f[-1] - f[0]) / 3) for k in range(4)]
             off, _ = pb.params[t.param]

@@ -3,10 +3,11 @@
 inequalities, objective), built from the per-frame kinematics of
 :mod:`sketchmotion.kinematics.casadi_twin` mapped over frames.
 
-Velocities follow the torch path exactly: finite differences in time of the bodies' world
-rotations and COMs (central inside, second-order one-sided at the ends), and the angular
-momentum is that of the mass points moving at those velocities (per body, the spin
-``vee(dR Sigma R^T - R Sigma dR^T)`` with ``Sigma`` the mass covariance about the body's COM).
+Momentum follows the torch path exactly: per interval between neighbouring frames, that of the
+mass moving straight from its place at one frame to its place at the next
+(:func:`sketchmotion.kinematics.interval_momentum`), here from the bodies' world rotations and
+COMs (per body, its COM's part plus ``vee(R_{t+1} Sigma R_t^T - R_t Sigma R_{t+1}^T)`` with
+``Sigma`` the mass covariance about the body's COM).
 """
 from __future__ import annotations
 
@@ -21,7 +22,10 @@ from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, Fl
 
 
 def _frame_functions(ch):
-    """Per frame: world rotations (9B, column-major per body), positions (3B) and body COMs (3B)."""
+    """Per frame: world rotations (9B, column-major per body), positions (3B) and body COMs (3B);
+    per interval between two frames, from both frames' rotations and body COMs: the COM's
+    displacement and ``Q - M C_t x C_{t+1}`` (:func:`sketchmotion.kinematics.interval_momentum`
+    times 1 / fps)."""
     tb = tables(ch)
     q = ca.SX.sym("q", ch.n_dofs)
     Rw, pw = _world(ch, q)
@@ -29,32 +33,23 @@ def _frame_functions(ch):
     cb = [pw[b] + Rw[b] @ _dm(c[b]) for b in range(ch.n_bodies)]
     F = ca.Function("frame", [q], [ca.vertcat(*[ca.reshape(R, 9, 1) for R in Rw]), ca.vertcat(*pw),
                                    ca.vertcat(*cb)])
-    # momentum of one frame from rotations, their rates, body COMs and their velocities
     B = ch.n_bodies
-    R9, dR9, c3, v3 = (ca.SX.sym(n, k * B) for n, k in (("R", 9), ("dR", 9), ("c", 3), ("v", 3)))
+    Ra, Rb, ca_, cb_ = (ca.SX.sym(n, k * B) for n, k in (("Ra", 9), ("Rb", 9), ("ca", 3), ("cb", 3)))
     m, S = tb.masses.numpy(), tb.second_moments.numpy()
     cov = S - m[:, None, None] * np.einsum("bi,bj->bij", c, c)       # mass covariance about each COM
     M = float(m.sum())
-    C = sum((m[b] * c3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
-    V = sum((m[b] * v3[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
-    L = ca.SX.zeros(3)
+    Ca = sum((m[b] * ca_[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
+    Cb = sum((m[b] * cb_[3 * b:3 * b + 3] for b in range(B)), ca.SX.zeros(3)) / M
+    Q = ca.SX.zeros(3)
     for b in range(B):
-        # the integral of x x x' over the body's points moving at their difference velocities
-        R = ca.reshape(R9[9 * b:9 * b + 9], 3, 3)
-        dR = ca.reshape(dR9[9 * b:9 * b + 9], 3, 3)
-        A = dR @ _dm(cov[b]) @ R.T
-        L += ca.vertcat(A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]) \
-            + m[b] * ca.cross(c3[3 * b:3 * b + 3] - C, v3[3 * b:3 * b + 3] - V)
-    G = ca.Function("momentum", [R9, dR9, c3, v3], [C, V, M * V, L])
-    return F, G
-
-
-def _stencil(X: ca.MX, h2: float) -> ca.MX:
-    """d/dt of the columns (frames) of X, as :func:`sketchmotion.kinematics.time_derivative`."""
-    mid = X[:, 2:] - X[:, :-2]
-    first = -3 * X[:, 0] + 4 * X[:, 1] - X[:, 2]
-    last = 3 * X[:, -1] - 4 * X[:, -2] + X[:, -3]
-    return ca.horzcat(first, mid, last) / h2
+        # the integral of x_t x x_{t+1} over the body: its COM's part plus, for the points about
+        # the COM (covariance Sigma), vee(R_{t+1} Sigma R_t^T - R_t Sigma R_{t+1}^T)
+        A = ca.reshape(Rb[9 * b:9 * b + 9], 3, 3) @ _dm(cov[b]) @ ca.reshape(Ra[9 * b:9 * b + 9], 3, 3).T
+        Q += ca.vertcat(A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]) \
+            + m[b] * ca.cross(ca_[3 * b:3 * b + 3], cb_[3 * b:3 * b + 3])
+    G = ca.Function("interval", [Ra, Rb, ca_, cb_], [Cb - Ca, Q - M * ca.cross(Ca, Cb)])
+    com = ca.Function("com", [ca_], [Ca])
+    return F, G, com
 
 
 def casadi_problem_function(pb: Problem) -> ca.Function:
@@ -63,10 +58,12 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
     ch, T, n = pb.character, pb.n_frames, pb.character.n_dofs
     Q = ca.MX.sym("q", n, T)
     P = ca.MX.sym("params", max(pb.n_params, 1))
-    F, G = _frame_functions(ch)
+    F, G, com = _frame_functions(ch)
     R9, p3, c3 = F.map(T)(Q)                              # (9B, T), (3B, T), (3B, T)
-    h2 = 2.0 / pb.fps
-    C, V, Lin, Ang = G.map(T)(R9, _stencil(R9, h2), c3, _stencil(c3, h2))   # (3, T) each
+    C = com.map(T)(c3)                                    # (3, T)
+    dC, Lq = G.map(T - 1)(R9[:, :-1], R9[:, 1:], c3[:, :-1], c3[:, 1:])      # (3, T - 1) each
+    M = float(tables(ch).total_mass)
+    Lin, Ang = M * pb.fps * dC, pb.fps * Lq               # interval momenta
     g = _dm(GRAVITY)
 
     def par(name):
@@ -75,7 +72,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
 
     eqs, ineqs = [], []
     for t in pb.equalities:
-        f = list(t.frames) if hasattr(t, "frames") else None
+        at = getattr(t, "frames", getattr(t, "intervals", None))
+        f = None if at is None else list(at)
         if isinstance(t, Keyframe):
             r = ca.vertcat(*[Q[d, fr] - v for fr, d, v in zip(t.frames, t.dofs, t.values)])
         elif isinstance(t, ContactPoint):
@@ -85,14 +83,14 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             tau = _dm(((np.asarray(f) - f[0]) / pb.fps)[None])
             r = ca.vec(C[:, f] - (pp[0:3] @ ca.DM.ones(1, len(f)) + pp[3:6] @ tau + 0.5 * g @ tau ** 2))
         elif isinstance(t, FlightMomentum):
-            tau = _dm(((np.asarray(f) - t.first) / pb.fps)[None])
-            M = float(tables(ch).total_mass)
+            tau = _dm(((np.asarray(f) + 0.5 - t.first) / pb.fps)[None])
             r = ca.vec(Lin[:, f] - M * (par(t.param)[3:6] @ ca.DM.ones(1, len(f)) + g @ tau))
         elif isinstance(t, FlightAngularMomentum):
             r = ca.vec(Ang[:, f] - par(t.param) @ ca.DM.ones(1, len(f)))
         elif isinstance(t, GroundMomentum):
             knots = ca.reshape(par(t.param), 3, 4)                      # columns p1..p4
-            H, h_in, h_out = curve_basis(np.asarray(f) / pb.fps, f[0] / pb.fps, f[-1] / pb.fps, t.knots)
+            mid = (np.asarray(f) + 0.5) / pb.fps
+            H, h_in, h_out = curve_basis(mid, mid[0], mid[-1], t.knots)
             val = Lin if t.quantity == "linear" else Ang
             S = knots @ _dm(H) + _dm(np.asarray(t.slope_in)[:, None] * h_in[None]) \
                 + _dm(np.asarray(t.slope_out)[:, None] * h_out[None])

@@ -47,7 +47,9 @@ def _crouched(pb: Problem, depth: float) -> np.ndarray:
     for t in pb.equalities:
         if not (isinstance(t, GroundMomentum) and t.quantity == "linear"):
             continue
-        f = np.asarray(t.frames, dtype=np.float64)
+        # the stage's frames: its second interval starts inside it (a curve's stage has 4 frames or more)
+        a, b = next((a, b) for kind, a, b in pb.stages if a <= t.intervals[1] <= b)
+        f = np.arange(a, b + 1, dtype=np.float64)
         s = (f - f[0]) / max(f[-1] - f[0], 1.0)
         takeoff, landing = any(t.slope_out), any(t.slope_in)
         bump = np.zeros(len(f))
@@ -55,7 +57,7 @@ def _crouched(pb: Problem, depth: float) -> np.ndarray:
             bump = np.maximum(bump, _bump(s, max(t.knots[1] - 0.35, 0.0), t.knots[1], min(t.knots[2] + 0.03, 1.0)))
         if landing:
             bump = np.maximum(bump, _bump(s, 0.0, t.knots[2], min(t.knots[2] + 0.4, 1.0)))
-        flex[t.frames[0]:t.frames[-1] + 1] = np.maximum(flex[t.frames[0]:t.frames[-1] + 1], depth * bump)
+        flex[a:b + 1] = np.maximum(flex[a:b + 1], depth * bump)
     if not flex.any():
         return q
     drop = np.zeros(T)

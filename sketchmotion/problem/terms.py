@@ -6,10 +6,12 @@ and its terms, each plain data with the frames it touches. Nothing here knows ab
 read the same data).
 
 Equalities (residual = 0): keyframes, positional contact points, flight COM parabola
-(``C(q_t) = c0 + v0 tau + g tau^2 / 2``), flight angular momentum (``L(q_t) = L``), ground-stage
-momentum curves (``P(q_t) = S(t; p1..p4)``, figure 6). Inequalities (g >= 0): ground clearance of
-sole points, the curve-shape conditions. Objective terms (weighted sums of squares): mass
-displacement between consecutive frames, DOF velocity, closeness to the sketch, static balance.
+(``C(q_t) = c0 + v0 tau + g tau^2 / 2`` at the flight's frames), flight angular momentum
+(``L_t = L``), ground-stage momentum curves (``P_t = S(t; p1..p4)``, figure 6); the momenta are
+those of the intervals between neighbouring frames (:func:`~sketchmotion.kinematics.interval_momentum`).
+Inequalities (g >= 0): ground clearance of sole points, the curve-shape conditions. Objective
+terms (weighted sums of squares): mass displacement between consecutive frames, DOF velocity,
+closeness to the sketch, static balance.
 """
 from __future__ import annotations
 
@@ -53,12 +55,14 @@ class FlightCOM:
 
 @dataclass(frozen=True)
 class FlightMomentum:
-    """Linear momentum ``P(q_t) = M (v0 + g (t - t_first))`` at ``frames`` next to the flight
-    that starts at ``first`` (parameter ``param`` as :class:`FlightCOM`'s): the value half of the
-    C1 continuity between a flight and its neighbouring ground curves (without it the takeoff
-    impulse could hide between two frames)."""
+    """Linear momentum ``P_t = M (v0 + g (t + 1/2 - first) / fps)`` over the ``intervals`` next
+    to the flight that starts at frame ``first`` (interval t: frames t, t + 1; see
+    :func:`~sketchmotion.kinematics.interval_momentum`), the ones that span its take-off and
+    touch-down; parameter ``param`` as :class:`FlightCOM`'s. The value half of the C1 continuity
+    between a flight and its neighbouring ground curves (without it the takeoff impulse could
+    hide between two frames)."""
     name: str
-    frames: tuple[int, ...]
+    intervals: tuple[int, ...]
     first: int
     param: str
     scale: float = 1.0
@@ -66,22 +70,26 @@ class FlightMomentum:
 
 @dataclass(frozen=True)
 class FlightAngularMomentum:
-    """Constant angular momentum about the COM over ``frames``; parameter ``param`` = L (3).
-    ``scale`` (kg m^2/s) divides the residual for solvers (see :func:`row_scales`)."""
+    """Constant angular momentum about the COM over ``intervals`` (those of a flight and the two
+    that span its ends); parameter ``param`` = L (3). ``scale`` (kg m^2/s) divides the residual
+    for solvers (see :func:`row_scales`)."""
     name: str
-    frames: tuple[int, ...]
+    intervals: tuple[int, ...]
     param: str
     scale: float = 1.0
 
 
 @dataclass(frozen=True)
 class GroundMomentum:
-    """Linear (``quantity='linear'``) or angular momentum over a constrained stage follows the
-    curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the fractions ``knots`` of
-    the stage (the paper's figure: start, 1/3, 2/3, end), flat at p2 and p3, with end slopes ``slope_in``/``slope_out`` (M g next to flight for
-    linear momentum, 0 for angular, 0 at the ends of the motion). ``param`` = (p1..p4) x 3."""
+    """Linear (``quantity='linear'``) or angular momentum over a constrained stage's ``intervals``
+    follows the curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the fractions
+    ``knots`` of the time from the first interval's middle to the last's (the paper's figure:
+    start, 1/3, 2/3, end), flat at p2 and p3, with end slopes ``slope_in``/``slope_out`` (M g
+    next to flight for linear momentum, 0 for angular, 0 at the ends of the motion). Next to a
+    flight the stage's intervals include the one that spans the take-off or touch-down, which
+    the flight's terms share (the continuity). ``param`` = (p1..p4) x 3."""
     name: str
-    frames: tuple[int, ...]
+    intervals: tuple[int, ...]
     quantity: str
     param: str
     slope_in: tuple[float, float, float]

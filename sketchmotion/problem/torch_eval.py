@@ -7,8 +7,8 @@ from functools import lru_cache
 import numpy as np
 import torch
 
-from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points,
-                          momentum_of_moments, tables, world_states_by_level)
+from ..kinematics import (LevelStates, Moments, displacement_residuals, interval_momentum, mass_moments,
+                          mass_points, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
@@ -103,12 +103,13 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     if moments is None:
         Y = all_points() if Y is None else Y
         moments = mass_moments(ch, Y)
-    mom = momentum_of_moments(ch, moments, fps)
+    com, mom = moments.C.T, interval_momentum(ch, moments, fps)      # (T, 3); intervals (T - 1, 3)
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
     for t in problem.equalities:
-        f = torch.as_tensor(t.frames, dtype=torch.long) if hasattr(t, "frames") else None
+        at = getattr(t, "frames", getattr(t, "intervals", None))
+        f = None if at is None else torch.as_tensor(at, dtype=torch.long)
         if isinstance(t, Keyframe):
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
         elif isinstance(t, ContactPoint):
@@ -116,16 +117,17 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
             tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]
-            r = (mom.com[f] - (c0 + tau @ v0[None] + constant(0.5 * g * tau ** 2, q))).reshape(-1)
+            r = (com[f] - (c0 + tau @ v0[None] + constant(0.5 * g * tau ** 2, q))).reshape(-1)
         elif isinstance(t, FlightMomentum):
             v0 = param(problem, params, t.param)[3:6]
-            tau = torch.as_tensor((np.asarray(t.frames) - t.first) / fps, dtype=q.dtype)[:, None]
+            tau = torch.as_tensor((np.asarray(t.intervals) + 0.5 - t.first) / fps, dtype=q.dtype)[:, None]
             r = (mom.linear[f] - (v0 + constant(g * tau, q)) * constant(ch.total_mass, q)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, GroundMomentum):
             p = param(problem, params, t.param).reshape(4, 3)
-            S = curve(np.asarray(t.frames) / fps, t.frames[0] / fps, t.frames[-1] / fps, p,
+            mid = (np.asarray(t.intervals) + 0.5) / fps
+            S = curve(mid, mid[0], mid[-1], p,
                       torch.as_tensor(t.slope_in, dtype=q.dtype), torch.as_tensor(t.slope_out, dtype=q.dtype),
                       t.knots)
             value = mom.linear if t.quantity == "linear" else mom.angular
@@ -163,7 +165,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif o.kind == "static_balance":
             f = torch.as_tensor(o.frames, dtype=torch.long)
             tgt = torch.as_tensor(o.target, dtype=q.dtype)
-            r = mom.com[f][:, [0, 2]] - constant(tgt[[0, 2]], q)
+            r = com[f][:, [0, 2]] - constant(tgt[[0, 2]], q)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the objective {o.kind!r}")
         obj[o.name] = (constant(np.sqrt(o.weight), q) * r).reshape(-1)

@@ -2,7 +2,7 @@
 solver's step space.
 
 Every term's residual at a row "anchored" at frame a depends only on the poses of frames
-a-1..a+1 (central differences in time; one-sided three-frame stencils at the ends) and on at
+a-1..a+1 (the momentum of the interval between frames a and a + 1 is anchored at a) and on at
 most one named parameter block. So the Jacobian is block-banded, and colouring the columns by
 (frame mod 3, step coordinate) plus (index inside a parameter block) lets ``3 n_t + max block
 size`` forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever
@@ -250,7 +250,7 @@ class Residuals:
         # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
         # the moments of the mass points likewise, split by the frame that moves (pairs: two)
         dM = torch.func.vmap(lambda d: moment_tangents(ch, Y, d))(dY)
-        frames = [np.arange(T), np.arange(T - 1), np.arange(1, T), [0], [2], [T - 3], [T - 1]]
+        frames = [np.arange(T), np.arange(T - 1), np.arange(1, T)]
 
         def by_colour(*parts):
             """Colour r nt + k moves step coordinate k on the frames t = r (mod 3): each part
@@ -262,8 +262,7 @@ class Residuals:
             out = out.reshape(3 * nt, *out.shape[2:])
             return torch.cat([out, out.new_zeros(self.n_colours - 3 * nt, *out.shape[1:])])
 
-        vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])),
-              by_colour((dM[3], frames[3]), (dM[4], frames[4])), by_colour((dM[5], frames[5]), (dM[6], frames[6])))
+        vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])))
         # the coupled terms read the transforms of the bodies in contact terms only
         lv = self._x_levels
         f = lambda zz, XX, MM: _rows(self._coupled, zz, LevelStates(XX, perm=self._x_perm),  # noqa: E731
@@ -333,8 +332,10 @@ class Residuals:
                 add(t.frames, 1)
             elif isinstance(t, ContactPoint):
                 add(t.frames, 3)
-            elif isinstance(t, (FlightCOM, FlightMomentum, FlightAngularMomentum, GroundMomentum)):
+            elif isinstance(t, FlightCOM):
                 add(t.frames, 3, t.param)
+            elif isinstance(t, (FlightMomentum, FlightAngularMomentum, GroundMomentum)):
+                add(t.intervals, 3, t.param)      # interval a: frames a, a + 1, inside a's window
             elif isinstance(t, QuaternionNorm):
                 add(range(T), J)
             else:

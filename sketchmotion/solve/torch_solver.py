@@ -78,12 +78,14 @@ class SolveOptions:
     # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
     # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
     project_start: bool = False
-    # Bend each step by its geodesic acceleration (:meth:`_Solver.accelerated`, about 70 ms more
-    # per iteration). Measured with the earlier continuation (mu0 = 10, three steps, mu <= 1e4):
-    # the broad jump converges (24 iterations, 15.1 s, objective 28.49, stationarity 9e-3) where
-    # it otherwise stopped at 40 (19.9 s, 28.46, stationarity ~1), but the twist jumps stop at 40
-    # (29.0 s) instead of converging in 24 (15.8 s): off by default.
-    geodesic: bool = False
+    # Bend each step by its geodesic acceleration (:meth:`_Solver.accelerated`: one more
+    # evaluation and solve per trial). With momentum on the intervals between frames (no zigzag
+    # freedom left) the straight steps crawl along the constraints at the largest penalty: 2 jumps
+    # still falling at 80 steps (objective 53.0), 4 jumps at 40, twist jumps 36 steps; bent, the
+    # broad jump, twist jumps, 2 and 4 jumps converge in 23, 23, 23 and 26 steps (objectives
+    # 23.65, 26.29, 47.28, 93.20). (With central differences and the earlier continuation it had
+    # cost the twist jumps 16 steps.)
+    geodesic: bool = True
     progress: bool = True
     callback: Callable | None = None
 
@@ -135,7 +137,7 @@ class _Solver:
             vt = self.res(torch.as_tensor(zt))
             phi1 = merit(vt)
             if accel is not None and np.isfinite(phi1):
-                za, va, phia = self.accelerated(factor, accel, z, d, merit)
+                za, va, phia = self.accelerated(factor, accel, z, d, vt, merit)
                 if phia < phi1:
                     zt, vt, phi1 = za, va, phia
             pred = -(grad @ d + 0.5 * d @ (H @ d))
@@ -145,16 +147,17 @@ class _Solver:
             delta = max(delta * 10, 1e-8)
         return False, z, None, -1.0, delta
 
-    def accelerated(self, factor, accel, z, d, merit, h=0.1):
+    def accelerated(self, factor, accel, z, d, vt, merit):
         """The step d bent by its geodesic acceleration (Transtrum & Sethna 2012): with r_vv the
-        residuals' second directional derivative along d (central differences: two evaluations,
-        cheaper than J d), a = -(H + delta D)^-1 J^T W r_vv with the step's own factorization,
-        and the trial is z + d + a/2, kept only while |a| <= 0.375 |d|. Large penalties make the
-        merit a narrow curved valley around the constraints, where a straight Gauss-Newton step
-        must stay short. Returns (z trial, values, merit; inf when refused)."""
+        residuals' second directional derivative along d (the second difference of the values
+        at z, at the midpoint z + d/2 and at the trial z + d, ``vt``: one more evaluation), a =
+        -(H + delta D)^-1 J^T W r_vv with the step's own factorization, and the trial is z + d +
+        a/2, kept only while |a| <= 0.375 |d|. Large penalties make the merit a narrow curved
+        valley around the constraints, where a straight Gauss-Newton step must stay short.
+        Returns (z trial, values, merit; inf when refused)."""
         lin, w = accel
-        ev = lambda t: self.res(torch.as_tensor(self.space.retract(z, t * d))).numpy()  # noqa: E731
-        rvv = (ev(h) - 2.0 * lin.values.numpy() + ev(-h)) / (h * h)
+        mid = self.res(torch.as_tensor(self.space.retract(z, 0.5 * d))).numpy()
+        rvv = 4.0 * (np.asarray(vt) - 2.0 * mid + lin.values.numpy())
         a = factor.solve(-lin.rmatvec(w * rvv))
         if not np.linalg.norm(a) <= 0.375 * np.linalg.norm(d):
             return z, None, np.inf
