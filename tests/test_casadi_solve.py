@@ -40,7 +40,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     """The small problem (12 frames of the adult standing with a raised pelvis key): the torch
     solver and IPOPT with the exact Hessian both converge, to objectives within 1% and COM paths
     within 3 cm, and IPOPT started from the torch solution ends at the minimum it finds from the
-    crouched start. Measured: objectives 0.6% apart (torch stops at a relative stationarity of
+    crouched start. Measured: objectives 0.62% apart (torch stops at a relative stationarity of
     1e-5, IPOPT goes on to its 1e-8), COM 2.4 cm, largest coordinate 0.25 rad: the
     valley is flat, so points that close in objective still differ visibly."""
     from sketchmotion.kinematics import center_of_mass
@@ -48,7 +48,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short
     # the tight continuation (mu from 10 to 1e3, 5 steps per penalty, never ended early): the
-    # default one ends 0.96% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
+    # default one ends 0.65% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
     # this check is about reaching the same minimum
     tight = SolveOptions(progress=False, max_iterations=80, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5,
                          inner_gain=0.0)
@@ -56,7 +56,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
     # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
-    # 1.2e-6 of the objective gradient, torch's to 6.0e-5 (measured); the sketch is not (0.29)
+    # 3.6e-7 of the objective gradient, torch's to 1.4e-5 (measured); the sketch is not (0.29)
     k_ipopt, k_torch = kkt_residual(pb, qc, pc), kkt_residual(pb, qt, pt)
     assert k_ipopt["relative"] < 1e-5 and k_torch["relative"] < 3e-4, (k_ipopt, k_torch)
     assert kkt_residual(pb, *pb.start_point())["relative"] > 0.1
