@@ -47,12 +47,10 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     from sketchmotion.problem.initial import crouch_start
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short
-    # the tight continuation (mu from 10 to 1e3, 5 steps per penalty, never ended early): the
+    # the tight continuation (SolveOptions.tight: mu from 10 to 1e3, 5 steps per penalty): the
     # default one ends 0.65% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
     # this check is about reaching the same minimum
-    tight = SolveOptions(progress=False, max_iterations=80, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5,
-                         inner_gain=0.0)
-    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=tight)
+    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
     qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
     # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
@@ -70,6 +68,98 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     print(f"objective torch {rt.objective:.6g} ipopt {rc.objective:.6g}; largest COM difference {d_com * 100:.2f} cm, "
           f"largest coordinate difference {d_q:.3f}")
     assert d_com < 0.03
+
+
+def _mirrored(ch, q):
+    """Motions q (T, n) of the human mirrored through the sagittal plane x = 0: left and right
+    swapped, the lateral translation and the rotations about y and z negated."""
+    names = list(ch.dof_names)
+    out = np.empty_like(q)
+    for i, name in enumerate(names):
+        body, dof = name.split(":")
+        twin = {"l_": "r_", "r_": "l_"}[body[:2]] + body[2:] if body[:2] in ("l_", "r_") else body
+        out[:, names.index(f"{twin}:{dof}")] = (-1.0 if dof in ("tx", "qy", "qz", "ry", "rz") else 1.0) * q[:, i]
+    return out
+
+
+def _differences(pb, qa, qb):
+    """Largest COM distance (m), joint rotation (rad, quaternion joints) and other coordinate
+    difference (rad or m) between two motions of pb, and whether qb is nearer mirrored (the
+    problems here are left-right symmetric, so a minimum's mirror image is one too)."""
+    from sketchmotion.kinematics import center_of_mass
+    from sketchmotion.kinematics.fk import tables
+    from sketchmotion.rotations import quat_angle
+    com = lambda q: center_of_mass(pb.character, torch.as_tensor(q)).numpy()  # noqa: E731
+    cols = tables(pb.character).quat_cols.numpy()
+    other = np.setdiff1d(np.arange(qa.shape[1]), cols.reshape(-1))
+
+    def diff(q):
+        return (float(np.abs(com(qa) - com(q)).max()), float(quat_angle(qa[:, cols], q[:, cols]).max()),
+                float(np.abs(qa[:, other] - q[:, other]).max()))
+    plain, mirror = diff(qb), diff(_mirrored(pb.character, qb))
+    return (*mirror, True) if mirror[1] < plain[1] else (*plain, False)
+
+
+@pytest.fixture(scope="module")
+def short_jump():
+    """24 frames of the adult: a hop 15 cm up and 40 cm forward, keyed like the broad jump
+    (pelvis only, at takeoff, peak and landing): ground 0-6, flight 7-13, ground 14-23."""
+    sk = load_sketch(example_path("broad-jump"))
+    y = sk.keyframes[0].values["pelvis:ty"]
+    keys = tuple(Keyframe(f, {"pelvis:tx": 0.0, "pelvis:ty": y + dy, "pelvis:tz": z})
+                 for f, dy, z in ((6, 0.0, 0.0), (10, 0.15, 0.2), (14, 0.0, 0.4)))
+    return build_problem(Sketch(sk.character, 24, sk.fps, keys, "short jump", sk.parts))
+
+
+def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump):
+    """A small jump, both solvers from the crouched start: torch's tight continuation and IPOPT
+    with the exact Hessian (173 iterations, about 40 s with building it) converge to minima that
+    are each other's mirror images (the problem is left-right symmetric: torch lands leading
+    with one leg, IPOPT with the other). Measured: objectives 1.755094 and 1.755056 (2e-5
+    apart); mirrored, COM paths 0.06 mm and joint rotations 0.016 rad apart, other coordinates
+    0.003. The default continuation stops at 1.926 (10% above) after 17 steps."""
+    from sketchmotion.problem.initial import crouch_start
+    from sketchmotion.solve import SolveOptions, solve_torch
+    pb = short_jump
+    assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
+    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
+    qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=400))
+    assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
+    assert not rt.violated and not rc.violated
+    assert abs(rt.objective - rc.objective) <= 1e-3 * rc.objective, (rt.objective, rc.objective)
+    d_com, d_rot, d_other, mirrored = _differences(pb, qt, qc)
+    print(f"short jump: objective torch {rt.objective:.7g} ipopt {rc.objective:.7g}; COM {d_com * 1000:.2f} mm, "
+          f"joint rotation {d_rot:.4f} rad, other coordinates {d_other:.4f}, mirrored {mirrored}")
+    assert d_com < 0.001 and d_rot < 0.05 and d_other < 0.05
+
+
+def test_ipopt_stays_at_the_torch_solution_of_the_broad_jump():
+    """The full broad jump (3117 unknowns, no prior): torch's tight continuation converges to
+    a KKT point, and IPOPT with the exact Hessian started there (warm) converges without
+    leaving it (from the crouched start, 300 limited-memory iterations end at a violation of
+    2.7e-2: benchmarks/torch_vs_casadi.py). Measured: torch 126 steps, objective 13.56766, KKT
+    residual 7.9e-6 of the objective gradient with the inequalities within 1e-5 of their bound
+    taken as active (8.9e-3 with 1e-6: two clearances and a few bounds sit 1e-6..1e-5 off
+    theirs); IPOPT 45 iterations to 13.56749
+    (1.2e-5 lower), KKT 3.8e-8, COM paths 0.6 mm apart. The joints move more: in the flight the
+    torso and the arms can trade rotation at almost no cost (thorax 0.69 rad, upper arms 0.5 rad
+    apart at the peak), a flat valley of the objective. IPOPT from the crouched start with the
+    exact Hessian does converge too, in 298 iterations and 177 s (too long for the tests;
+    benchmarks/torch_vs_casadi.py with IPOPT_EXACT_ALL=1): objective 13.567653, 2e-7 from
+    torch's, joints within 0.062 rad."""
+    from sketchmotion.problem.initial import crouch_start
+    from sketchmotion.solve import SolveOptions, solve_torch
+    pb = build_problem(load_sketch(example_path("broad-jump")))
+    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
+    assert rt.status == "converged" and not rt.violated, rt.message
+    assert kkt_residual(pb, qt, pt)["relative"] < 1e-4
+    qc, pc, rc = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=150, warm=True))
+    assert rc.status == "converged" and not rc.violated, rc.message
+    assert abs(rc.objective - rt.objective) <= 1e-3 * rt.objective, (rt.objective, rc.objective)
+    d_com, d_rot, d_other, mirrored = _differences(pb, qt, qc)
+    print(f"broad jump: objective torch {rt.objective:.7g} ipopt {rc.objective:.7g} ({rc.iterations} iterations); "
+          f"COM {d_com * 1000:.2f} mm, joint rotation {d_rot:.4f} rad, other coordinates {d_other:.4f}, mirrored {mirrored}")
+    assert d_com < 0.005
 
 
 def test_kkt_residual_refuses_a_point_of_another_shape(short):

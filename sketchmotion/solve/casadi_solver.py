@@ -55,15 +55,18 @@ def _nlp(pb: Problem):
     return X, obj, g, int(eq.shape[0]), lbx, ubx
 
 
-def kkt_residual(pb: Problem, q, params, active: float = 1e-6) -> dict:
+def kkt_residual(pb: Problem, q, params, active: float = 1e-5) -> dict:
     """How far (q, params) is from a KKT point of ``pb``, with CasADi's exact derivatives: the
     smallest ``|grad f + J' y + z|`` (max norm) over multipliers y of the equalities and of the
     inequalities within ``active`` of their bound, and z of the variables within ``active`` of
     theirs, the multipliers' signs left free, so a lower bound on any KKT residual (a point
     where contacts and ground clearance coincide has many multiplier splits, so a sign test
     would say nothing). Returns the residual, the objective gradient's max norm, their ratio
-    ('relative'), the largest violation and the active counts. IPOPT's converged point of the
-    tests' small problem measures 1.2e-6 relative."""
+    ('relative'), the largest violation and the active counts. ``active`` = 1e-5 (m for the
+    clearances) is within IPOPT's own complementarity tolerance (1e-4); the augmented Lagrangian
+    leaves a few active constraints that far off their bound (the tight torch solution of the
+    broad jump: 7.9e-6 relative, 8.9e-3 with 1e-6). IPOPT's converged point of the tests' small
+    problem measures 3.6e-7 relative."""
     q, params = pb.start_point(q, params)                   # checked against the problem's shapes
     X, obj, g, neq, lbx, ubx = _nlp(pb)
     f = ca.Function("kkt", [X], [g, ca.jacobian(g, X), ca.gradient(obj, X)])

@@ -89,6 +89,18 @@ class SolveOptions:
     progress: bool = True
     callback: Callable | None = None
 
+    @classmethod
+    def tight(cls, **overrides) -> "SolveOptions":
+        """The continuation of the cross-checks against IPOPT: mu from 10 to at most 1e3, five
+        full steps per penalty (never ended early), stopped only when three steps change the
+        objective by under 1e-7 of it, at most 200 steps. Slower and lower than the default,
+        it ends at a KKT point: on the broad jump without the prior 126 steps (15 s) to 13.568,
+        KKT residual 7.9e-6 of the objective gradient, from where IPOPT (exact Hessian)
+        converges in 45 iterations to within 1.2e-5; the default stops after 20 steps (2.8 s)
+        at 14.49, 6.8% higher."""
+        base = dict(max_iterations=200, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5, inner_gain=0.0)
+        return cls(**{**base, **overrides})
+
 
 # coordinates held beyond a factorization's own through its capacitance matrix (one solve each)
 # before factorizing again: a factorization costs about 25 solves on the broad jump
