@@ -5,8 +5,8 @@ cross-checks (``SolveOptions.tight()``), and IPOPT: iterations, wall seconds, ob
 violation and KKT residual of each, and the time ratios torch / IPOPT. IPOPT runs with a
 limited-memory Hessian on every problem and with the exact Hessian on the small ones (on the
 broad jump, building the exact Hessian's expression takes a minute and IPOPT 300 iterations: set
-IPOPT_EXACT_ALL=1); a capped run is marked max_iterations, so compare objectives only where both
-converged. IPOPT's seconds include building the CasADi functions. For the broad jump a last row
+IPOPT_EXACT_ALL=1; PROBLEMS=broad-jump,short runs only the problems whose names start so); a
+capped run is marked max_iterations, so compare objectives only where both converged. IPOPT's seconds include building the CasADi functions. For the broad jump a last row
 starts IPOPT (exact Hessian) from the tight torch solution (IpoptOptions(warm=True)): a KKT
 point keeps it there. The KKT columns are :func:`~sketchmotion.solve.casadi_solver.kkt_residual`
 of each end point (relative to the objective gradient; least-squares multipliers, so a lower
@@ -60,7 +60,10 @@ def main():
           f"[largest violation,] KKT residual")
     print(f"{'problem':<22} {'vars':>5} | {'torch default':<30} | {'torch tight':<30} | {'IPOPT':<16} "
           f"{'':<39} | {'ratios':>11}")
+    only = [p for p in os.environ.get("PROBLEMS", "").split(",") if p]
     for name, pb, hessians in problems():
+        if only and not any(name.startswith(p) for p in only):
+            continue
         qd, pd, rd, td = _torch(pb, SolveOptions(progress=False))
         qt, pt, rt, tt = _torch(pb, SolveOptions.tight(progress=False))
         kd, kt = kkt_residual(pb, qd, pd)["relative"], kkt_residual(pb, qt, pt)["relative"]

@@ -144,7 +144,7 @@ def test_ipopt_stays_at_the_torch_solution_of_the_broad_jump():
     (1.2e-5 lower), KKT 3.8e-8, COM paths 0.6 mm apart. The joints move more: in the flight the
     torso and the arms can trade rotation at almost no cost (thorax 0.69 rad, upper arms 0.5 rad
     apart at the peak), a flat valley of the objective. IPOPT from the crouched start with the
-    exact Hessian does converge too, in 298 iterations and 177 s (too long for the tests;
+    exact Hessian does converge too, in 298 iterations and 151-177 s (too long for the tests;
     benchmarks/torch_vs_casadi.py with IPOPT_EXACT_ALL=1): objective 13.567653, 2e-7 from
     torch's, joints within 0.062 rad."""
     from sketchmotion.problem.initial import crouch_start

@@ -23,8 +23,9 @@ from .mass_points import cross_sum, mass_points
 
 @dataclass
 class Momentum:
-    """Whole-body quantities per frame, world frame, SI: ``com`` (T, 3) m, ``com_velocity``
-    (T, 3) m/s, ``linear`` (T, 3) kg m/s, ``angular`` (T, 3) kg m^2/s about the COM."""
+    """Whole-body quantities per frame (or per interval between frames, T - 1 rows:
+    :func:`interval_momentum`), world frame, SI: ``com`` (T, 3) m, ``com_velocity`` (T, 3) m/s,
+    ``linear`` (T, 3) kg m/s, ``angular`` (T, 3) kg m^2/s about the COM."""
 
     com: torch.Tensor
     com_velocity: torch.Tensor
