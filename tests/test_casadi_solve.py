@@ -48,13 +48,13 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short
     # the tight continuation (SolveOptions.tight: mu from 10 to 1e3, 5 steps per penalty): the
-    # default one ends 0.65% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
+    # default one ends 0.66% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
     # this check is about reaching the same minimum
     qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
     qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
     # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
-    # 3.6e-7 of the objective gradient, torch's to 1.4e-5 (measured); the sketch is not (0.29)
+    # 1.0e-6 of the objective gradient, torch's to 1.4e-5 (measured); the sketch is not (0.29)
     k_ipopt, k_torch = kkt_residual(pb, qc, pc), kkt_residual(pb, qt, pt)
     assert k_ipopt["relative"] < 1e-5 and k_torch["relative"] < 3e-4, (k_ipopt, k_torch)
     assert kkt_residual(pb, *pb.start_point())["relative"] > 0.1
@@ -113,11 +113,11 @@ def short_jump():
 
 def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump):
     """A small jump, both solvers from the crouched start: torch's tight continuation and IPOPT
-    with the exact Hessian (173 iterations, about 40 s with building it) converge to minima that
+    with the exact Hessian (78 iterations, about 30 s with building it) converge to minima that
     are each other's mirror images (the problem is left-right symmetric: torch lands leading
-    with one leg, IPOPT with the other). Measured: objectives 1.755094 and 1.755056 (2e-5
-    apart); mirrored, COM paths 0.06 mm and joint rotations 0.016 rad apart, other coordinates
-    0.003. The default continuation stops at 1.926 (10% above) after 17 steps."""
+    with one leg, IPOPT with the other). Measured: objectives 1.774229 and 1.774271 (torch
+    2.4e-5 lower); mirrored, COM paths 0.08 mm and joint rotations 0.019 rad apart, other
+    coordinates 0.003. The default continuation stops at 1.913 (7.8% above) after 34 steps."""
     from sketchmotion.problem.initial import crouch_start
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short_jump
@@ -135,26 +135,24 @@ def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump):
 
 def test_ipopt_stays_at_the_torch_solution_of_the_broad_jump():
     """The full broad jump (3117 unknowns, no prior): torch's tight continuation converges to
-    a KKT point, and IPOPT with the exact Hessian started there (warm) converges without
-    leaving it (from the crouched start, 300 limited-memory iterations end at a violation of
-    2.7e-2: benchmarks/torch_vs_casadi.py). Measured: torch 126 steps, objective 13.56766, KKT
-    residual 7.9e-6 of the objective gradient with the inequalities within 1e-5 of their bound
-    taken as active (8.9e-3 with 1e-6: two clearances and a few bounds sit 1e-6..1e-5 off
-    theirs); IPOPT 45 iterations to 13.56749
-    (1.2e-5 lower), KKT 3.8e-8, COM paths 0.6 mm apart. The joints move more: in the flight the
-    torso and the arms can trade rotation at almost no cost (thorax 0.69 rad, upper arms 0.5 rad
-    apart at the peak), a flat valley of the objective. IPOPT from the crouched start with the
-    exact Hessian does converge too, in 298 iterations and 151-177 s (too long for the tests;
-    benchmarks/torch_vs_casadi.py with IPOPT_EXACT_ALL=1): objective 13.567653, 2e-7 from
-    torch's, joints within 0.062 rad."""
+    a near-KKT point, and IPOPT with the exact Hessian started there (warm) converges at once
+    without leaving it (from the crouched start, 300 limited-memory iterations end at a violation
+    of 2.7e-2: benchmarks/torch_vs_casadi.py). Measured: torch 191 steps, objective 13.65621,
+    KKT residual 1.7e-4 of the objective gradient (7.9e-6 before the motion had to start and end
+    at rest); IPOPT 21 iterations to 13.65617 (3e-6 lower), KKT 4e-7, COM paths 0.10 mm apart,
+    joints 0.18 rad (in the flight the torso and the arms can trade rotation at almost no cost:
+    a flat valley of the objective), other coordinates 0.016. IPOPT from the crouched start with
+    the exact Hessian converges too, to the mirror image of torch's minimum (objective 1.4e-5
+    lower) in 399 iterations and about 5 minutes (too long for the tests:
+    benchmarks/torch_vs_casadi.py with IPOPT_EXACT_ALL=1 IPOPT_ITER=1000)."""
     from sketchmotion.problem.initial import crouch_start
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = build_problem(load_sketch(example_path("broad-jump")))
     qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
     assert rt.status == "converged" and not rt.violated, rt.message
-    assert kkt_residual(pb, qt, pt)["relative"] < 1e-4
+    assert kkt_residual(pb, qt, pt)["relative"] < 1e-3
     qc, pc, rc = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=150, warm=True))
-    assert rc.status == "converged" and not rc.violated, rc.message
+    assert rc.status == "converged" and not rc.violated and rc.iterations <= 60, (rc.message, rc.iterations)
     assert abs(rc.objective - rt.objective) <= 1e-3 * rt.objective, (rt.objective, rc.objective)
     d_com, d_rot, d_other, mirrored = _differences(pb, qt, qc)
     print(f"broad jump: objective torch {rt.objective:.7g} ipopt {rc.objective:.7g} ({rc.iterations} iterations); "

@@ -11,7 +11,7 @@ from ..detect import Detection, detect
 from ..detect.geometry import surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
 
@@ -167,6 +167,11 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                     tuple(map(float, slope if flight_in else np.zeros(3))),
                     tuple(map(float, slope if flight_out else np.zeros(3))),
                     scale=M if qty == "linear" else 0.1 * M, knots=knots))
+                # the motion's first and last stages: on the ground, at rest before and after
+                for end, at in (("first", i == 0), ("last", i == len(st) - 1)):
+                    if at:
+                        pb.equalities.append(CurveEnd(f"at_rest:{i}:{qty}:{end}", name, end,
+                                                      scale=M if qty == "linear" else 0.1 * M))
                 if flight_in or flight_out:
                     term = CurveShape(f"curve_shape:{i}:{qty}", name, scale=M if qty == "linear" else 0.1 * M,
                                       weight=w["curve_shape"])

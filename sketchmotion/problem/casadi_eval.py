@@ -16,7 +16,7 @@ import numpy as np
 
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
@@ -95,6 +95,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             S = knots @ _dm(H) + _dm(np.asarray(t.slope_in)[:, None] * h_in[None]) \
                 + _dm(np.asarray(t.slope_out)[:, None] * h_out[None])
             r = ca.vec(val[:, f] - S)
+        elif isinstance(t, CurveEnd):
+            r = par(t.param)[t.entries.start:t.entries.stop] - _dm(t.value)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols.numpy()
             sq = Q[cols.reshape(-1).tolist(), :] ** 2                    # (4J, T)

@@ -99,6 +99,23 @@ class GroundMomentum:
 
 
 @dataclass(frozen=True)
+class CurveEnd:
+    """A :class:`GroundMomentum` curve's first (``end='first'``: p1) or last (``'last'``: p4)
+    knot equals ``value`` (3,): a motion that begins or ends on the ground begins or ends at rest
+    (with the curve's zero end slope, at rest and not yet accelerating). ``scale`` as the curve's."""
+    name: str
+    param: str
+    end: str
+    value: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    scale: float = 1.0
+
+    @property
+    def entries(self) -> slice:
+        """The knot's place in the curve's parameter block (p1..p4, 3 each)."""
+        return slice(0, 3) if self.end == "first" else slice(9, 12)
+
+
+@dataclass(frozen=True)
 class QuaternionNorm:
     """Every quaternion joint stays unit length at every frame (its scale is otherwise a free
     direction of the problem: the kinematics normalize)."""

@@ -11,7 +11,7 @@ from ..kinematics import (LevelStates, Moments, displacement_residuals, interval
                           mass_points, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
-from .terms import (GRAVITY, ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
@@ -132,6 +132,8 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
                       t.knots)
             value = mom.linear if t.quantity == "linear" else mom.angular
             r = (value[f] - S).reshape(-1)
+        elif isinstance(t, CurveEnd):
+            r = param(problem, params, t.param)[t.entries] - constant(t.value, q)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols
             r = ((q[:, cols] ** 2).sum(-1) - constant(1.0, q)).reshape(-1) if cols.numel() else q.new_zeros(0)

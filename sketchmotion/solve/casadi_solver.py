@@ -64,9 +64,9 @@ def kkt_residual(pb: Problem, q, params, active: float = 1e-5) -> dict:
     would say nothing). Returns the residual, the objective gradient's max norm, their ratio
     ('relative'), the largest violation and the active counts. ``active`` = 1e-5 (m for the
     clearances) is within IPOPT's own complementarity tolerance (1e-4); the augmented Lagrangian
-    leaves a few active constraints that far off their bound (the tight torch solution of the
-    broad jump: 7.9e-6 relative, 8.9e-3 with 1e-6). IPOPT's converged point of the tests' small
-    problem measures 3.6e-7 relative."""
+    can leave a few active constraints that far off their bound (a tight torch solution of the
+    broad jump, before its motion had to start at rest: 7.9e-6 relative, 8.9e-3 with 1e-6).
+    IPOPT's converged point of the tests' small problem measures 1.0e-6 relative."""
     q, params = pb.start_point(q, params)                   # checked against the problem's shapes
     X, obj, g, neq, lbx, ubx = _nlp(pb)
     f = ca.Function("kkt", [X], [g, ca.jacobian(g, X), ca.gradient(obj, X)])

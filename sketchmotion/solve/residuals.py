@@ -29,7 +29,7 @@ from ..problem import Keyframe, Problem, evaluate, term_sizes
 from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points, moment_tangents,
                           tables, world_states_by_level)
 from ..kinematics.axes import CoordinateAxes
-from ..problem.terms import (ContactPoint, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
 
@@ -336,6 +336,8 @@ class Residuals:
                 add(t.frames, 3, t.param)
             elif isinstance(t, (FlightMomentum, FlightAngularMomentum, GroundMomentum)):
                 add(t.intervals, 3, t.param)      # interval a: frames a, a + 1, inside a's window
+            elif isinstance(t, CurveEnd):
+                add([-1] * 3, 1, t.param)         # parameters only: no frame
             elif isinstance(t, QuaternionNorm):
                 add(range(T), J)
             else:

@@ -37,7 +37,7 @@ from .residuals import Residuals
 # differences of the COM within 1e-4 m/s^2 of g at 30 fps.
 DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "flight_angmom": 1e-6,
                       "ground_linear": 1e-5, "ground_angular": 1e-6, "quaternion_norm": 1e-9,
-                      "clearance": 1e-5, "curve_shape": 1e-3}
+                      "clearance": 1e-5, "curve_shape": 1e-3, "at_rest": 1e-6}
 
 
 @dataclass
@@ -94,10 +94,10 @@ class SolveOptions:
         """The continuation of the cross-checks against IPOPT: mu from 10 to at most 1e3, five
         full steps per penalty (never ended early), stopped only when three steps change the
         objective by under 1e-7 of it, at most 200 steps. Slower and lower than the default,
-        it ends at a KKT point: on the broad jump without the prior 126 steps (15 s) to 13.568,
-        KKT residual 7.9e-6 of the objective gradient, from where IPOPT (exact Hessian)
-        converges in 45 iterations to within 1.2e-5; the default stops after 20 steps (2.8 s)
-        at 14.49, 6.8% higher."""
+        it ends near a KKT point: on the broad jump without the prior 191 steps (25 s) to
+        13.656, KKT residual 1.7e-4 of the objective gradient, from where IPOPT (exact Hessian)
+        converges in 21 iterations to within 3e-6; the default stops after 22 steps (3.3 s) at
+        14.233, 4.2% higher."""
         base = dict(max_iterations=200, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5, inner_gain=0.0)
         return cls(**{**base, **overrides})
 
