@@ -149,6 +149,18 @@ def test_the_com_moves_as_the_ground_momentum_curves_say(broad_jump):
         assert np.abs(M * pb.fps * (C[f + 1] - C[f]) - S).max() <= 1e-6 * M       # kg m/s
 
 
+def test_the_broad_jump_starts_and_ends_at_rest(broad_jump):
+    """The sketch stands before the takeoff and after the landing, so the motion begins and ends
+    at rest (CurveEnd terms; before them the solve began with the COM moving at 0.27 m/s and an
+    angular momentum of 6.3 kg m^2/s): both end intervals have no momentum, by the kinematics."""
+    from sketchmotion.kinematics import motion_interval_momentum
+    pb = broad_jump.problem
+    m = motion_interval_momentum(pb.character, torch.tensor(broad_jump.motion.q), pb.fps)
+    for i in (0, -1):
+        assert np.abs(m.com_velocity.numpy()[i]).max() < 1e-6                       # m/s
+        assert np.abs(m.angular.numpy()[i]).max() < 1e-5                            # kg m^2/s
+
+
 def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump):
     """Section 5's point, as far as it holds: with the prior's transition poses (the default) the
     broad jump goes from a deep crouch (knee past 80 deg, hip past a right angle) to extended
