@@ -145,15 +145,20 @@ def test_mass_displacement_matches_point_cloud(rng):
         assert D[t] == pytest.approx(np.sum(ms * np.sum((xa - xb) ** 2, axis=1)), rel=1e-10)
 
 
+def _cloud_motion(ch, q):
+    """The masses (P,) and world positions (T, P, 3) of :func:`_point_cloud` over poses q."""
+    pts, ms, owner = _point_cloud(ch)
+    fk = forward_kinematics(ch, torch.tensor(q))
+    return ms, np.einsum("tpij,pj->tpi", fk.R[:, owner].numpy(), pts) + fk.p[:, owner].numpy()
+
+
 def test_sampled_momentum_is_that_of_the_mass_moving_at_its_difference_velocities(rng):
     """motion_momentum (neighbour-frame products of the bodies' equivalent mass points) against
     a point cloud with the bodies' exact moments, each point differentiated in time on its own."""
     ch, fps, T = preset("adult-male"), 30.0, 7
     q = random_q(ch, rng, T)
     m = motion_momentum(ch, torch.tensor(q), fps)
-    pts, ms, owner = _point_cloud(ch)
-    fk = forward_kinematics(ch, torch.tensor(q))
-    x = np.einsum("tpij,pj->tpi", fk.R[:, owner].numpy(), pts) + fk.p[:, owner].numpy()
+    ms, x = _cloud_motion(ch, q)
     v = np.gradient(x, 1 / fps, axis=0, edge_order=2)      # central inside, (-3, 4, -1) / 2h at the ends
     M = ms.sum()
     C, V = np.einsum("p,tpi->ti", ms, x) / M, np.einsum("p,tpi->ti", ms, v) / M
@@ -171,9 +176,7 @@ def test_interval_momentum_is_that_of_the_mass_moving_straight_between_frames(rn
     ch, fps, T = preset("adult-male"), 30.0, 7
     q = random_q(ch, rng, T)
     m = motion_interval_momentum(ch, torch.tensor(q), fps)
-    pts, ms, owner = _point_cloud(ch)
-    fk = forward_kinematics(ch, torch.tensor(q))
-    x = np.einsum("tpij,pj->tpi", fk.R[:, owner].numpy(), pts) + fk.p[:, owner].numpy()
+    ms, x = _cloud_motion(ch, q)
     M, v = ms.sum(), (x[1:] - x[:-1]) * fps
     V = np.einsum("p,tpi->ti", ms, v) / M
     for s in (0.0, 0.3, 1.0):                                  # instants inside the interval
