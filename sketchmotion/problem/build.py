@@ -30,7 +30,7 @@ DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.0
 # would hold the peak momentum for a takeoff's last third, a rise no planted leg can make, and
 # between flights they ask the falling body to fall faster for a third of the stage: the twist
 # jumps' middle stage then misses p2 < p1 by 2.6 m/s (shape penalty 17.6 of an objective of 55,
-# not settled in 40 steps; with these knots 0.6 of 27.2, 36 steps).
+# not settled in 40 steps; with these knots 0.6 of 27.2, measured with straight steps).
 KNOTS = {(True, True): (0.0, 0.07, 0.93, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
          (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
 
