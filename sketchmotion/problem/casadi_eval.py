@@ -18,7 +18,7 @@ from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
 from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, rows_at)
 
 
 def _frame_functions(ch):
@@ -72,7 +72,7 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
 
     eqs, ineqs = [], []
     for t in pb.equalities:
-        at = getattr(t, "frames", getattr(t, "intervals", None))
+        at = rows_at(t)
         f = None if at is None else list(at)
         if isinstance(t, Keyframe):
             r = ca.vertcat(*[Q[d, fr] - v for fr, d, v in zip(t.frames, t.dofs, t.values)])
@@ -96,7 +96,7 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
                 + _dm(np.asarray(t.slope_out)[:, None] * h_out[None])
             r = ca.vec(val[:, f] - S)
         elif isinstance(t, CurveEnd):
-            r = par(t.param)[t.entries.start:t.entries.stop] - _dm(t.value)
+            r = par(t.param)[t.entries] - _dm(t.value)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols.numpy()
             sq = Q[cols.reshape(-1).tolist(), :] ** 2                    # (4J, T)

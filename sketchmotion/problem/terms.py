@@ -232,6 +232,12 @@ class Problem:
                 "stages": [(k, a, b) for k, a, b in self.stages]}
 
 
+def rows_at(term) -> tuple[int, ...] | None:
+    """Where a term's rows are: its ``frames``, or the ``intervals`` of a momentum term (interval
+    t: frames t, t + 1), or None for a term over the whole motion or the parameters only."""
+    return getattr(term, "frames", getattr(term, "intervals", None))
+
+
 def curve_basis(t: np.ndarray, t0: float, t1: float, fractions=(0.0, 1 / 3, 2 / 3, 1.0)):
     """Figure 6's curve as a linear map of its knot values and end slopes: at times t (F,),
     ``S(t) = H.T @ knots + h_in slope_in + h_out slope_out`` with H (4, F), h_in, h_out (F,):

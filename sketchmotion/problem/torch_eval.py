@@ -13,7 +13,7 @@ from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, rows_at)
 
 
 @dataclass
@@ -108,7 +108,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
     for t in problem.equalities:
-        at = getattr(t, "frames", getattr(t, "intervals", None))
+        at = rows_at(t)
         f = None if at is None else torch.as_tensor(at, dtype=torch.long)
         if isinstance(t, Keyframe):
             r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)

@@ -83,7 +83,7 @@ class SolveOptions:
     # freedom left) the straight steps crawl along the constraints at the largest penalty: 2 jumps
     # still falling at 80 steps (objective 53.0), 4 jumps at 40, twist jumps 36 steps; bent, the
     # broad jump, twist jumps, 2 and 4 jumps converge in 23, 23, 23 and 26 steps (objectives
-    # 23.65, 26.29, 47.28, 93.20). (With central differences and the earlier continuation it had
+    # 23.65, 26.29, 47.28, 93.20; with the at-rest ends since, 26, 24, 24, 23 steps). (With central differences and the earlier continuation it had
     # cost the twist jumps 16 steps.)
     geodesic: bool = True
     progress: bool = True
