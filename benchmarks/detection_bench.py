@@ -4,7 +4,10 @@ independent marker-height/speed reference (tests/flight_reference.py) and timing
 Prints, per clip: frames, F1 of 'in flight' and flight stages found vs the reference, for the
 default detector (also with a 2-frame collar: frames within two frames of a reference take-off or
 touch-down not scored) and its two noise options (Gaussian smoothing of 2 frames; tolerance
-raised to 4x the measured jitter), plus the detection time.
+raised to 4x the measured jitter), plus the detection time, and how well the reference agrees with
+itself: the lowest F1 of the reference against its variants with the height threshold at 2 or 4 cm
+(3 cm) and the speed threshold at 0.3 or 0.8 m/s (0.5). Where that is low (flights of a few frames,
+a toe that leaves the floor slowly), a frame-level F1 of the detector cannot be read more finely.
 """
 from __future__ import annotations
 
@@ -29,7 +32,8 @@ def main():
         return
     variants = {"default": {}, "smooth=2": {"smooth": 2.0}, "noise_tol": {"noise_tol": True}}
     names = ["default F1/st", "F1 collar 2"] + [v + " F1/st" for v in variants if v != "default"]
-    head = f"{'clip':<44} {'frames':>6} {'ref st':>6} " + " ".join(f"{v:>16}" for v in names) + f" {'time s':>7}"
+    head = (f"{'clip':<44} {'frames':>6} {'ref st':>6} " + " ".join(f"{v:>16}" for v in names)
+            + f" {'ref self-F1':>11} {'time s':>7}")
     print(head)
     print("-" * len(head))
     for f in files:
@@ -47,8 +51,10 @@ def main():
             cells.append(f"{f1_score(fl, ref):.3f} / {count_runs(fl):3d}")
             if name == "default":
                 cells.append(f"{f1_score(fl, ref, collar=2):.3f}")
+        self_f1 = min(f1_score(reference_flight(imp.character, m, h, v), ref)
+                      for h, v in ((0.02, 0.5), (0.04, 0.5), (0.03, 0.3), (0.03, 0.8)))
         print(f"{f.stem[:44]:<44} {m.n_frames:6d} {count_runs(ref):6d} " + " ".join(f"{c:>16}" for c in cells)
-              + f" {t_default:7.2f}")
+              + f" {self_f1:11.3f} {t_default:7.2f}")
     print()
     clip = MOCAP / "cmu_01_01_forward_jumps.bvh"
     if clip.exists():

@@ -13,7 +13,8 @@ WINDOW_S = 4.0     # seconds over which a marker's resting height is measured
 from sketchmotion.kinematics import forward_kinematics
 
 
-def reference_flight(character, motion) -> np.ndarray:
+def reference_flight(character, motion, height_tol: float = 0.03, speed_tol: float = 0.5) -> np.ndarray:
+    """In flight (T,) bool; the thresholds (m, m/s) are the module docstring's 3 cm and 0.5 m/s."""
     with torch.no_grad():
         fk = forward_kinematics(character, motion.tensor())
     P, R = fk.p.numpy(), fk.R.numpy()
@@ -26,7 +27,7 @@ def reference_flight(character, motion) -> np.ndarray:
     height = X[..., 1]
     rest = _rolling_low(height, int(round(WINDOW_S * motion.fps)))
     speed = np.linalg.norm(np.gradient(X, 1.0 / motion.fps, axis=0), axis=-1)
-    contact = (height < rest + 0.03) & (speed < 0.5)
+    contact = (height < rest + height_tol) & (speed < speed_tol)
     return ~contact.any(axis=1)
 
 
