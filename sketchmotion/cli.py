@@ -179,6 +179,7 @@ def cmd_detect(args) -> int:
 
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
+    from .problem.build import REST_WEIGHT
     from .render import plot_physics
     from .solve import SolveOptions
     from .synthesis import synthesize
@@ -197,7 +198,7 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
-                     progress=not args.quiet)
+                     weights={"rest": REST_WEIGHT} if args.rest_poses else None, progress=not args.quiet)
     write_bvh(sol.motion, out / "motion.bvh")
     sol.save_report(out / "report.json")
     det = sol.detection
@@ -354,6 +355,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backend", choices=["torch", "casadi"], default="torch")
     s.add_argument("--render", action="store_true", help="also write motion.mp4")
     s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
+    s.add_argument("--rest-poses", action="store_true",
+                   help="begin and end in the sketch's pose where the motion is at rest (weighted like the transition poses)")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
     s.add_argument("--max-iterations", type=int, help="solver iterations (default: the backend's)")
     s.add_argument("--quiet", action="store_true")

@@ -161,6 +161,25 @@ def test_the_broad_jump_starts_and_ends_at_rest(broad_jump):
         assert np.abs(m.angular.numpy()[i]).max() < 1e-5                            # kg m^2/s
 
 
+def test_rest_poses_begin_and_end_the_broad_jump_standing(broad_jump):
+    """weights['rest'] (the CLI's --rest-poses): the joints take the sketch's pose at the first
+    and last frame, so the jump begins and ends standing. Measured: COM at 98% / 99% of the
+    standing (zero-pose) height, against 65% / 64% by default, where the motion begins and ends
+    squatting; knees within 2 deg of straight there; the physics holds as by default."""
+    from sketchmotion.problem.build import REST_WEIGHT
+    from sketchmotion.transitions import leg_flexion
+    sol = sm.synthesize("broad-jump", weights={"rest": REST_WEIGHT}, progress=False)
+    ch = sol.problem.character
+    stand = center_of_mass(ch, torch.as_tensor(ch.default_q()[None])).numpy()[0, 1]
+    y = center_of_mass(ch, torch.as_tensor(sol.motion.q)).numpy()[:, 1] / stand
+    assert sol.report.status == "converged" and y[0] >= 0.95 and y[-1] >= 0.95, (sol.report.status, y[0], y[-1])
+    knee, _ = leg_flexion(ch, sol.motion.q)
+    assert knee[0] < 5 and knee[-1] < 5
+    assert {"rest:0", "rest:59"} <= set(sol.report.objective_terms)
+    q = sol.quality()
+    assert q["flight_com_acceleration_error"] <= 1e-3 and q["penetration"] <= 1e-3
+
+
 def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump):
     """Section 5's point, as far as it holds: with the prior's transition poses (the default) the
     broad jump goes from a deep crouch (knee past 80 deg, hip past a right angle) to extended

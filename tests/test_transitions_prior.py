@@ -10,7 +10,7 @@ from sketchmotion import Motion, preset
 from sketchmotion.cli import main
 from sketchmotion.detect import detect
 from sketchmotion.kinematics import body_coms, forward_kinematics
-from sketchmotion.transitions import GROUPS, transitions
+from sketchmotion.transitions import GROUPS, leg_flexion, transitions
 
 G = 9.81
 FPS = 30.0
@@ -63,6 +63,28 @@ def test_mass_points_relative_to_the_support():
 
 def _deepmimic():
     return pytest.importorskip("pybullet_data", reason="pybullet (DeepMimic clips) is not installed")
+
+
+def test_leg_flexion_reads_the_joint_angles_it_is_given():
+    """Rig-independent knee and trunk-thigh angles from joint positions: a knee bent 60 deg reads
+    60 and leaves the hip at 0; both thighs raised 40 deg read a hip flexion of 40, as does the
+    trunk pitched 40 deg forward over straight legs (the root turned, the legs turned back)."""
+    from sketchmotion.rotations import quat_multiply
+    ch = preset("adult-male")
+    T = 3
+    q = np.tile(ch.default_q(), (T, 1))
+    for s in ("l", "r"):
+        q[0, ch.dof_index(f"{s}_shank:rx")] = np.radians(60)
+        i = ch.q_start[ch.body_index(f"{s}_thigh")]
+        q[1, i:i + 4] = [np.cos(np.radians(-20)), np.sin(np.radians(-20)), 0, 0]     # thigh forward (-x)
+    pitch = np.array([np.cos(np.radians(20)), np.sin(np.radians(20)), 0, 0])          # trunk forward (+x)
+    q[2, 3:7] = quat_multiply(q[2, 3:7], pitch)
+    for s in ("l", "r"):
+        i = ch.q_start[ch.body_index(f"{s}_thigh")]
+        q[2, i:i + 4] = [pitch[0], -pitch[1], 0, 0]
+    knee, hip = leg_flexion(ch, q)
+    np.testing.assert_allclose(knee, [60, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(hip, [0, 40, 40], atol=1e-6)
 
 
 def test_deepmimic_clip_and_character():

@@ -1,17 +1,94 @@
-"""Experiment (about 3 minutes): the broad jump with the pose prior's transition poses against
-without them (the crouched start alone): deepest knee and hip flexion before takeoff and on
-landing, and the angles at the takeoff frame.
+"""Experiment (about 30 s): the broad jump with the pose prior's transition poses against without
+them (the crouched start alone), and with the rest poses (weights['rest']), set beside real
+standing jumps.
+
+Per motion: the deepest knee and hip flexion before takeoff (and the frame), the angles at the
+takeoff frame, the lowest COM before takeoff and the COM at the first frame, both as fractions
+of the character's standing COM height (its zero pose), and the deepest landing flexion. The
+synthesized rows also give the DOF angles (left knee's rx, left thigh's flexion about -x) that
+tests/test_solve.py reads. The angles of every row come from
+:func:`sketchmotion.transitions.leg_flexion` (joint positions only, the same for every rig);
+the mocap rows are the mean (min-max) over the clip's takeoffs of flights longer than 0.2 s,
+each looked at over the 0.8 s before it, when ../shared/mocap and pybullet's DeepMimic clips are
+there.
 
     .venv/bin/python benchmarks/experiments/prior_vs_heuristic.py
 """
-import numpy as np, sketchmotion as sm
-for use in (True, False):
-    sol = sm.synthesize("broad-jump", use_prior=use, progress=False)
-    ch, q = sol.problem.character, sol.motion.q
-    (_, a0, b0), _, (_, a2, b2) = sol.problem.stages
-    knee = np.degrees(q[:, ch.dof_index("l_shank:rx")])
-    i = ch.q_start[ch.body_index("l_thigh")]
-    hip = np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))       # flexion about -x
-    print(f"prior={use}: before takeoff knee {knee[a0:b0+1].max():.0f} deg hip {hip[a0:b0+1].max():.0f} deg; "
-          f"at takeoff (frame {b0}) knee {knee[b0]:.0f} hip {hip[b0]:.0f}; landing knee {knee[a2:b2+1].max():.0f} "
-          f"hip {hip[a2:b2+1].max():.0f}; objective {sol.report.objective:.1f}; {sol.report.seconds:.0f} s", flush=True)
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import sketchmotion as sm
+from sketchmotion.detect import detect
+from sketchmotion.kinematics import center_of_mass
+from sketchmotion.problem.build import REST_WEIGHT
+from sketchmotion.transitions import leg_flexion
+
+MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
+CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001")
+
+
+def standing_com(ch) -> float:
+    return float(center_of_mass(ch, torch.as_tensor(ch.default_q()[None])).numpy()[0, 1])
+
+
+def measures(ch, q, a, b):
+    """The row's numbers for a ground stage a..b that ends in a takeoff at b."""
+    knee, hip = leg_flexion(ch, q)
+    y = center_of_mass(ch, torch.as_tensor(np.array(q))).numpy()[:, 1] / standing_com(ch)
+    return np.array([knee[a:b + 1].max(), hip[a:b + 1].max(), knee[b], hip[b], y[a:b + 1].min(), y[a]])
+
+
+def takeoffs(motion):
+    det = detect(motion)
+    w = int(0.8 * motion.fps)
+    for s, f in zip(det.stages[:-1], det.stages[1:]):
+        if s.kind != "flight" and f.kind == "flight" and f.last - f.first + 1 > 0.2 * motion.fps:
+            yield max(s.first, s.last - w), s.last
+
+
+def main():
+    head = (f"{'motion':<34} {'deepest knee':>14} {'hip':>14} {'takeoff knee':>14} {'hip':>14} {'COM low':>17} "
+            f"{'COM start':>17}")
+    print(head)
+    print("-" * len(head))
+    for label, kw in (("prior", {}), ("prior, rest poses", {"weights": {"rest": REST_WEIGHT}}),
+                      ("no prior (heuristic)", {"use_prior": False})):
+        sol = sm.synthesize("broad-jump", progress=False, **kw)
+        ch, q = sol.problem.character, sol.motion.q
+        (_, a0, b0), _, (_, a2, b2) = sol.problem.stages
+        m = measures(ch, q, a0, b0)
+        print(f"{'broad jump, ' + label:<34} {m[0]:14.0f} {m[1]:14.0f} "
+              f"{m[2]:14.0f} {m[3]:14.0f} {m[4]:17.2f} {m[5]:17.2f}")
+        knee_dof = np.degrees(q[:, ch.dof_index("l_shank:rx")])
+        i = ch.q_start[ch.body_index("l_thigh")]
+        hip_dof = np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))
+        knee, hip = leg_flexion(ch, q)
+        print(f"{'':<34} DOF angles: deepest {knee_dof[a0:b0 + 1].max():.0f} / {hip_dof[a0:b0 + 1].max():.0f}, "
+              f"takeoff {knee_dof[b0]:.0f} / {hip_dof[b0]:.0f}; landing deepest {knee[a2:b2 + 1].max():.0f} / "
+              f"{hip[a2:b2 + 1].max():.0f} (DOF {knee_dof[a2:b2 + 1].max():.0f} / {hip_dof[a2:b2 + 1].max():.0f}); "
+              f"objective {sol.report.objective:.2f}")
+    sources = []
+    if MOCAP.is_dir():
+        from sketchmotion.io.bvh import load_bvh
+        sources += [(c, load_bvh(MOCAP / f"{c}.bvh").motion) for c in CLIPS if (MOCAP / f"{c}.bvh").exists()]
+    try:
+        from sketchmotion.io.deepmimic import clip_paths, load_deepmimic
+        sources.append(("deepmimic jump (seed)", load_deepmimic(clip_paths()["jump"])))
+    except Exception as e:                    # pybullet not installed: no DeepMimic clips
+        print(f"(DeepMimic jump skipped: {e})")
+    for name, motion in sources:
+        rows = np.array([measures(motion.character, motion.q, a, b) for a, b in takeoffs(motion)])
+        if not len(rows):
+            continue
+        mean, lo, hi = rows.mean(0), rows.min(0), rows.max(0)
+        cell = lambda k, f: f"{mean[k]:{f}} ({lo[k]:{f}}-{hi[k]:{f}})"  # noqa: E731
+        print(f"{name[:28] + f' x{len(rows)}':<34} {cell(0, '.0f'):>14} {cell(1, '.0f'):>14} {cell(2, '.0f'):>14} "
+              f"{cell(3, '.0f'):>14} {cell(4, '.2f'):>17} {cell(5, '.2f'):>17}")
+    print("COM: the fraction of the character's standing COM height (zero pose); 'start': the ground stage's first"
+          " frame\n(the motion's first frame for the broad jump, 0.8 s before takeoff or the stage's start for mocap).")
+
+
+if __name__ == "__main__":
+    main()

@@ -20,7 +20,10 @@ from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMo
 # Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
 # angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0,
-                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0}
+                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 0.0}
+# weights['rest'] that makes a motion begin and end in the sketch's pose (the transition poses'
+# weight; off by default, see build_problem)
+REST_WEIGHT = 10.0
 
 
 # Knot times (fractions of a ground stage) of figure 6's curve. A takeoff from rest stores
@@ -84,6 +87,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     ``transition_poses`` maps frame -> pose (n,) (section 5: from the pose prior and IK, or the
     user): the joints below the root follow it at that frame, weighted by ``weights['transition']``
     per rad^2 (the root's place and heading stay the contacts' and momentum's to decide).
+    With ``weights['rest']`` > 0 (:data:`REST_WEIGHT`: the CLI's ``--rest-poses``) the joints
+    follow the sketch's pose at the first and last frame where the motion is at rest there.
     ``shape`` says whether the curves' shape conditions are 'hard' inequalities or 'soft'
     penalties (the default: with knots at fixed times the conditions can exclude every motion a
     planted foot can make, while the momentum equalities themselves stay hard)."""
@@ -178,6 +183,18 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                     (pb.inequalities if shape == "hard" else pb.objectives).append(term)
     pb.equalities.append(QuaternionNorm("quaternion_norm"))
     joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
+    # the sketch's pose where the motion begins and ends at rest (weights['rest'] per rad^2):
+    # nothing in the physics or the objective picks a pose to stand in, and without it the
+    # cheapest is to stay in the crouch (the broad jump begins and ends squatting, COM at 65% of
+    # its standing height, trunk folded 145 deg onto the thighs). Off by default: at REST_WEIGHT
+    # the broad jump begins and ends standing (98% / 99%), but the default continuation no longer
+    # settles every example (the broad jump without the prior stops at 40 steps) and the
+    # take-off's sagittal angular momentum loses figure 6's dip (p2 = p1 = 0)
+    for i, f in ((0, 0), (len(st) - 1, T - 1)):
+        if st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
+            pb.objectives.append(Keyframe(f"rest:{f}", (f,) * len(joint_dofs), tuple(joint_dofs),
+                                          tuple(float(motion.q[f, d]) for d in joint_dofs), hard=False,
+                                          weight=w["rest"]))
     for f, pose in sorted((transition_poses or {}).items()):
         pose = np.asarray(pose, dtype=np.float64)
         if not 0 <= int(f) < motion.n_frames or pose.shape != (ch.n_dofs,) or not np.all(np.isfinite(pose)):
