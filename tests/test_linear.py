@@ -7,15 +7,18 @@ import pytest
 from sketchmotion.solve.linear import BandedSystem, Held, SparseLDL, UpperPattern
 
 
-def _gauss_newton_like(rng, T=12, n=5, p=4):
-    """J^T J + delta I for rows coupling 3 consecutive frames, some rows touching the parameters;
-    coordinates shuffled so that they are not in frame order."""
+def _gauss_newton_like(rng, T=12, n=5, p=4, staged=False):
+    """J^T J + delta I for rows coupling 3 consecutive frames, some rows touching the parameters
+    (with ``staged``, parameter j only on rows of the j-th of p equal runs of frames, as a stage's
+    parameters do); coordinates shuffled so that they are not in frame order."""
     rows = []
     for t in range(T - 2):
         for _ in range(2 * n):
             r = np.zeros(T * n + p)
             r[t * n:(t + 3) * n] = rng.normal(size=3 * n)
-            if rng.random() < 0.3:
+            if staged:
+                r[T * n + min(p - 1, t * p // (T - 2))] = rng.normal()
+            elif rng.random() < 0.3:
                 r[T * n:] = rng.normal(size=p)
             rows.append(r)
     J = np.array(rows)
@@ -46,6 +49,22 @@ def test_banded_schur_solve_equals_dense_solve():
     Hq = H[q][:, q]
     np.testing.assert_allclose(BandedSystem(sp.csc_matrix(Hq), frame[q]).solve(b[q], damping[q], none[q]),
                                np.linalg.solve(Hq + np.diag(damping[q]), b[q]), rtol=1e-9, atol=1e-12)
+
+
+def test_banded_schur_with_stage_parameters_equals_dense_solve():
+    """Parameters that couple to their own stage's frames only: the Schur complement's
+    triangular solves start at each group's first row; one and several right-hand sides."""
+    rng = np.random.default_rng(9)
+    H, frame = _gauss_newton_like(rng, T=30, n=3, p=5, staged=True)
+    system = BandedSystem(sp.csc_matrix(H), frame)
+    assert system.ldl is None and len(system.order) - system.nq == 5     # the band path, 5 parameters
+    damping = 0.1 * rng.random(len(H))
+    B = rng.normal(size=(len(H), 3))
+    for fixed in (np.zeros(len(H), bool), rng.random(len(H)) < 0.2):
+        f = system.factor(damping, fixed)
+        np.testing.assert_allclose(f.solve(B[:, 0]), _reference(H, damping, fixed, B[:, 0]), rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(f.solve_many(B), np.stack([_reference(H, damping, fixed, b) for b in B.T], 1),
+                                   rtol=1e-9, atol=1e-12)
 
 
 def test_indefinite_matrix_falls_back_on_lu():

@@ -15,12 +15,12 @@ Levenberg-Marquardt damping to its diagonal and decouples the coordinates held a
 bandwidth 128, 57 parameters) a solve takes about 23 ms against 85-95 ms for SuperLU with COLAMD;
 falls back on SuperLU when the matrix is not numerically positive definite.
 
-The Schur complement costs p banded solves, so with many stages (p grows with the motion's
-length) it grows quadratically: on 16 jumps in a row (25,707 unknowns, 552 parameters) 1.6 s of
-a factorization's 1.7 s are those solves. When the parameters outnumber the band's width
+The Schur complement costs p triangular solves (:class:`_BandedSchur`), so with many stages
+(p grows with the motion's length) it grows quadratically: on 16 jumps in a row (25,707 unknowns,
+552 parameters) 1.6 s of a factorization's 1.7 s were those solves (two passes each then). When the parameters outnumber the band's width
 (p > u) the system goes instead to a sparse LDL^T factorization (qdldl, AMD ordering), whose
 symbolic analysis a :class:`SparseLDL` keeps across the factorizations of one solve: 0.36 s
-there, linear in the length; on the broad jump (p = 57 < u) the band stays (20 ms against
+there, linear in the length; on the broad jump (p = 57 < u) the band stays (10 ms against
 43 ms). The solver's Gauss-Newton matrices all have one pattern (zeros stored), so what depends
 on the pattern only (ordering, band width, where each stored entry goes, the LDL's upper
 triangle) is worked out once per solve (:class:`_Structure`, kept by the ``SparseLDL``).
@@ -159,32 +159,68 @@ class Held(Factor):
 
 
 class _BandedSchur(Factor):
-    """Banded Cholesky of A and the Cholesky of the Schur complement S = C - B' A^-1 B."""
+    """Banded Cholesky A = U'U and the Cholesky of the Schur complement S = C - W'W, W = U'^-1 B.
+
+    W takes one triangular pass where A^-1 B takes two, and a column of B that is zero above
+    row r (a stage's parameters couple to its frames only) has W zero there too, so each group
+    of columns is solved from its first row on: on the broad jump 3 ms against 8-9 ms for
+    A^-1 B, of a factorization's 13 ms. A solve is then x = U^-1 (U'^-1 a - W y) with
+    S y = b - W' U'^-1 a: two triangular passes, as before."""
 
     def __init__(self, order, fixed, ab, B, C):
         self.order, self.fixed = order, fixed
         self.cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
         self.nq = ab.shape[1]
         if C.size:
-            self.AiB = sla.cho_solve_banded((self.cb, False), B.toarray(), check_finite=False)
-            self.B = B
-            self.cs = sla.cho_factor(C - B.T @ self.AiB, check_finite=False)
+            self.W = _forward_columns(self.cb, B)
+            self.cs = sla.cho_factor(C - self.W.T @ self.W, check_finite=False)
 
     def solve(self, rhs):            # rhs (N,) or (N, k)
         with single_blas_thread():
             b = np.where(self.fixed if rhs.ndim == 1 else self.fixed[:, None], 0.0, rhs)[self.order]
+            b = b.reshape(len(b), -1)
             nq = self.nq
-            Aib = sla.cho_solve_banded((self.cb, False), b[:nq], check_finite=False)
+            w = _tbtrs(self.cb, b[:nq], "T")
             if nq == len(b):
-                x = Aib
+                x = _tbtrs(self.cb, w, "N")
             else:
-                y = sla.cho_solve(self.cs, b[nq:] - self.B.T @ Aib, check_finite=False)
-                x = np.concatenate([Aib - self.AiB @ y, y])
+                y = sla.cho_solve(self.cs, b[nq:] - self.W.T @ w, check_finite=False)
+                x = np.concatenate([_tbtrs(self.cb, w - self.W @ y, "N"), y])
         out = np.empty_like(x)
         out[self.order] = x
-        return out
+        return out[:, 0] if rhs.ndim == 1 else out
 
     solve_many = solve
+
+
+def _tbtrs(cb: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
+    """U'^-1 b (trans 'T') or U^-1 b ('N') for the upper band factor cb (LAPACK dtbtrs)."""
+    x, info = sla.lapack.dtbtrs(cb, b, uplo="U", trans=trans)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"dtbtrs: info {info}")
+    return x
+
+
+def _forward_columns(cb: np.ndarray, B: sp.csc_matrix) -> np.ndarray:
+    """W = U'^-1 B (nq, p) for the upper band factor cb, each group of B's columns solved from
+    its first nonzero row on (rows above it stay zero): the trailing block of U is the factor's
+    own band from that column on. Columns whose first rows lie within a band width of each
+    other share one solve."""
+    nq, p = B.shape
+    u = cb.shape[0] - 1
+    W = np.zeros((nq, p))
+    first = np.array([B.indices[B.indptr[j]:B.indptr[j + 1]].min(initial=nq) for j in range(p)])
+    order = np.argsort(first, kind="stable")
+    k = 0
+    while k < p and first[order[k]] < nq:
+        r0 = first[order[k]]
+        m = k
+        while m < p and first[order[m]] < min(r0 + u, nq):
+            m += 1
+        cols = order[k:m]
+        W[r0:, cols] = _tbtrs(cb[:, r0:], B[r0:, cols].toarray(), "T")
+        k = m
+    return W
 
 
 class _SparseLU(Factor):
