@@ -46,8 +46,14 @@ def main():
     t = time.perf_counter()
     import sklearn.neighbors  # noqa: F401
     t_import = time.perf_counter() - t
+    # so is the first synthesis of a process (torch's first vmapped products and the lazy
+    # imports: about a second more than the same solve again)
+    t = time.perf_counter()
+    sm.synthesize("broad-jump", prior=PRIOR, progress=False)
+    t_first = time.perf_counter() - t
     print(f"torch {__import__('torch').__version__}, {os.cpu_count()} cores; times include detection, "
-          f"transition poses (prior + IK) and the solve; importing scikit-learn first took {t_import:.1f} s")
+          f"transition poses (prior + IK) and the solve; importing scikit-learn first took {t_import:.1f} s, "
+          f"the process's first synthesis (the broad jump, not in the table) {t_first:.1f} s")
     print(f"{'example':<22} {'frames':>6} {'dofs':>5} {'vars':>7} {'constr':>7} {'iters':>5} {'seconds':>8} "
           f"{'max viol':>10} {'acc err':>9} status")
     first = None
