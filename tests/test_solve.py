@@ -161,6 +161,21 @@ def test_the_broad_jump_starts_and_ends_at_rest(broad_jump):
         assert np.abs(m.angular.numpy()[i]).max() < 1e-5                            # kg m^2/s
 
 
+def test_the_jacobian_does_not_wake_torch_dynamo():
+    """The solver's forward-mode products stay clear of the torch ops whose functorch rules are
+    Python references (torch.linalg.cross, a float times a dual): their first call imports
+    torch._dynamo and sympy, about 800 modules, a second of every process's first synthesis."""
+    import subprocess
+    import sys
+    code = ("import sys; from sketchmotion import load_sketch; from sketchmotion.examples import example_path; "
+            "from sketchmotion.problem import build_problem; from sketchmotion.problem.initial import crouch_start; "
+            "from sketchmotion.solve import Residuals; pb = build_problem(load_sketch(example_path('broad-jump'))); "
+            "R = Residuals(pb); R.jacobian(R.space.start(R.join(*pb.start_point(crouch_start(pb))).numpy())); "
+            "print('torch._dynamo' in sys.modules, 'sympy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["False", "False"]
+
+
 def test_rest_poses_begin_and_end_the_broad_jump_standing(broad_jump):
     """weights['rest'] (the CLI's --rest-poses): the joints take the sketch's pose at the first
     and last frame, so the jump begins and ends standing. Measured: COM at 98% / 99% of the

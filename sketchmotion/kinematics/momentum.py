@@ -19,6 +19,7 @@ from ..character.model import Character
 from .dual import constant
 from .fk import BodyStates, homogeneous, tables, world_states_by_level
 from .mass_points import cross_sum, mass_points
+from .rotations import cross
 
 
 @dataclass
@@ -98,8 +99,8 @@ def interval_momentum(ch: Character, mo: Moments, fps: float) -> Momentum:
     C, Q = mo
     rate, M = constant(float(fps), C), constant(tables(ch).total_mass, C)
     V = (C[:, 1:] - C[:, :-1]) * rate
-    L = (Q - M * torch.linalg.cross(C[:, :-1], C[:, 1:], dim=0)) * rate
-    return Momentum((0.5 * (C[:, 1:] + C[:, :-1])).T, V.T, (M * V).T, L.T)
+    L = (Q - M * cross(C[:, :-1], C[:, 1:])) * rate
+    return Momentum(((C[:, 1:] + C[:, :-1]) * constant(0.5, C)).T, V.T, (M * V).T, L.T)
 
 
 def motion_interval_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
@@ -138,7 +139,7 @@ def _about_com(ch: Character, C, V, L0) -> Momentum:
     each: shifting L0 to the COM subtracts ``M C x V``."""
     M = constant(tables(ch).total_mass, C)
     P = M * V
-    return Momentum(C.T, V.T, P.T, (L0 - torch.linalg.cross(C, P, dim=0)).T)
+    return Momentum(C.T, V.T, P.T, (L0 - cross(C, P)).T)
 
 
 _FIRST = (-3.0, 4.0, -1.0)       # second-order one-sided difference at the start (x h/2)

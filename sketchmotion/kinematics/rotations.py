@@ -68,3 +68,12 @@ def matmul_cm(A: torch.Tensor, B: torch.Tensor) -> torch.Tensor:
     matrices over many frames this broadcast multiply-and-sum over contiguous planes is several
     times faster than ``bmm`` on (..., i, j) stacks, forward and backward."""
     return (A.unsqueeze(2) * B.unsqueeze(0)).sum(1)
+
+
+def cross(a: torch.Tensor, b: torch.Tensor, dim: int = 0) -> torch.Tensor:
+    """a x b along ``dim`` (size 3), by components. Under functorch's vmap and jvp (the solver's
+    Jacobian) torch.linalg.cross runs a Python decomposition whose first call imports
+    torch._dynamo: 800 modules, about a second of every process's first synthesis."""
+    a0, a1, a2 = a.unbind(dim)
+    b0, b1, b2 = b.unbind(dim)
+    return torch.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], dim=dim)
