@@ -176,7 +176,7 @@ def test_the_jacobian_does_not_wake_torch_dynamo():
     assert out == ["False", "False"]
 
 
-def test_rest_poses_begin_and_end_the_broad_jump_standing(broad_jump):
+def test_rest_poses_begin_and_end_the_broad_jump_standing():
     """weights['rest'] (the CLI's --rest-poses): the joints take the sketch's pose at the first
     and last frame, so the jump begins and ends standing. Measured: COM at 98% / 99% of the
     standing (zero-pose) height, against 65% / 64% by default, where the motion begins and ends

@@ -16,14 +16,15 @@ bandwidth 128, 57 parameters) a solve takes about 23 ms against 85-95 ms for Sup
 falls back on SuperLU when the matrix is not numerically positive definite.
 
 The Schur complement costs p triangular solves (:class:`_BandedSchur`), so with many stages
-(p grows with the motion's length) it grows quadratically: on 16 jumps in a row (25,707 unknowns,
-552 parameters) 1.6 s of a factorization's 1.7 s were those solves (two passes each then). When the parameters outnumber the band's width
-(p > u) the system goes instead to a sparse LDL^T factorization (qdldl, AMD ordering), whose
-symbolic analysis a :class:`SparseLDL` keeps across the factorizations of one solve: 0.36 s
-there, linear in the length; on the broad jump (p = 57 < u) the band stays (10 ms against
-43 ms). The solver's Gauss-Newton matrices all have one pattern (zeros stored), so what depends
-on the pattern only (ordering, band width, where each stored entry goes, the LDL's upper
-triangle) is worked out once per solve (:class:`_Structure`, kept by the ``SparseLDL``).
+(p grows with the motion's length) it grows quadratically: on 16 jumps in a row (25,707
+unknowns, 552 parameters) 1.6 s of a factorization's 1.7 s were those solves (two passes each
+then). When the parameters outnumber the band's width (p > u) the system goes instead to a
+sparse LDL^T factorization (qdldl, AMD ordering), whose symbolic analysis a :class:`SparseLDL`
+keeps across the factorizations of one solve: 0.36 s there, linear in the length; on the broad
+jump (p = 57 < u) the band stays (10 ms against 43 ms). The solver's Gauss-Newton matrices all
+have one pattern (zeros stored), so what depends on the pattern only (ordering, band width,
+where each stored entry goes, the LDL's upper triangle) is worked out once per solve
+(:class:`_Structure`, kept by the ``SparseLDL``).
 """
 from __future__ import annotations
 
