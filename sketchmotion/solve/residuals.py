@@ -139,14 +139,6 @@ class Residuals:
                                     torch.ones(self.mo, dtype=torch.float64)])
         self._split_separable()
         self._step_axes()
-        # bodies whose transforms the coupled terms read (contacts, clearances): their level
-        # positions, and each body's column among them (-1: not read)
-        used = sorted({t.body for t in [*self._coupled.equalities, *self._coupled.inequalities]
-                       if isinstance(t, (ContactPoint, GroundClearance))})
-        perm = tables(pb.character).perm
-        self._x_levels = perm[torch.as_tensor(used, dtype=torch.long)]
-        self._x_perm = torch.full((pb.character.n_bodies,), -1, dtype=torch.long)
-        self._x_perm[torch.as_tensor(used, dtype=torch.long)] = torch.arange(len(used))
         self._build_pattern()
 
     def _step_axes(self):
@@ -170,26 +162,45 @@ class Residuals:
         self._axis_moved = torch.as_tensor(moved, dtype=torch.float64)[:, None, None, :, None]
 
     def _split_separable(self):
-        """The :data:`SEPARABLE` objective terms apart from the rest ('coupled': every equality,
-        inequality and other objective): two sub-problems, the coupled rows' positions in [c; g; r]
-        (``_c_rows``) and per separable term (kind, its rows (slice), the term)."""
+        """The per-frame terms apart from the rest ('coupled'): the :data:`SEPARABLE` objectives
+        and the equality / inequality rows of one frame's transforms or quaternions (contacts,
+        ground clearances, quaternion norms: 85% of the constraint rows); two sub-problems, the
+        coupled rows' positions in [c; g; r] (``_c_rows``, ``_s_rows`` those of the separate
+        sub-problem's [c; g; r]) and per separable block (kind, its rows, the terms, the frames its
+        rows sit on: None for every frame in order)."""
         pb = self.problem
-        sep = [o for o in pb.objectives if getattr(o, "kind", None) in SEPARABLE]
-        ids = {id(o) for o in sep}
-        self._coupled = replace(pb, objectives=[o for o in pb.objectives if id(o) not in ids])
-        self._separate = replace(pb, equalities=[], inequalities=[], objectives=sep)
-        rows, self._sep, start = [np.arange(self.me + self.mi)], [], self.me + self.mi
-        for o in pb.objectives:
-            size = self.obj_sizes[o.name]
-            if id(o) in ids:
-                self._sep.append((SEPARABLE[o.kind], slice(start, start + size), o))
-            else:
-                rows.append(np.arange(start, start + size))
+        per_frame = (ContactPoint, GroundClearance, QuaternionNorm)
+        sep_e = [t for t in pb.equalities if isinstance(t, per_frame)]
+        sep_i = [t for t in pb.inequalities if isinstance(t, per_frame)]
+        sep_o = [o for o in pb.objectives if getattr(o, "kind", None) in SEPARABLE]
+        ids = {id(t) for t in sep_e + sep_i + sep_o}
+        self._coupled = replace(pb, equalities=[t for t in pb.equalities if id(t) not in ids],
+                                inequalities=[t for t in pb.inequalities if id(t) not in ids],
+                                objectives=[o for o in pb.objectives if id(o) not in ids])
+        self._separate = replace(pb, equalities=sep_e, inequalities=sep_i, objectives=sep_o)
+        where, start = {}, 0                                   # term -> its rows in [c; g; r]
+        for t, size in zip([*pb.equalities, *pb.inequalities, *pb.objectives],
+                           [*self.eq_sizes.values(), *self.ineq_sizes.values(), *self.obj_sizes.values()]):
+            where[id(t)] = np.arange(start, start + size)
             start += size
-        self._c_rows = np.concatenate(rows)
-        self._s_rows = np.concatenate([np.arange(self.m)[sl] for _, sl, _ in self._sep]) if sep \
-            else np.zeros(0, np.int64)
+        cat = lambda xs: np.concatenate(xs) if xs else np.zeros(0, np.int64)  # noqa: E731
+        self._s_rows = cat([where[id(t)] for t in sep_e + sep_i + sep_o])
+        self._c_rows = np.setdiff1d(np.arange(self.m), self._s_rows)     # ascending: the coupled order
         self.mc = len(self._c_rows)
+        self._sep = []
+        contacts = [t for t in sep_e if isinstance(t, ContactPoint)]
+        if contacts:                            # all contacts as one block: row triples on their frames
+            sizes = [len(t.frames) for t in contacts]
+            perm = tables(pb.character).perm.numpy()
+            self._contact_level = torch.as_tensor(np.repeat([perm[t.body] for t in contacts], sizes))
+            self._contact_local = torch.as_tensor(np.repeat([(*t.local, 1.0) for t in contacts], sizes, axis=0))
+            frames = torch.as_tensor(np.concatenate([t.frames for t in contacts]))
+            self._sep.append(("unary", cat([where[id(t)] for t in contacts]), contacts, frames))
+        for t in sep_e + sep_i:
+            if not isinstance(t, ContactPoint):
+                self._sep.append(("unary", where[id(t)], t, None))
+        for o in sep_o:
+            self._sep.append((SEPARABLE[o.kind], where[id(o)], o, None))
 
     # -- evaluation ---------------------------------------------------------------------------
     def split_z(self, z: torch.Tensor):
@@ -263,20 +274,22 @@ class Residuals:
             return torch.cat([out, out.new_zeros(self.n_colours - 3 * nt, *out.shape[1:])])
 
         vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])))
-        # the coupled terms read the transforms of the bodies in contact terms only
-        lv = self._x_levels
-        f = lambda zz, XX, MM: _rows(self._coupled, zz, LevelStates(XX, perm=self._x_perm),  # noqa: E731
-                                     moments=Moments(*MM))
+        # the coupled terms read the mass points' moments and z only (the transforms' rows are
+        # separable)
+        none = LevelStates(X[:, :, :0], perm=torch.full((ch.n_bodies,), -1, dtype=torch.long))
+        f = lambda zz, MM: _rows(self._coupled, zz, none, moments=Moments(*MM))  # noqa: E731
 
-        def push(vz, vX, vM):
-            return torch.func.jvp(f, (z, X[:, :, lv], tuple(mass_moments(ch, Y))), (vz, vX, vM))
+        def push(vz, vM):
+            return torch.func.jvp(f, (z, tuple(mass_moments(ch, Y))), (vz, vM))
 
-        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, by_colour((dX[:, :, :, lv], frames[0])), vM)
+        vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, vM)
         values = torch.empty(self.m, dtype=torch.float64)
         values[self._c_rows] = vals_c
         values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
+        scale = self.row_scale.numpy()
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
-                             [(kind, sl, self._features(o, dY, dirs)) for kind, sl, o in self._sep])
+                             [(kind, rows, self._features(o, q, dX, dY, dirs, frames, scale[rows]), frames)
+                              for kind, rows, o, frames in self._sep])
 
     def _frame_tangents(self, q: torch.Tensor):
         """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, and their
@@ -301,22 +314,38 @@ class Residuals:
         dY = mass_points(ch, dX.permute(1, 2, 3, 0, 4).reshape(3, 4, B, nt * T))
         return X, Y, dX, dY.reshape(3, 4, B, nt, T).permute(3, 0, 1, 2, 4)
 
-    def _features(self, o, dY: torch.Tensor, dirs: torch.Tensor) -> torch.Tensor:
-        """G (T, n_t, K): the derivative of a separable term's K per-frame features along each
-        step coordinate of that frame (weight included), a view of (n_t, T, K) memory."""
-        w = float(np.sqrt(o.weight))
-        if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent
-            # (nt, T, K), K innermost for the products (the vmapped output has T innermost)
-            G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY).contiguous()
-        else:                                   # dof_velocity, sketch: q[:, dofs]
-            G = dirs[:, :, list(o.dofs)]
-        return (w * G).permute(1, 0, 2)
+    def _features(self, o, q, dX, dY, dirs, frames, scale) -> torch.Tensor:
+        """G (F, n_t, K): the derivative of a separable block's K features on each of its F
+        frames (every frame, or ``frames``) along each step coordinate of that frame, weight and
+        row ``scale`` included. ``o``: the objective, the per-frame constraint term, or the list
+        of contact terms; dX, dY (n_t, 3, 4, B, T) the frames' transform and mass-point tangents,
+        dirs (n_t, T, n) the step coordinates' directions in q."""
+        if isinstance(o, list):                 # contacts: d(X_body(t) [local; 1]) per row triple
+            dXc = dX[:, :, :, self._contact_level, frames]                  # (nt, 3, 4, R)
+            G = torch.einsum("kiar,ra->rki", dXc, self._contact_local)
+        elif isinstance(o, GroundClearance):    # heights of the sole points: (nt, T, K)
+            pts = torch.cat([torch.as_tensor(o.points, dtype=torch.float64),
+                             torch.ones(len(o.points), 1, dtype=torch.float64)], dim=1)
+            G = torch.einsum("kat,pa->tkp", dX[:, 1, :, int(tables(self.problem.character).perm[o.body])], pts)
+        elif isinstance(o, QuaternionNorm):     # d |q_j|^2 = 2 q_j . dq_j
+            cols = tables(self.problem.character).quat_cols
+            G = 2.0 * torch.einsum("tjc,ktjc->tkj", q[:, cols], dirs[:, :, cols])
+        else:
+            w = float(np.sqrt(o.weight))
+            if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent
+                # (nt, T, K), K innermost for the products (the vmapped output has T innermost)
+                G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY).contiguous()
+            else:                                   # dof_velocity, sketch: q[:, dofs]
+                G = dirs[:, :, list(o.dofs)]
+            return (w * G).permute(1, 0, 2)
+        s = torch.as_tensor(scale).reshape(G.shape[0], 1, G.shape[2])
+        return G * s
 
     # -- sparsity ---------------------------------------------------------------------------------
     def _row_layout(self):
         """Per coupled row: anchor frame (-1: the row depends on parameters only) and parameter
         block (offset, size) or (-1, 0), in the coupled problem's [c; g; r] order."""
-        pb, T = self._coupled, self.T
+        pb = self._coupled
         anchors, poff, psize = [], [], []
 
         def add(frames, per_frame, param=None):
@@ -326,26 +355,20 @@ class Residuals:
             poff.append(np.full(len(a), off))
             psize.append(np.full(len(a), size))
 
-        J = tables(pb.character).quat_cols.shape[0]
+        # (contacts, clearances and quaternion norms are separable: not among these rows)
         for t in pb.equalities:
             if isinstance(t, Keyframe):
                 add(t.frames, 1)
-            elif isinstance(t, ContactPoint):
-                add(t.frames, 3)
             elif isinstance(t, FlightCOM):
                 add(t.frames, 3, t.param)
             elif isinstance(t, (FlightMomentum, FlightAngularMomentum, GroundMomentum)):
                 add(t.intervals, 3, t.param)      # interval a: frames a, a + 1, inside a's window
             elif isinstance(t, CurveEnd):
                 add([-1] * 3, 1, t.param)         # parameters only: no frame
-            elif isinstance(t, QuaternionNorm):
-                add(range(T), J)
             else:
                 raise NotImplementedError(f"no sparsity layout for the equality term {type(t).__name__}")
         for t in pb.inequalities:
-            if isinstance(t, GroundClearance):
-                add(range(T), len(t.points))
-            elif isinstance(t, CurveShape):
+            if isinstance(t, CurveShape):
                 add([-1] * 9, 1, t.param)      # parameters only: no frame
             else:
                 raise NotImplementedError(f"no sparsity layout for the inequality term {type(t).__name__}")
@@ -531,7 +554,8 @@ class Linearization:
 
     def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor, separable=()):
         self.res, self.values, self.JV = res, values, JV
-        self.separable = list(separable)          # (kind, rows (slice), G (T, n_t, K))
+        # (kind, rows, G (F, n_t, K), frames: None for every frame, else (F,) the frame of each G)
+        self.separable = list(separable)
         self._J = self._Jp = None
 
     @property
@@ -543,18 +567,21 @@ class Linearization:
                 R._full = R._csr_pattern(np.arange(R.mc))
             row, colour, indices, indptr = R._full
             Jc = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.mc, R.space.Nt))
-            blocks = [Jc] + [self._separable_csr(kind, G) for kind, _, G in self.separable]
+            blocks = [Jc] + [self._separable_csr(kind, G, f) for kind, _, G, f in self.separable]
+            sep = [rows for _, rows, _, _ in self.separable]
+            sep = np.concatenate(sep) if sep else np.zeros(0, np.int64)
             order = np.empty(R.m, np.int64)
             order[R._c_rows] = np.arange(R.mc)
-            order[R._s_rows] = R.mc + np.arange(len(R._s_rows))
+            order[sep] = R.mc + np.arange(len(sep))
             self._J = sp.vstack(blocks, format="csr")[order]
         return self._J
 
-    def _separable_csr(self, kind: str, G: torch.Tensor) -> sp.csr_matrix:
+    def _separable_csr(self, kind: str, G: torch.Tensor, frames) -> sp.csr_matrix:
         R = self.res
         T, nt, K = G.shape
         g = G.transpose(1, 2).numpy()                                        # (T, K, nt)
-        frame_cols = np.arange(T)[:, None, None] * nt + np.arange(nt)        # (T, 1, nt)
+        at = np.arange(T) if frames is None else frames.numpy()
+        frame_cols = at[:, None, None] * nt + np.arange(nt)                  # (T, 1, nt)
         if kind == "unary":
             cols = np.broadcast_to(frame_cols, g.shape).reshape(T * K, nt)
             data = g.reshape(T * K, nt)
@@ -587,9 +614,13 @@ class Linearization:
         out = torch.zeros(T, nt, dtype=torch.float64)
         for k in range(3):
             out.index_add_(0, R._frames_t[:, k], M[k].T)
-        for kind, sl, G in self.separable:
-            u = torch.as_tensor(v[sl]).reshape(-1, G.shape[2])
-            out += torch.einsum("tnk,tk->tn", G, _on_frames(kind, u, -1.0))
+        for kind, rows, G, frames in self.separable:
+            u = torch.as_tensor(v[rows]).reshape(-1, G.shape[2])
+            Gu = torch.einsum("tnk,tk->tn", G, _on_frames(kind, u, -1.0))
+            if frames is None:
+                out += Gu
+            else:
+                out.index_add_(0, frames, Gu)
         g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
         if len(R._param_rows):
             gp = self.J_params.T @ vc[R._param_rows]
@@ -616,11 +647,14 @@ class Linearization:
             G = (Ac.transpose(1, 2) @ Ac).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
             store.index_add_(0, R._blk[9 * s0:9 * (s0 + FRAME_CHUNK)], G)
         blocks = store.view(T, 5, n, n)                               # (frame, frame offset + 2)
-        for kind, sl, F in self.separable:
-            if not weights[sl].any():
+        for kind, rows, F, frames in self.separable:
+            if not weights[rows].any():
                 continue
-            w = torch.as_tensor(weights[sl]).reshape(-1, F.shape[2])
+            w = torch.as_tensor(weights[rows]).reshape(-1, F.shape[2])
             wd = _on_frames(kind, w, 1.0)                             # (T, K) weights of G_t^T G_t
+            if frames is not None:                                    # rows on some frames (unary)
+                blocks[:, 2].index_add_(0, frames, (F * wd[:, None, :]) @ F.transpose(1, 2))
+                continue
             for a in range(0, T, FRAME_CHUNK):                        # in chunks of frames (cache)
                 b = min(a + FRAME_CHUNK, T)
                 blocks[a:b, 2] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
