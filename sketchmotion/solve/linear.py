@@ -1,12 +1,12 @@
 """Linear solves with the damped Gauss-Newton matrix: banded Cholesky plus a Schur complement.
 
 In frame-major order the matrix is block-banded (a row anchored at frame t couples frames
-t-1..t+1, so the Gauss-Newton matrix couples frames t-2..t+2) except for the few stage
+t and t+1, so the Gauss-Newton matrix couples frames t-1..t+1) except for the few stage
 parameters, which couple to whole stages. Ordering the step coordinates by frame, with the
 parameters last, gives
 
     [A  B] [x]   [a]
-    [B' C] [y] = [b],   A banded (bandwidth ~ 3 frames of DOFs), C small and dense,
+    [B' C] [y] = [b],   A banded (bandwidth ~ 2 frames of DOFs), C small and dense,
 
 solved by a banded Cholesky of A (LAPACK pbtrf, O(N u^2)) and the Schur complement
 S = C - B' A^-1 B. The band storage is built once per Gauss-Newton matrix; each solve adds the

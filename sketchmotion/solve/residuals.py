@@ -1,15 +1,15 @@
 """The problem as one vector function of z = [q.flatten(), params] with a sparse Jacobian in the
 solver's step space.
 
-Every term's residual at a row "anchored" at frame a depends only on the poses of frames
-a-1..a+1 (the momentum of the interval between frames a and a + 1 is anchored at a) and on at
-most one named parameter block. So the Jacobian is block-banded, and colouring the columns by
-(frame mod 3, step coordinate) plus (index inside a parameter block) lets ``3 n_t + max block
-size`` forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever
-the number of frames: the cost grows linearly with the motion's length. The objective terms
-made of per-frame features (mass displacement, DOF velocity, closeness to the sketch:
-:data:`SEPARABLE`, most of the rows) need no colours: their rows follow from each frame's own
-derivatives, which the products compute first.
+Every term's residual at a row "anchored" at frame a depends only on the poses of frames a and
+a + 1 (the momentum of the interval between them is anchored at a) and on at most one named
+parameter block. So the Jacobian is block-banded, and colouring the columns by (frame mod 2,
+step coordinate) plus (index inside a parameter block) lets ``2 n_t + max block size``
+forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever the
+number of frames: the cost grows linearly with the motion's length. The rows of one frame's
+transforms, mass points or quaternions (mass displacement, DOF velocity, closeness to the sketch,
+contacts, ground clearances, quaternion norms: 97% of the rows) need no colours: they follow
+from each frame's own derivatives, which come first, from the joint axes.
 
 Steps live in the tangent space (:class:`StepSpace`): quaternion joints move by rotation vectors
 (3 numbers instead of 4, unit length kept exactly), every other variable by addition. The seeds
@@ -36,8 +36,14 @@ from ..rotations import quat_multiply
 # Objective terms made of per-frame features F_t (of one frame's pose only): 'pair' terms are
 # the differences F_{t+1} - F_t of consecutive frames, 'unary' terms F_t itself. Their Jacobian
 # rows follow from the per-frame derivatives (G_t = dF_t), so they stay out of the coloured
-# products: they are 83% of the human's rows (mass displacement alone 212 of 376 per frame).
+# products (mass displacement alone is 212 of the human's 383 rows per frame); so do the
+# contacts, clearances and quaternion norms (:meth:`Residuals._split_separable`).
 SEPARABLE = {"mass_displacement": "pair", "dof_velocity": "pair", "sketch": "unary"}
+# Frames a coupled row may touch: its anchor frame a and the next (the momentum of the interval
+# a..a+1); the columns are coloured by frame mod WINDOW, and the Gauss-Newton matrix couples
+# frames t-1..t+1. (With central differences, rows of frames a-1..a+1, it was 3: the band then
+# 3 frames wide, 40% more colours.)
+WINDOW = 2
 # frames per chunk of the Gauss-Newton products, which then stay in cache (one pass over the 585
 # frames of 16 broad jumps took twice as long)
 FRAME_CHUNK = 64
@@ -256,7 +262,7 @@ class Residuals:
         seeds = self.seeds(z.numpy())
         nt, T, ch = self.space.nt, self.T, self.problem.character
         q = z[:self.nq].reshape(T, self.n)
-        dirs = seeds[:3 * nt, :self.nq].reshape(3, nt, T, self.n).sum(0)      # (nt, T, n), all frames
+        dirs = seeds[:WINDOW * nt, :self.nq].reshape(WINDOW, nt, T, self.n).sum(0)   # (nt, T, n), all frames
         X, Y, dX, dY = self._frame_tangents(q)
         # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
         # the moments of the mass points likewise, split by the frame that moves (pairs: two)
@@ -264,14 +270,14 @@ class Residuals:
         frames = [np.arange(T), np.arange(T - 1), np.arange(1, T)]
 
         def by_colour(*parts):
-            """Colour r nt + k moves step coordinate k on the frames t = r (mod 3): each part
-            (tangent (nt, ..., F), the frames its last axis comes from) masked to them."""
+            """Colour r nt + k moves step coordinate k on the frames t = r (mod WINDOW): each
+            part (tangent (nt, ..., F), the frames its last axis comes from) masked to them."""
             out = 0.0
             for d, f in parts:
-                m = self._frame_mask[:, f].reshape(3, 1, *[1] * (d.ndim - 2), len(f))
+                m = self._frame_mask[:, f].reshape(WINDOW, 1, *[1] * (d.ndim - 2), len(f))
                 out = out + m * d[None]
-            out = out.reshape(3 * nt, *out.shape[2:])
-            return torch.cat([out, out.new_zeros(self.n_colours - 3 * nt, *out.shape[1:])])
+            out = out.reshape(WINDOW * nt, *out.shape[2:])
+            return torch.cat([out, out.new_zeros(self.n_colours - WINDOW * nt, *out.shape[1:])])
 
         vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])))
         # the coupled terms read the mass points' moments and z only (the transforms' rows are
@@ -391,7 +397,7 @@ class Residuals:
         """Index tables for J^T W J: coupled rows grouped by window start w (padded), and the
         frame blocks each window's colour blocks land in."""
         T = self.T
-        counts = np.bincount(w, minlength=T - 2)
+        counts = np.bincount(w, minlength=T - WINDOW + 1)
         # a window with many rows (the end windows take two frames' rows each) is split into
         # several slots of a common width, so that padding to one width wastes little
         cands = np.unique(np.concatenate([counts[counts > 0], [max(1, int(counts.max()))]]))
@@ -405,8 +411,8 @@ class Residuals:
         pad = np.full((int(first[-1]), width), self.mc, dtype=np.int64)    # index mc = a zero row
         pad[first[ww] + pos // width, pos % width] = order
         self._pad = torch.as_tensor(pad)
-        fk = _colour_frames(np.repeat(np.arange(T - 2), per))               # (slots, 3) frame of colour k
-        blk = fk[:, :, None] * 5 + (fk[:, None, :] - fk[:, :, None] + 2)  # block (f, f'-f+2)
+        fk = _colour_frames(np.repeat(np.arange(T - WINDOW + 1), per))     # (slots, W) frame of colour k
+        blk = fk[:, :, None] * (2 * WINDOW - 1) + (fk[:, None, :] - fk[:, :, None] + WINDOW - 1)  # (f, f'-f+W-1)
         self._blk = torch.as_tensor(blk.reshape(-1))
 
     def _param_pairs(self):
@@ -425,7 +431,7 @@ class Residuals:
         self._pq_rows = np.flatnonzero(~self._q_free[P])                   # among the parameter rows
         Q = P[self._pq_rows]
         self._pairs, pair_idx = np.unique(blk[self._pq_rows, None] * T + self._frames[Q], return_inverse=True)
-        self._pq_pair = torch.as_tensor(pair_idx.reshape(-1))              # (|Q| 3,) pair of (row, k)
+        self._pq_pair = torch.as_tensor(pair_idx.reshape(-1))              # (|Q| W,) pair of (row, k)
         self._h_sizes = (len(self._pairs), len(blocks), pmax)
         self._pq_live = None                                               # (pairs, pmax): see _h_pattern
         self._h = None
@@ -435,7 +441,7 @@ class Residuals:
         pmax): every entry of the q-q frame blocks and of the parameter blocks, zeros included,
         and the rows (parameter, frame) of ``live``, dense over the frame's coordinates. Returns
         (indices, indptr, take): CSC arrays and, per stored entry, its position in the
-        concatenated block stores [q-q (T, 5, n, n); parameter-q (pairs, pmax, n); parameter
+        concatenated block stores [q-q (T, 2 W - 1, n, n); parameter-q (pairs, pmax, n); parameter
         blocks (blocks, pmax, pmax)]. A fixed pattern lets the sparse LDL keep its symbolic
         analysis for a whole solve (scipy's products drop the zeros that a weight of 0 leaves)."""
         if self._h is not None and np.array_equal(live, self._pq_live):
@@ -444,13 +450,13 @@ class Residuals:
         npairs, nblocks, pmax = self._h_sizes
         boff, bsize = self._boff, self._bsize
         rows, cols, src = [], [], []
-        f, o, i, j = np.meshgrid(np.arange(T), np.arange(5), np.arange(n), np.arange(n), indexing="ij")
-        g = f + o - 2
+        f, o, i, j = np.meshgrid(np.arange(T), np.arange(2 * WINDOW - 1), np.arange(n), np.arange(n), indexing="ij")
+        g = f + o - (WINDOW - 1)
         keep = (g >= 0) & (g < T)
         rows.append((f * n + i)[keep])
         cols.append((g * n + j)[keep])
         src.append(np.flatnonzero(keep.reshape(-1)))
-        base = T * 5 * n * n
+        base = T * (2 * WINDOW - 1) * n * n
         pb_, pf = self._pairs // T, self._pairs % T
         k, a, j = np.meshgrid(np.arange(npairs), np.arange(pmax), np.arange(n), indexing="ij")
         keep = live[k, a]
@@ -478,30 +484,31 @@ class Residuals:
         nt = sp_.nt
         anchor, poff, psize = self._row_layout()
         pmax = max([size for _, size in self.problem.params.values()], default=0)
-        self.n_colours = 3 * nt + pmax
+        self.n_colours = WINDOW * nt + pmax
         # seeds: unit vectors for the additive coordinates and the parameters; the quaternion
         # entries (rotation-vector directions) are filled in per point by :meth:`seeds`
         seeds = np.zeros((self.n_colours, self.N))
         f = np.arange(T)
         L = len(sp_.lin)
         for i, c in enumerate(sp_.lin):
-            seeds[(f % 3) * nt + i, f * n + c] = 1.0
+            seeds[(f % WINDOW) * nt + i, f * n + c] = 1.0
         for name, (off, size) in self.problem.params.items():
-            seeds[3 * nt + np.arange(size), self.nq + off + np.arange(size)] = 1.0
+            seeds[WINDOW * nt + np.arange(size), self.nq + off + np.arange(size)] = 1.0
         self._seeds = torch.as_tensor(seeds)
         J = len(sp_.quat_z) // T
-        colour = (f % 3)[:, None, None, None] * nt + L + 3 * np.arange(J)[None, :, None, None] \
+        colour = (f % WINDOW)[:, None, None, None] * nt + L + 3 * np.arange(J)[None, :, None, None] \
             + np.arange(3)[None, None, :, None]                             # (T, J, axis, 1)
         col = sp_.quat_z.reshape(T, J, 1, 4)                                 # (T, J, 1, coord)
         colour, col = np.broadcast_arrays(colour, col)                       # (T, J, 3, 4)
         self._quat_colour = torch.as_tensor(colour.reshape(-1))
         self._quat_col = torch.as_tensor(col.reshape(-1))
-        # q entries: for each row, the frames w..w+2 of its window, every step coordinate
-        w = np.clip(anchor - 1, 0, T - 3)                                   # window start of each row
+        # q entries: for each row, the frames w..w+W-1 of its window (ending at the anchor's next
+        # frame), every step coordinate
+        w = np.clip(anchor + 2 - WINDOW, 0, T - WINDOW)                     # window start of each row
         self._q_free = anchor < 0
-        self._frames = frames = _colour_frames(w)                           # (m, 3): frame of colour k
+        self._frames = frames = _colour_frames(w)                           # (m, W): frame of colour k
         self._frames_t = torch.as_tensor(frames)
-        self._frame_mask = torch.as_tensor((np.arange(T)[None] % 3 == np.arange(3)[:, None]).astype(np.float64))
+        self._frame_mask = torch.as_tensor((np.arange(T)[None] % WINDOW == np.arange(WINDOW)[:, None]).astype(np.float64))
         self._poff, self._psize = poff, psize
         # the rows that touch parameters, as their own small CSR (the Gauss-Newton matrix's
         # parameter blocks and the parameter part of gradients); the full pattern only on demand
@@ -516,8 +523,8 @@ class Residuals:
         column, and the CSR row pointer (len(rows) + 1) of the submatrix."""
         nt, nqt = self.space.nt, self.space.nqt
         frames, poff, psize = self._frames[rows], self._poff[rows], self._psize[rows]
-        k = np.arange(3)
-        rank = np.repeat(np.arange(len(rows)), 3 * nt)
+        k = np.arange(WINDOW)
+        rank = np.repeat(np.arange(len(rows)), WINDOW * nt)
         cols_q = (frames[:, :, None] * nt + np.arange(nt)).reshape(-1)
         colour_q = np.tile((k[:, None] * nt + np.arange(nt)).reshape(-1), len(rows))
         has = np.flatnonzero(psize > 0)
@@ -526,7 +533,7 @@ class Residuals:
         cols_p = nqt + np.repeat(poff[has], psize[has]) + j
         rk = np.concatenate([rank, rank_p])
         cols = np.concatenate([cols_q, cols_p])
-        colour = np.concatenate([colour_q, 3 * nt + j])
+        colour = np.concatenate([colour_q, WINDOW * nt + j])
         order = np.lexsort((cols, rk))
         indptr = np.concatenate([[0], np.cumsum(np.bincount(rk, minlength=len(rows)))])
         return rows[rk[order]], colour[order], cols[order], indptr
@@ -544,7 +551,7 @@ def _rows(problem: Problem, z: torch.Tensor, states: LevelStates | None = None, 
 
 def _colour_frames(w: np.ndarray) -> np.ndarray:
     """(len(w), 3): in the window of frames w..w+2, the frame whose index mod 3 is k."""
-    return w[:, None] + (np.arange(3)[None] - w[:, None]) % 3
+    return w[:, None] + (np.arange(WINDOW)[None] - w[:, None]) % WINDOW
 
 
 class Linearization:
@@ -610,9 +617,9 @@ class Linearization:
         T, nt = R.T, R.space.nt
         v = np.asarray(v, dtype=np.float64)
         vc = v[R._c_rows]
-        M = (self.JV[:3 * nt] * torch.as_tensor(vc)).reshape(3, nt, R.mc)
+        M = (self.JV[:WINDOW * nt] * torch.as_tensor(vc)).reshape(WINDOW, nt, R.mc)
         out = torch.zeros(T, nt, dtype=torch.float64)
-        for k in range(3):
+        for k in range(WINDOW):
             out.index_add_(0, R._frames_t[:, k], M[k].T)
         for kind, rows, G, frames in self.separable:
             u = torch.as_tensor(v[rows]).reshape(-1, G.shape[2])
@@ -639,40 +646,41 @@ class Linearization:
         sw = torch.as_tensor(np.sqrt(wc))
         # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
         # columns of the (3n, mc) layout instead was the slowest part of the assembly)
-        A = torch.cat([self.JV[:3 * n].T * sw[:, None], torch.zeros(1, 3 * n, dtype=torch.float64)])
-        store = torch.zeros(T * 5, n * n, dtype=torch.float64)
+        A = torch.cat([self.JV[:WINDOW * n].T * sw[:, None], torch.zeros(1, WINDOW * n, dtype=torch.float64)])
+        store = torch.zeros(T * (2 * WINDOW - 1), n * n, dtype=torch.float64)
         # slots (windows) in chunks, so that the products stay in cache (16x: 0.41 s a call at once)
         for s0 in range(0, len(R._pad), FRAME_CHUNK):
             Ac = A[R._pad[s0:s0 + FRAME_CHUNK]]                      # (slots, width, 3n)
-            G = (Ac.transpose(1, 2) @ Ac).reshape(-1, 3, n, 3, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
-            store.index_add_(0, R._blk[9 * s0:9 * (s0 + FRAME_CHUNK)], G)
-        blocks = store.view(T, 5, n, n)                               # (frame, frame offset + 2)
+            G = (Ac.transpose(1, 2) @ Ac).reshape(-1, WINDOW, n, WINDOW, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
+            store.index_add_(0, R._blk[WINDOW ** 2 * s0:WINDOW ** 2 * (s0 + FRAME_CHUNK)], G)
+        blocks = store.view(T, 2 * WINDOW - 1, n, n)                  # (frame, frame offset + W - 1)
+        c = WINDOW - 1                                                # the diagonal blocks
         for kind, rows, F, frames in self.separable:
             if not weights[rows].any():
                 continue
             w = torch.as_tensor(weights[rows]).reshape(-1, F.shape[2])
             wd = _on_frames(kind, w, 1.0)                             # (T, K) weights of G_t^T G_t
             if frames is not None:                                    # rows on some frames (unary)
-                blocks[:, 2].index_add_(0, frames, (F * wd[:, None, :]) @ F.transpose(1, 2))
+                blocks[:, c].index_add_(0, frames, (F * wd[:, None, :]) @ F.transpose(1, 2))
                 continue
             for a in range(0, T, FRAME_CHUNK):                        # in chunks of frames (cache)
                 b = min(a + FRAME_CHUNK, T)
-                blocks[a:b, 2] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
+                blocks[a:b, c] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
                 if kind == "pair":                                    # rows frame t, columns t + 1
                     e = min(b, T - 1)
                     U = -(F[a:e] * w[a:e, None, :]) @ F[a + 1:e + 1].transpose(1, 2)
-                    blocks[a:e, 3] += U
-                    blocks[a + 1:e + 1, 1] += U.transpose(1, 2)
+                    blocks[a:e, c + 1] += U
+                    blocks[a + 1:e + 1, c - 1] += U.transpose(1, 2)
         pieces = [store.reshape(-1)]
         if R.space.n_params:
             npairs, nblocks, pmax = R._h_sizes
             P = torch.as_tensor(R._param_rows)
-            Jp = self.JV[3 * n:3 * n + pmax, P].T                          # (|P|, pmax)
+            Jp = self.JV[WINDOW * n:WINDOW * n + pmax, P].T                # (|P|, pmax)
             WJp = Jp * torch.as_tensor(wc[R._param_rows])[:, None]
             pp = torch.zeros(nblocks, pmax, pmax, dtype=torch.float64).index_add_(
                 0, R._pp_block, WJp[:, :, None] * Jp[:, None, :])
             Q = torch.as_tensor(R._pq_rows)
-            Jq = self.JV[:3 * n, P[Q]].T.reshape(-1, 3, n)                 # (|Q|, frame k, n)
+            Jq = self.JV[:WINDOW * n, P[Q]].T.reshape(-1, WINDOW, n)       # (|Q|, frame k, n)
             pq = torch.zeros(npairs, pmax, n, dtype=torch.float64).index_add_(
                 0, R._pq_pair, (WJp[Q][:, None, :, None] * Jq[:, :, None, :]).reshape(-1, pmax, n))
             # which (parameter, frame) rows of H can be nonzero, from the unweighted products:
