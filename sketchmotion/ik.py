@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from .character.model import Character
-from .kinematics import body_coms, forward_kinematics
+from .kinematics import BodyStates, body_coms, forward_kinematics
 from .kinematics.axes import CoordinateAxes
 from .problem.build import sole_points
 from .transitions import group_masses
@@ -83,15 +83,21 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     floor = torch.as_tensor([[0.0 if j.floor is None else float(j.floor)] for j in jobs])
     w_floor = torch.as_tensor([[0.0 if j.floor is None else 10.0] for j in jobs])
 
-    def points(q):                                      # q (P, n) -> groups (P, 3, 3), support (P, S, 3)
+    # the poses go through the kinematics alone (k = 1) or stacked twice (k = 2: a trial step with
+    # its geodesic probe): the per-pose constants for both
+    sup_at = {k: ((torch.arange(k * P)[:, None], _stack(idx_t, k)), _stack(loc_t, k)) for k in (1, 2)}
+    floors = {k: _stack(floor, k) for k in (1, 2)}
+
+    def points(q):                                      # q (k P, n) -> groups (k P, 3, 3), support (k P, S, 3)
         fk = forward_kinematics(ch, q)
         groups = torch.einsum("gb,pbi->pgi", W, body_coms(ch, fk))
-        sup = torch.einsum("psij,psj->psi", fk.R[rows, idx_t], loc_t) + fk.p[rows, idx_t]
+        at, loc = sup_at[len(q) // P]
+        sup = torch.einsum("psij,psj->psi", fk.R[at], loc) + fk.p[at]
         return groups, sup, fk
 
-    def depth(fk):                                      # (P, K): how far each sole sample is below the floor
+    def depth(fk):                                      # (k P, K): how far each sole sample is below the floor
         y = torch.einsum("pkj,kj->pk", fk.R[:, sole_body, 1], sole_loc) + fk.p[:, sole_body, 1]
-        return torch.clamp(y - floor, max=0.0)
+        return torch.clamp(y - floors[len(y) // P], max=0.0)
 
     tgt = torch.as_tensor(np.stack([np.asarray(j.support_centre, float) + np.asarray(j.targets, float)
                                     @ np.asarray(j.frame, float) for j in jobs]))
@@ -121,12 +127,17 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         q0.append(qi)
     q = torch.as_tensor(np.stack(q0))
 
-    def kinematic(q):                                   # (P, rows): targets, held support, floor
-        g, s, fk = points(q)
-        return torch.cat([(g - tgt).reshape(P, -1), (ws * (s - sup_ref)).reshape(P, -1), w_floor * depth(fk)], dim=1)
+    per_pose = {k: tuple(_stack(x, k) for x in (tgt, ws, sup_ref, w_floor)) for k in (1, 2)}
 
-    def jacobian(q):                                    # d kinematic(retract(q, d)) / d d at d = 0
-        fk = forward_kinematics(ch, q)
+    def kinematic(q):
+        """(rows (k P, ...): targets, held support, floor; the transforms) for q, the P poses
+        stacked k times."""
+        g, s, fk = points(q)
+        tg_k, ws_k, ref_k, wf_k = per_pose[len(q) // P]
+        return torch.cat([(g - tg_k).reshape(len(q), -1), (ws_k * (s - ref_k)).reshape(len(q), -1),
+                          wf_k * depth(fk)], dim=1), fk
+
+    def jacobian(q, fk):                                # d kinematic(retract(q, d)) / d d at d = 0
         Wc, Oc = tg.axes(q, fk)
         coms = body_coms(ch, fk)
         Mg = torch.einsum("gb,bc,pbi->pgci", W, anc, coms)
@@ -220,6 +231,11 @@ class _Tangent(CoordinateAxes):
         return self.world_axes(q, fk.R, fk.p)
 
 
+def _stack(x: torch.Tensor, k: int) -> torch.Tensor:
+    """x (P, ...) stacked k times along its first axis."""
+    return x if k == 1 else x.repeat(k, *[1] * (x.ndim - 1))
+
+
 def _moment_jacobian(W, O, is_trans, m, M):
     """Jacobian (P, K, 3, nv) of K weighted point sums (sum of w_b x_b over the bodies moved by
     each column: total weight m (P or 1, K, nv), weighted sum M (P, K, nv, 3)) given the column
@@ -231,18 +247,23 @@ def _moment_jacobian(W, O, is_trans, m, M):
 def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iterations, tol, active):
     """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
     (P, n) over the pose manifold (steps in the tangent space, Euler angles projected onto their
-    bounds), each pose with its own damping; ``jacobian(q)`` is kinematic's in the tangent space
-    of ``tg`` (:class:`_Tangent`); ``reference`` = (w (P, 1), q_ref (P, n)); the ``active`` ones
-    move until they settle. Returns q and the iterations per pose."""
+    bounds), each pose with its own damping; ``kinematic(q)`` gives the rows and the transforms
+    (:class:`~.kinematics.BodyStates`) of q (k stacked copies of the batch at once),
+    ``jacobian(q, transforms)`` the rows' Jacobian in the tangent space of ``tg``
+    (:class:`_Tangent`); ``reference`` = (w (P, 1), q_ref (P, n)); the ``active`` ones move until
+    they settle. Returns q and the iterations per pose."""
     P = q.shape[0]
     w_ref, qr = reference
+    refs = {k: (_stack(w_ref, k), _stack(qr, k)) for k in (1, 2)}
 
-    def residual(q):
-        return torch.cat([kinematic(q), w_ref * (q - qr)], dim=1)
+    def residual(q):                                    # rows and transforms, k P poses
+        rows, fk = kinematic(q)
+        w, r0 = refs[len(q) // P]
+        return torch.cat([rows, w * (q - r0)], dim=1), fk.X
 
     lam = torch.full((P,), 1e-3, dtype=q.dtype)
     with torch.no_grad():
-        r = residual(q)
+        r, X = residual(q)
     cost = (r * r).sum(1)
     active = active.clone()
     its = torch.zeros(P, dtype=torch.long)
@@ -252,7 +273,8 @@ def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iteratio
         if not active.any():
             break
         its += active.long()
-        J = torch.cat([jacobian(q), w_ref[..., None] * tg.retract_jacobian(q)], dim=1)   # (P, rows, nv)
+        # the transforms of the last accepted trial: no forward kinematics of its own
+        J = torch.cat([jacobian(q, BodyStates(X)), w_ref[..., None] * tg.retract_jacobian(q)], dim=1)
         A = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
         # active set: an Euler angle at a bound that the descent direction pushes outwards is
@@ -265,34 +287,35 @@ def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iteratio
         A = A * keep[:, :, None] * keep[:, None, :] + torch.diag_embed(held.to(q.dtype))
         g = g * keep
         trying = active.clone()
-        q_new, r_new, c_new = q.clone(), r.clone(), cost.clone()
+        q_new, r_new, c_new, X_new = q.clone(), r.clone(), cost.clone(), X.clone()
         while trying.any():
             M = A + lam[:, None, None] * (torch.diag_embed(torch.diagonal(A, dim1=1, dim2=2)) + 1e-9 * eye)
             step = torch.linalg.solve(M, -g[..., None])[..., 0]
             with torch.no_grad():
-                qt = torch.clamp(tg.retract(q, step), lo, hi)
-                rt = residual(qt)
+                # the trial and, for the geodesic acceleration (Transtrum & Sethna 2012), a
+                # tenth of it, in one batch: the residual's second directional derivative along
+                # the step bends it along the curved valley that the weak similarity term leaves
+                qb = torch.clamp(tg.retract(torch.cat([q, q]), torch.cat([step, 0.1 * step])), lo, hi)
+                rb, Xb = residual(qb)
+                qt, (rt, rh), (Xt, _) = qb[:P], rb.split(P), Xb.split(P)
                 ct = (rt * rt).sum(1)
-                # geodesic acceleration (Transtrum & Sethna 2012): the residual's second
-                # directional derivative along the step, from one more evaluation, bends the
-                # step along the curved valley that the weak similarity term leaves
-                rh = residual(torch.clamp(tg.retract(q, 0.1 * step), lo, hi))
                 rvv = 20 * ((rh - r) / 0.1 - (J @ step[..., None])[..., 0])
                 acc = torch.linalg.solve(M, -(J.transpose(1, 2) @ rvv[..., None]))[..., 0] * keep
                 qg = torch.clamp(tg.retract(q, step + 0.5 * acc), lo, hi)
-                rg = residual(qg)
+                rg, Xg = residual(qg)
                 cg = (rg * rg).sum(1)
                 use = (2 * acc.norm(dim=1) <= 0.75 * step.norm(dim=1)) & (cg < ct)
-                qt, rt, ct = (torch.where(use[:, None], qg, qt), torch.where(use[:, None], rg, rt),
-                              torch.where(use, cg, ct))
+                qt, rt, ct, Xt = (torch.where(use[:, None], qg, qt), torch.where(use[:, None], rg, rt),
+                                  torch.where(use, cg, ct), torch.where(use[:, None, None, None], Xg, Xt))
             take = trying & ((ct < cost) | (lam > 1e8))
-            q_new[take], r_new[take], c_new[take] = qt[take], rt[take], ct[take]
+            q_new[take], r_new[take], c_new[take], X_new[take] = qt[take], rt[take], ct[take], Xt[take]
             trying &= ~take
             lam = torch.where(trying, lam * 10, lam)
         better = active & (c_new < cost)
         improvement = cost - c_new
         q = torch.where(better[:, None], q_new, q)
         r = torch.where(better[:, None], r_new, r)
+        X = torch.where(better[:, None, None, None], X_new, X)
         lam = torch.where(better, torch.clamp(lam / 3, min=1e-9), lam)
         # settled (targets met, or out of reach), or no decrease at all
         active &= better & (improvement >= torch.clamp(1e-5 * c_new, min=tol * tol))
