@@ -28,5 +28,9 @@ def mass_displacement(ch: Character, qa: torch.Tensor, qb: torch.Tensor) -> torc
 def displacement_residuals(Ya: torch.Tensor, Yb: torch.Tensor) -> torch.Tensor:
     """Residuals (T, 12 B) whose squares sum, per row, to the mass displacement between two
     sets of body states given by their mass points (3, 4, B, T) (:func:`~.mass_points.mass_points`)."""
-    d = Ya - Yb
-    return d.permute(3, 0, 1, 2).reshape(d.shape[-1], -1)
+    return displacement_rows(Ya - Yb)
+
+
+def displacement_rows(d: torch.Tensor) -> torch.Tensor:
+    """Mass-point differences (or tangents) d (..., 3, 4, B, T) in the residuals' layout (..., T, 12 B)."""
+    return d.movedim(-1, -4).reshape(*d.shape[:-4], d.shape[-1], -1)

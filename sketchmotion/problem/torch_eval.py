@@ -13,7 +13,7 @@ from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, rows_at)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
 
 @dataclass
@@ -62,18 +62,63 @@ def curve(t, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: t
     return H.T @ p + constant(h_in[:, None] * m_in + h_out[:, None] * m_out, p)
 
 
+# A term's constant tensors (indices, values, times), made once per term object: a solve
+# evaluates the same problem hundreds of times, and the conversions were a third of an
+# evaluation. Terms are frozen, so a term object's constants never change; keyed by id with the
+# term kept, so an id cannot be reused while its entry lives.
+_CONSTANTS: dict[int, tuple] = {}
+
+
+def _constants(key, make):
+    hit = _CONSTANTS.get(id(key))
+    if hit is None or hit[0] is not key:
+        if len(_CONSTANTS) > 20000:                 # a long notebook session: start again
+            _CONSTANTS.clear()
+        hit = _CONSTANTS[id(key)] = (key, make())
+    return hit[1]
+
+
+def _long(x) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(x, dtype=np.int64))
+
+
+def _f64(x) -> torch.Tensor:
+    return torch.as_tensor(np.asarray(x, dtype=np.float64))
+
+
+def _flight_times(at, start, fps):
+    """A flight term's rows (frames or intervals), their times tau (F, 1) since ``start`` (s;
+    an interval's time is its middle) and g tau^2 (F, 3)."""
+    f = np.asarray(at)
+    tau = _f64((f - start) / fps)[:, None]
+    return _long(f), tau, torch.as_tensor(GRAVITY, dtype=torch.float64) * tau ** 2
+
+
+def _curve_tables(t: GroundMomentum, fps: float):
+    """A ground curve's intervals, its basis H (4, F) at their middles and the end slopes' part."""
+    mid = (np.asarray(t.intervals) + 0.5) / fps
+    H, h_in, h_out = curve_basis(mid, mid[0], mid[-1], t.knots)
+    return _long(t.intervals), _f64(H), _f64(h_in[:, None] * np.asarray(t.slope_in) + h_out[:, None] * np.asarray(t.slope_out))
+
+
 def _contact_residuals(problem: Problem, X: torch.Tensor, pos, like: torch.Tensor) -> dict:
     """Every :class:`ContactPoint`'s residual (body point minus its world point, (F, 3) per term
     flattened) from one gather over all terms: a problem has dozens of them, and each torch op
     costs as much under the solver's vmapped forward mode as a whole batch."""
-    terms = [t for t in problem.equalities if isinstance(t, ContactPoint)]
+    terms = tuple(t for t in problem.equalities if isinstance(t, ContactPoint))
     if not terms:
         return {}
-    sizes = [len(t.frames) for t in terms]
-    body = torch.as_tensor(np.repeat([int(pos[t.body]) for t in terms], sizes))
-    frame = torch.as_tensor(np.concatenate([t.frames for t in terms]))
-    loc = torch.as_tensor(np.repeat([(*t.local, 1.0) for t in terms], sizes, axis=0), dtype=like.dtype)
-    world = np.repeat([t.world for t in terms], sizes, axis=0)
+
+    cached = _constants(terms[0], dict)         # the gather's tables, kept with the first term
+    hit = cached.get(len(terms))
+    if hit is None or hit[0] != terms:
+        sizes = [len(t.frames) for t in terms]
+        hit = cached[len(terms)] = (terms, sizes, _long(np.repeat([t.body for t in terms], sizes)),
+                                    _long(np.concatenate([t.frames for t in terms])),
+                                    _f64(np.repeat([(*t.local, 1.0) for t in terms], sizes, axis=0)),
+                                    _f64(np.repeat([t.world for t in terms], sizes, axis=0)))
+    _, sizes, bodies, frame, loc, world = hit
+    body = torch.as_tensor(pos)[bodies]
     r = (X[:, :, body, frame].permute(2, 0, 1) @ loc[:, :, None])[..., 0] - constant(world, like)   # (R, 3)
     return {t.name: piece.reshape(-1) for t, piece in zip(terms, torch.split(r, sizes))}
 
@@ -108,28 +153,26 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
     for t in problem.equalities:
-        at = rows_at(t)
-        f = None if at is None else torch.as_tensor(at, dtype=torch.long)
         if isinstance(t, Keyframe):
-            r = q[f, torch.as_tensor(t.dofs)] - torch.as_tensor(t.values, dtype=q.dtype)
+            f, dofs, values = _constants(t, lambda: (_long(t.frames), _long(t.dofs), _f64(t.values)))
+            r = q[f, dofs] - values
         elif isinstance(t, ContactPoint):
             r = contacts[t.name]
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
-            tau = torch.as_tensor((np.asarray(t.frames) - t.frames[0]) / fps, dtype=q.dtype)[:, None]
-            r = (com[f] - (c0 + tau @ v0[None] + constant(0.5 * g * tau ** 2, q))).reshape(-1)
+            f, tau, fall = _constants(t, lambda: _flight_times(t.frames, t.frames[0], fps))
+            r = (com[f] - (c0 + tau @ v0[None] + constant(0.5 * fall, q))).reshape(-1)
         elif isinstance(t, FlightMomentum):
             v0 = param(problem, params, t.param)[3:6]
-            tau = torch.as_tensor((np.asarray(t.intervals) + 0.5 - t.first) / fps, dtype=q.dtype)[:, None]
+            f, tau, _ = _constants(t, lambda: _flight_times(t.intervals, t.first - 0.5, fps))
             r = (mom.linear[f] - (v0 + constant(g * tau, q)) * constant(ch.total_mass, q)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
+            f = _constants(t, lambda: _long(t.intervals))
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, GroundMomentum):
             p = param(problem, params, t.param).reshape(4, 3)
-            mid = (np.asarray(t.intervals) + 0.5) / fps
-            S = curve(mid, mid[0], mid[-1], p,
-                      torch.as_tensor(t.slope_in, dtype=q.dtype), torch.as_tensor(t.slope_out, dtype=q.dtype),
-                      t.knots)
+            f, H, ramps = _constants(t, lambda: _curve_tables(t, fps))
+            S = H.T @ p + constant(ramps, p)
             value = mom.linear if t.quantity == "linear" else mom.angular
             r = (value[f] - S).reshape(-1)
         elif isinstance(t, CurveEnd):
@@ -142,7 +185,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         eq[t.name] = r
     for t in problem.inequalities:
         if isinstance(t, GroundClearance):
-            pts = homogeneous(torch.as_tensor(np.asarray(t.points), dtype=q.dtype).reshape(-1, 3))
+            pts = _constants(t, lambda: homogeneous(_f64(t.points).reshape(-1, 3)))
             y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
             ineq[t.name] = (y - constant(t.floor, q)).reshape(-1)
         elif isinstance(t, CurveShape):
@@ -152,22 +195,22 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
     for o in problem.objectives:
         if isinstance(o, Keyframe):                                   # a soft keyframe
-            r = q[torch.as_tensor(o.frames), torch.as_tensor(o.dofs)] - constant(o.values, q)
+            f, dofs, values = _constants(o, lambda: (_long(o.frames), _long(o.dofs), _f64(o.values)))
+            r = q[f, dofs] - constant(values, q)
         elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
             r = torch.clamp(curve_shape(param(problem, params, o.param)) / constant(o.units(), q), max=0.0)
         elif o.kind == "mass_displacement":
             Y = all_points() if Y is None else Y
             r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
-            d = torch.as_tensor(o.dofs, dtype=torch.long)
+            d = _constants(o, lambda: _long(o.dofs))
             r = q[1:, d] - q[:-1, d]
         elif o.kind == "sketch":
-            d = torch.as_tensor(o.dofs, dtype=torch.long)
+            d = _constants(o, lambda: _long(o.dofs))
             r = q[:, d] - constant(qs[:, d], q)
         elif o.kind == "static_balance":
-            f = torch.as_tensor(o.frames, dtype=torch.long)
-            tgt = torch.as_tensor(o.target, dtype=q.dtype)
-            r = com[f][:, [0, 2]] - constant(tgt[[0, 2]], q)
+            f, tgt = _constants(o, lambda: (_long(o.frames), _f64(o.target)[[0, 2]]))
+            r = com[f][:, [0, 2]] - constant(tgt, q)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the objective {o.kind!r}")
         obj[o.name] = (constant(np.sqrt(o.weight), q) * r).reshape(-1)

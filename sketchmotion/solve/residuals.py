@@ -26,9 +26,10 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
-from ..kinematics import (LevelStates, Moments, displacement_residuals, mass_moments, mass_points, moment_tangents,
+from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, moment_tangents,
                           tables, world_states_by_level)
 from ..kinematics.axes import CoordinateAxes
+from ..kinematics.displacement import displacement_rows
 from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -338,9 +339,9 @@ class Residuals:
             G = 2.0 * torch.einsum("tjc,ktjc->tkj", q[:, cols], dirs[:, :, cols])
         else:
             w = float(np.sqrt(o.weight))
-            if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent
-                # (nt, T, K), K innermost for the products (the vmapped output has T innermost)
-                G = torch.func.vmap(lambda d: displacement_residuals(d, torch.zeros_like(d)))(dY).contiguous()
+            if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent:
+                # (nt, T, K), K innermost for the products
+                G = displacement_rows(dY).contiguous()
             else:                                   # dof_velocity, sketch: q[:, dofs]
                 G = dirs[:, :, list(o.dofs)]
             return (w * G).permute(1, 0, 2)
