@@ -68,7 +68,7 @@ class BandedSystem:
         self.C = np.zeros((p, p))
         # B stays sparse: a stage's parameters couple to that stage's frames only, so the
         # product B' (A^-1 B) costs what the nonzeros of B do (the p banded solves remain)
-        self.Bq, self.Bp, self.Bv = st.Bq, st.Bp, v[st.B]
+        self.Bq, self.Bp, self.Bv, self.B_first = st.Bq, st.Bp, v[st.B], st.B_first
         self.C[st.C_at] = v[st.C]
 
     def solve(self, rhs: np.ndarray, damping: np.ndarray, fixed: np.ndarray) -> np.ndarray:
@@ -99,12 +99,13 @@ class BandedSystem:
             C[:, fp] = 0.0
             C[fp, fp] = 1.0
         live = ~(fx[:nq][self.Bq] | fx[nq:][self.Bp])          # entries off the held rows/columns
-        B = sp.csc_matrix((self.Bv[live], (self.Bq[live], self.Bp[live])), shape=(nq, len(C)))
+        B = np.zeros((nq, len(C)))                             # dense: the solves take it so
+        B[self.Bq[live], self.Bp[live]] = self.Bv[live]
         try:
             # one BLAS thread: these factorizations are small, and OpenBLAS's threads otherwise
             # fight torch's OpenMP workers for the cores (2.4x slower measured on 2 cores)
             with single_blas_thread():
-                return _BandedSchur(o, fixed, ab, B, C)
+                return _BandedSchur(o, fixed, ab, B, C, self.B_first)
         except np.linalg.LinAlgError:
             free = ~fixed
             A = (self.H[free][:, free] + sp.diags(damping[free])).tocsc()
@@ -168,12 +169,12 @@ class _BandedSchur(Factor):
     A^-1 B, of a factorization's 13 ms. A solve is then x = U^-1 (U'^-1 a - W y) with
     S y = b - W' U'^-1 a: two triangular passes, as before."""
 
-    def __init__(self, order, fixed, ab, B, C):
+    def __init__(self, order, fixed, ab, B, C, first):
         self.order, self.fixed = order, fixed
         self.cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
         self.nq = ab.shape[1]
         if C.size:
-            self.W = _forward_columns(self.cb, B)
+            self.W = _forward_columns(self.cb, B, first)
             self.cs = sla.cho_factor(C - self.W.T @ self.W, check_finite=False)
 
     def solve(self, rhs):            # rhs (N,) or (N, k)
@@ -202,15 +203,14 @@ def _tbtrs(cb: np.ndarray, b: np.ndarray, trans: str) -> np.ndarray:
     return x
 
 
-def _forward_columns(cb: np.ndarray, B: sp.csc_matrix) -> np.ndarray:
+def _forward_columns(cb: np.ndarray, B: np.ndarray, first: np.ndarray) -> np.ndarray:
     """W = U'^-1 B (nq, p) for the upper band factor cb, each group of B's columns solved from
-    its first nonzero row on (rows above it stay zero): the trailing block of U is the factor's
-    own band from that column on. Columns whose first rows lie within a band width of each
-    other share one solve."""
+    its ``first`` structurally nonzero row on (rows above it stay zero): the trailing block of
+    U is the factor's own band from that column on. Columns whose first rows lie within a band
+    width of each other share one solve."""
     nq, p = B.shape
     u = cb.shape[0] - 1
     W = np.zeros((nq, p))
-    first = np.array([B.indices[B.indptr[j]:B.indptr[j + 1]].min(initial=nq) for j in range(p)])
     order = np.argsort(first, kind="stable")
     k = 0
     while k < p and first[order[k]] < nq:
@@ -219,7 +219,7 @@ def _forward_columns(cb: np.ndarray, B: sp.csc_matrix) -> np.ndarray:
         while m < p and first[order[m]] < min(r0 + u, nq):
             m += 1
         cols = order[k:m]
-        W[r0:, cols] = _tbtrs(cb[:, r0:], B[r0:, cols].toarray(), "T")
+        W[r0:, cols] = _tbtrs(cb[:, r0:], B[r0:, cols], "T")
         k = m
     return W
 
@@ -256,6 +256,8 @@ class _Structure:
         self.band_at = (u + r[self.band] - c[self.band], c[self.band])
         self.B = np.flatnonzero((r < nq) & (c >= nq))
         self.Bq, self.Bp = r[self.B], c[self.B] - nq
+        self.B_first = np.full(len(rank) - nq, nq)          # per parameter, its first coupled row
+        np.minimum.at(self.B_first, self.Bp, self.Bq)
         self.C = np.flatnonzero((r >= nq) & (c >= nq))
         self.C_at = (r[self.C] - nq, c[self.C] - nq)
         self._upper = None
