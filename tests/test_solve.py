@@ -60,6 +60,23 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatc
     assert np.abs(H0.toarray() - dense.T @ (w0[:, None] * dense)).max() <= 1e-10 * np.abs(ref).max()
 
 
+def test_linearizing_at_an_evaluated_point_reuses_its_kinematics(short_problem):
+    """The solver linearizes at the trial it has just evaluated: the Jacobian there takes that
+    evaluation's transforms, mass points and separable rows, and equals a fresh one exactly."""
+    rng = np.random.default_rng(5)
+    R0 = Residuals(short_problem)
+    z = torch.as_tensor(R0.space.start(R0.join(short_problem.q_sketch + rng.normal(scale=0.05, size=short_problem.q_sketch.shape),
+                                                short_problem.initial_params).numpy()))
+    fresh = R0.jacobian(z)
+    R1 = Residuals(short_problem)
+    v = R1(z)
+    assert R1._evaluated(z) is not None and R1._evaluated(z + 1e-9) is None
+    lin = R1.jacobian(z)
+    assert torch.equal(lin.values, fresh.values) and torch.equal(lin.values, v)
+    assert torch.equal(lin.JV, fresh.JV)
+    assert all(torch.equal(a[2], b[2]) for a, b in zip(lin.separable, fresh.separable))
+
+
 @pytest.fixture(scope="module")
 def broad_jump():
     return sm.synthesize("broad-jump", progress=False)

@@ -30,6 +30,7 @@ from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, momen
                           tables, world_states_by_level)
 from ..kinematics.axes import CoordinateAxes
 from ..kinematics.displacement import displacement_rows
+from ..kinematics.dual import is_transformed
 from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -147,6 +148,10 @@ class Residuals:
         self._split_separable()
         self._step_axes()
         self._build_pattern()
+        # the last few points evaluated (z, transforms, mass points, unscaled rows): the solver
+        # linearizes at the trial it accepts, whose forward kinematics and separable rows are then
+        # known
+        self._recent: list[tuple] = []
 
     def _step_axes(self):
         """Per step coordinate: its column of the character's :class:`CoordinateAxes`, whether
@@ -219,7 +224,18 @@ class Residuals:
 
     def __call__(self, z: torch.Tensor, states: LevelStates | None = None) -> torch.Tensor:
         """All rows, [c; g; r] (``states``: the body transforms at z's poses, if known)."""
-        return self.unscaled(z, states) * self.row_scale
+        if states is not None or z.requires_grad or is_transformed(z):      # (differentiated: no memo)
+            return self.unscaled(z, states) * self.row_scale
+        X = world_states_by_level(self.problem.character, z[:self.nq].reshape(self.T, self.n)).X
+        Y = mass_points(self.problem.character, X)
+        rows = self.unscaled(z, LevelStates(X), Y)
+        self._recent = [(z.numpy().copy(), X, Y, rows)] + self._recent[:2]
+        return rows * self.row_scale
+
+    def _evaluated(self, z: torch.Tensor):
+        """(transforms, mass points, unscaled rows) of z if it is among the recent points, else None."""
+        zn = z.numpy()
+        return next((hit[1:] for hit in self._recent if np.array_equal(hit[0], zn)), None)
 
     def unscaled(self, z: torch.Tensor, states: LevelStates | None = None, points=None) -> torch.Tensor:
         """The rows in the terms' own units (the Jacobian scales them outside forward mode,
@@ -264,7 +280,8 @@ class Residuals:
         nt, T, ch = self.space.nt, self.T, self.problem.character
         q = z[:self.nq].reshape(T, self.n)
         dirs = seeds[:WINDOW * nt, :self.nq].reshape(WINDOW, nt, T, self.n).sum(0)   # (nt, T, n), all frames
-        X, Y, dX, dY = self._frame_tangents(q)
+        known = self._evaluated(z)
+        X, Y, dX, dY = self._frame_tangents(q, *(known[:2] if known else ()))
         # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
         # the moments of the mass points likewise, split by the frame that moves (pairs: two)
         dM = torch.func.vmap(lambda d: moment_tangents(ch, Y, d))(dY)
@@ -292,13 +309,13 @@ class Residuals:
         vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, vM)
         values = torch.empty(self.m, dtype=torch.float64)
         values[self._c_rows] = vals_c
-        values[self._s_rows] = _rows(self._separate, z, LevelStates(X), Y)
+        values[self._s_rows] = known[2][self._s_rows] if known else _rows(self._separate, z, LevelStates(X), Y)
         scale = self.row_scale.numpy()
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
                              [(kind, rows, self._features(o, q, dX, dY, dirs, frames, scale[rows]), frames)
                               for kind, rows, o, frames in self._sep])
 
-    def _frame_tangents(self, q: torch.Tensor):
+    def _frame_tangents(self, q: torch.Tensor, X: torch.Tensor | None = None, Y: torch.Tensor | None = None):
         """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, and their
         derivatives dX, dY (n_t, 3, 4, B, T) along each step coordinate of each frame: a
         rotation about the world axis W through O moves a body's frame by W x [R | p - O], a
@@ -306,8 +323,9 @@ class Residuals:
         :class:`~sketchmotion.kinematics.axes.CoordinateAxes`; the forward-mode product through
         the kinematics cost 5x more)."""
         ch, T, nt = self.problem.character, self.T, self.space.nt
-        X = world_states_by_level(ch, q).X
-        Y = mass_points(ch, X)
+        if X is None:
+            X = world_states_by_level(ch, q).X
+            Y = mass_points(ch, X)
         Xb = X[:, :, tables(ch).perm]                                       # body order
         W, O = self._axes.world_axes(q, Xb[:, :3].permute(3, 2, 0, 1), Xb[:, 3].permute(2, 1, 0))
         W, O = W[:, self._axis_cols].permute(1, 2, 0), O[:, self._axis_cols].permute(1, 2, 0)   # (nt, 3, T)
