@@ -4,7 +4,7 @@ BENCH_16X=1).
 
 Prints, per length: frames, unknowns, rows (coupled / all), and the best of three timings (ms)
 of the Jacobian, the Gauss-Newton matrix, J^T v, and one factorization of the damped system (the
-band and Schur complement, or the sparse LDL when the parameters outnumber the band's width),
+band and Schur complement, or the sparse LDL when the parameters outnumber 1.5 band widths),
 with numpy's BLAS at one thread as in the solve. Per frame the parts should stay about flat.
 """
 from __future__ import annotations

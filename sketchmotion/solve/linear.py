@@ -11,17 +11,19 @@ parameters last, gives
 solved by a banded Cholesky of A (LAPACK pbtrf, O(N u^2)) and the Schur complement
 S = C - B' A^-1 B. The band storage is built once per Gauss-Newton matrix; each solve adds the
 Levenberg-Marquardt damping to its diagonal and decouples the coordinates held at a bound
-(identity rows), so neither changes the structure. On the broad jump's systems (3,117 unknowns,
-bandwidth 128, 57 parameters) a solve takes about 23 ms against 85-95 ms for SuperLU with COLAMD;
-falls back on SuperLU when the matrix is not numerically positive definite.
+(identity rows), so neither changes the structure. On the broad jump's systems (2,637 step
+unknowns, band width 85, 57 parameters) a factorization takes about 5.5 ms (23 ms with the
+band of three-frame windows, 128, and the Schur complement as two passes) against 85-95 ms
+for SuperLU with COLAMD; falls back on SuperLU when the matrix is not numerically positive
+definite.
 
 The Schur complement costs p triangular solves (:class:`_BandedSchur`), so with many stages
 (p grows with the motion's length) it grows quadratically: on 16 jumps in a row (25,707
 unknowns, 552 parameters) 1.6 s of a factorization's 1.7 s were those solves (two passes each
-then). When the parameters outnumber the band's width (p > u) the system goes instead to a
-sparse LDL^T factorization (qdldl, AMD ordering), whose symbolic analysis a :class:`SparseLDL`
-keeps across the factorizations of one solve: 0.36 s there, linear in the length; on the broad
-jump (p = 57 < u) the band stays (10 ms against 43 ms). The solver's Gauss-Newton matrices all
+then). When the parameters outnumber the band's width by half (p > 1.5 u, :data:`LDL_FROM`) the
+system goes instead to a sparse LDL^T factorization (qdldl, AMD ordering), whose symbolic
+analysis a :class:`SparseLDL` keeps across the factorizations of one solve: 0.36 s there,
+linear in the length; on the broad jump (p = 57 < u = 85) the band stays (5.3 ms against 43 ms). The solver's Gauss-Newton matrices all
 have one pattern (zeros stored), so what depends on the pattern only (ordering, band width,
 where each stored entry goes, the LDL's upper triangle) is worked out once per solve
 (:class:`_Structure`, kept by the ``SparseLDL``).
@@ -47,6 +49,12 @@ def single_blas_thread():
     return _THREADS.limit(limits=1, user_api="blas")
 
 
+# Parameters per band width above which the sparse LDL beats the band and its Schur complement
+# (p banded solves). Measured factorizations (ms, band / LDL) at band width 85: 2 jumps, p = 90:
+# 13.5 / 22.4; 3 jumps, p = 123: 21.3 / 27.9; 4 jumps, p = 156: 38.0 / 29.2.
+LDL_FROM = 1.5
+
+
 class BandedSystem:
     """The symmetric matrix H (N x N, sparse) with ``frame[i]`` the frame of coordinate i (-1 for
     parameters), prepared for :meth:`solve`. With ``ldl`` (the solve's :class:`SparseLDL`) a
@@ -58,7 +66,7 @@ class BandedSystem:
         st = ldl.structure(H, frame) if ldl is not None else _Structure(H, frame)
         self.H, self.order, self.nq, self.u = H, st.order, st.nq, st.u
         p = len(st.rank) - st.nq
-        self.ldl = ldl if ldl is not None and p > st.u else None
+        self.ldl = ldl if ldl is not None and p > LDL_FROM * st.u else None
         if self.ldl is not None:                                  # no band storage needed
             self.pattern = st.upper()
             return

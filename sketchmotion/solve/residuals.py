@@ -569,7 +569,7 @@ def _rows(problem: Problem, z: torch.Tensor, states: LevelStates | None = None, 
 
 
 def _colour_frames(w: np.ndarray) -> np.ndarray:
-    """(len(w), 3): in the window of frames w..w+2, the frame whose index mod 3 is k."""
+    """(len(w), WINDOW): in the window of frames w..w+WINDOW-1, the frame whose index mod WINDOW is k."""
     return w[:, None] + (np.arange(WINDOW)[None] - w[:, None]) % WINDOW
 
 
