@@ -64,18 +64,40 @@ def curve(t, t0: float, t1: float, p: torch.Tensor, m_in: torch.Tensor, m_out: t
 
 # A term's constant tensors (indices, values, times), made once per term object: a solve
 # evaluates the same problem hundreds of times, and the conversions were a third of an
-# evaluation. Terms are frozen, so a term object's constants never change; keyed by id with the
-# term kept, so an id cannot be reused while its entry lives.
+# evaluation. Terms are frozen, so a term object's constants never change given the problem's
+# frame rate and parameter layout (the context, checked too); keyed by id with the term kept, so
+# an id cannot be reused while its entry lives.
 _CONSTANTS: dict[int, tuple] = {}
+_GROUPS: dict[int, tuple] = {}
 
 
-def _constants(key, make):
+def _context(problem: Problem) -> tuple:
+    return problem.fps, tuple(problem.params.items())
+
+
+def _constants(key, make, context=None):
     hit = _CONSTANTS.get(id(key))
-    if hit is None or hit[0] is not key:
+    if hit is None or hit[0] is not key or hit[1] != context:
         if len(_CONSTANTS) > 20000:                 # a long notebook session: start again
             _CONSTANTS.clear()
-        hit = _CONSTANTS[id(key)] = (key, make())
-    return hit[1]
+        hit = _CONSTANTS[id(key)] = (key, context, make())
+    return hit[2]
+
+
+def _group(terms: tuple, make, context):
+    """``make(terms)`` for terms evaluated together, kept with the first term (the same terms
+    in the same order, and the context, checked)."""
+    hit = _GROUPS.get(id(terms[0]))
+    if hit is None or hit[0] != terms or hit[1] != context:
+        if len(_GROUPS) > 20000:
+            _GROUPS.clear()
+        hit = _GROUPS[id(terms[0])] = (terms, context, make(terms))
+    return hit[2]
+
+
+def _param_index(problem: Problem, names, entries=slice(None)) -> torch.Tensor:
+    """(n, k) positions in params of each named block's ``entries``."""
+    return _long([(problem.params[nm][0] + np.arange(problem.params[nm][1]))[entries] for nm in names])
 
 
 def _long(x) -> torch.Tensor:
@@ -130,6 +152,59 @@ def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
 
 
+def _grouped(problem: Problem, q: torch.Tensor, params: torch.Tensor, mom) -> dict:
+    """The rows of the small terms that come many to a problem, each kind in one batch (under
+    the solver's vmapped forward mode every torch op costs about as much as a whole batch):
+    the ground curves (:class:`GroundMomentum`), their ends (:class:`CurveEnd`), the soft
+    keyframes (transition poses, rest poses) and the soft curve shapes, weight included. name ->
+    rows, as the per-term code below would give them."""
+    out, ctx = {}, _context(problem)
+    curves = tuple(t for t in problem.equalities if isinstance(t, GroundMomentum))
+    if curves:
+        def make(ts):
+            T1 = len(mom.linear)
+            H = np.zeros((sum(len(t.intervals) for t in ts), 4 * len(ts)))
+            rows, ramps, start = [], [], 0
+            for i, t in enumerate(ts):
+                f, Hi, ri = _curve_tables(t, problem.fps)
+                H[start:start + len(f), 4 * i:4 * i + 4] = Hi.numpy().T
+                rows.append(f.numpy() + (0 if t.quantity == "linear" else T1))
+                ramps.append(ri.numpy())
+                start += len(f)
+            return (_param_index(problem, [t.param for t in ts]).reshape(-1, 3), _f64(H), _f64(np.concatenate(ramps)),
+                    _long(np.concatenate(rows)), [3 * len(t.intervals) for t in ts])
+        idx, H, ramps, f, sizes = _group(curves, make, ctx)
+        p = params[idx]                                                   # (4 n, 3): the knots
+        S = H @ p + constant(ramps, p)
+        r = (torch.cat([mom.linear, mom.angular])[f] - S).reshape(-1)
+        out.update(zip((t.name for t in curves), torch.split(r, sizes)))
+    ends = tuple(t for t in problem.equalities if isinstance(t, CurveEnd))
+    if ends:
+        idx, value = _group(ends, lambda ts: (
+            _long(np.concatenate([(problem.params[t.param][0] + np.arange(12))[t.entries] for t in ts])),
+            _f64(np.concatenate([t.value for t in ts]))), ctx)
+        r = params[idx] - constant(value, q)
+        out.update(zip((t.name for t in ends), torch.split(r, [3] * len(ends))))
+    keys = tuple(o for o in problem.objectives if isinstance(o, Keyframe))
+    if keys:
+        f, d, v, w, sizes = _group(keys, lambda ts: (
+            _long(np.concatenate([o.frames for o in ts])), _long(np.concatenate([o.dofs for o in ts])),
+            _f64(np.concatenate([o.values for o in ts])),
+            _f64(np.concatenate([np.full(len(o.dofs), np.sqrt(o.weight)) for o in ts])), [len(o.dofs) for o in ts]), ctx)
+        r = constant(w, q) * (q[f, d] - constant(v, q))
+        out.update(zip((o.name for o in keys), torch.split(r, sizes)))
+    shapes = tuple(o for o in problem.objectives if isinstance(o, CurveShape))
+    if shapes:
+        idx, units, w = _group(shapes, lambda ts: (
+            _param_index(problem, [o.param for o in ts]), _f64(np.stack([o.units() for o in ts])),
+            _f64([[np.sqrt(o.weight)] for o in ts])), ctx)
+        p1, p2, p3, p4 = params[idx].reshape(len(shapes), 4, 3).unbind(1)
+        g = torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)], dim=1)    # (n, 9)
+        r = constant(w, q) * torch.clamp(g / constant(units, q), max=0.0)
+        out.update(zip((o.name for o in shapes), r.unbind(0)))
+    return out
+
+
 def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: LevelStates | None = None,
              points: torch.Tensor | None = None, moments: Moments | None = None) -> Evaluation:
     """All terms of ``problem`` at poses q (T, n) and parameters (n_params,); ``states`` are the
@@ -152,6 +227,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
+    grouped = _grouped(problem, q, params, mom)
     for t in problem.equalities:
         if isinstance(t, Keyframe):
             f, dofs, values = _constants(t, lambda: (_long(t.frames), _long(t.dofs), _f64(t.values)))
@@ -160,23 +236,17 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = contacts[t.name]
         elif isinstance(t, FlightCOM):
             c0, v0 = param(problem, params, t.param).reshape(2, 3)
-            f, tau, fall = _constants(t, lambda: _flight_times(t.frames, t.frames[0], fps))
+            f, tau, fall = _constants(t, lambda: _flight_times(t.frames, t.frames[0], fps), fps)
             r = (com[f] - (c0 + tau @ v0[None] + constant(0.5 * fall, q))).reshape(-1)
         elif isinstance(t, FlightMomentum):
             v0 = param(problem, params, t.param)[3:6]
-            f, tau, _ = _constants(t, lambda: _flight_times(t.intervals, t.first - 0.5, fps))
+            f, tau, _ = _constants(t, lambda: _flight_times(t.intervals, t.first - 0.5, fps), fps)
             r = (mom.linear[f] - (v0 + constant(g * tau, q)) * constant(ch.total_mass, q)).reshape(-1)
         elif isinstance(t, FlightAngularMomentum):
             f = _constants(t, lambda: _long(t.intervals))
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
-        elif isinstance(t, GroundMomentum):
-            p = param(problem, params, t.param).reshape(4, 3)
-            f, H, ramps = _constants(t, lambda: _curve_tables(t, fps))
-            S = H.T @ p + constant(ramps, p)
-            value = mom.linear if t.quantity == "linear" else mom.angular
-            r = (value[f] - S).reshape(-1)
-        elif isinstance(t, CurveEnd):
-            r = param(problem, params, t.param)[t.entries] - constant(t.value, q)
+        elif isinstance(t, (GroundMomentum, CurveEnd)):
+            r = grouped[t.name]
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols
             r = ((q[:, cols] ** 2).sum(-1) - constant(1.0, q)).reshape(-1) if cols.numel() else q.new_zeros(0)
@@ -194,12 +264,10 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             raise NotImplementedError(f"the torch evaluator does not know the inequality term {type(t).__name__}")
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
     for o in problem.objectives:
-        if isinstance(o, Keyframe):                                   # a soft keyframe
-            f, dofs, values = _constants(o, lambda: (_long(o.frames), _long(o.dofs), _f64(o.values)))
-            r = q[f, dofs] - constant(values, q)
-        elif isinstance(o, CurveShape):                               # soft shape: squared shortfalls
-            r = torch.clamp(curve_shape(param(problem, params, o.param)) / constant(o.units(), q), max=0.0)
-        elif o.kind == "mass_displacement":
+        if isinstance(o, (Keyframe, CurveShape)):                     # soft keyframes, soft shapes (weighted)
+            obj[o.name] = grouped[o.name]
+            continue
+        if o.kind == "mass_displacement":
             Y = all_points() if Y is None else Y
             r = displacement_residuals(Y[..., 1:], Y[..., :-1])
         elif o.kind == "dof_velocity":
