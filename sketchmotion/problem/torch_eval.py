@@ -95,9 +95,9 @@ def _group(terms: tuple, make, context):
     return hit[2]
 
 
-def _param_index(problem: Problem, names, entries=slice(None)) -> torch.Tensor:
-    """(n, k) positions in params of each named block's ``entries``."""
-    return _long([(problem.params[nm][0] + np.arange(problem.params[nm][1]))[entries] for nm in names])
+def _param_index(problem: Problem, names) -> torch.Tensor:
+    """(n, size) positions in params of each named block (blocks of one size)."""
+    return _long([problem.params[nm][0] + np.arange(problem.params[nm][1]) for nm in names])
 
 
 def _long(x) -> torch.Tensor:
@@ -131,15 +131,12 @@ def _contact_residuals(problem: Problem, X: torch.Tensor, pos, like: torch.Tenso
     if not terms:
         return {}
 
-    cached = _constants(terms[0], dict)         # the gather's tables, kept with the first term
-    hit = cached.get(len(terms))
-    if hit is None or hit[0] != terms:
-        sizes = [len(t.frames) for t in terms]
-        hit = cached[len(terms)] = (terms, sizes, _long(np.repeat([t.body for t in terms], sizes)),
-                                    _long(np.concatenate([t.frames for t in terms])),
-                                    _f64(np.repeat([(*t.local, 1.0) for t in terms], sizes, axis=0)),
-                                    _f64(np.repeat([t.world for t in terms], sizes, axis=0)))
-    _, sizes, bodies, frame, loc, world = hit
+    def make(ts):                               # the gather's tables
+        sizes = [len(t.frames) for t in ts]
+        return (sizes, _long(np.repeat([t.body for t in ts], sizes)), _long(np.concatenate([t.frames for t in ts])),
+                _f64(np.repeat([(*t.local, 1.0) for t in ts], sizes, axis=0)),
+                _f64(np.repeat([t.world for t in ts], sizes, axis=0)))
+    sizes, bodies, frame, loc, world = _group(terms, make, None)
     body = torch.as_tensor(pos)[bodies]
     r = (X[:, :, body, frame].permute(2, 0, 1) @ loc[:, :, None])[..., 0] - constant(world, like)   # (R, 3)
     return {t.name: piece.reshape(-1) for t, piece in zip(terms, torch.split(r, sizes))}

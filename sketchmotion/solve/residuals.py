@@ -176,10 +176,10 @@ class Residuals:
     def _split_separable(self):
         """The per-frame terms apart from the rest ('coupled'): the :data:`SEPARABLE` objectives
         and the equality / inequality rows of one frame's transforms or quaternions (contacts,
-        ground clearances, quaternion norms: 85% of the constraint rows); two sub-problems, the
-        coupled rows' positions in [c; g; r] (``_c_rows``, ``_s_rows`` those of the separate
-        sub-problem's [c; g; r]) and per separable block (kind, its rows, the terms, the frames its
-        rows sit on: None for every frame in order)."""
+        ground clearances, quaternion norms: 90% of the broad jump's constraint rows); two
+        sub-problems, the coupled rows' positions in [c; g; r] (``_c_rows``, ``_s_rows`` those of
+        the separate sub-problem's [c; g; r]) and per separable block (kind, its rows, the terms,
+        the frames its rows sit on: None for every frame in order)."""
         pb = self.problem
         per_frame = (ContactPoint, GroundClearance, QuaternionNorm)
         sep_e = [t for t in pb.equalities if isinstance(t, per_frame)]
