@@ -31,6 +31,7 @@ from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, momen
 from ..kinematics.axes import CoordinateAxes
 from ..kinematics.displacement import displacement_rows
 from ..kinematics.dual import is_transformed
+from ..kinematics.rotations import matmul_cm
 from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -171,7 +172,10 @@ class Residuals:
         level_body = np.empty(ch.n_bodies, np.int64)
         level_body[tables(ch).perm.numpy()] = np.arange(ch.n_bodies)
         moved = ch.ancestry[level_body][:, ax.body.numpy()[cols]].T          # (nt, B level)
-        self._axis_moved = torch.as_tensor(moved, dtype=torch.float64)[:, None, None, :, None]
+        # the (coordinate, body) pairs that move: 30% of all for the human (a knee moves three
+        # bodies of eighteen)
+        pk, pb = np.nonzero(moved)
+        self._moved = (torch.as_tensor(pk), torch.as_tensor(pb), self._axis_trans[torch.as_tensor(pk)])
 
     def _split_separable(self):
         """The per-frame terms apart from the rest ('coupled'): the :data:`SEPARABLE` objectives
@@ -330,14 +334,18 @@ class Residuals:
         W, O = self._axes.world_axes(q, Xb[:, :3].permute(3, 2, 0, 1), Xb[:, 3].permute(2, 1, 0))
         W, O = W[:, self._axis_cols].permute(1, 2, 0), O[:, self._axis_cols].permute(1, 2, 0)   # (nt, 3, T)
         B = X.shape[2]
-        dX = torch.linalg.cross(W[:, :, None, None, :].expand(nt, 3, 4, B, T), X[None].expand(nt, 3, 4, B, T), dim=1)
-        dX[:, :, 3] -= torch.linalg.cross(W, O, dim=1)[:, :, None, :]
-        tr = self._axis_trans
-        dX[tr] = 0.0
-        dX[tr, :, 3] = W[tr][:, :, None, :]
-        dX = dX * self._axis_moved
-        dY = mass_points(ch, dX.permute(1, 2, 3, 0, 4).reshape(3, 4, B, nt * T))
-        return X, Y, dX, dY.reshape(3, 4, B, nt, T).permute(3, 0, 1, 2, 4)
+        pk, pb, tr = self._moved                                            # the moving pairs
+        Wp, Op = W[pk].permute(1, 0, 2), O[pk].permute(1, 0, 2)              # (3, P, T)
+        P = len(pk)
+        dXp = torch.linalg.cross(Wp[:, None].expand(3, 4, P, T), X[:, :, pb], dim=0)     # (3, 4, P, T)
+        dXp[:, 3] -= torch.linalg.cross(Wp, Op, dim=0)
+        dXp[:, :, tr] = 0.0
+        dXp[:, 3, tr] = Wp[:, tr]
+        dYp = matmul_cm(dXp, tables(ch).mass_factors[:, :, pb])             # the pairs' mass points
+        dX, dY = X.new_zeros(nt, 3, 4, B, T), X.new_zeros(nt, 3, 4, B, T)
+        dX[pk, :, :, pb] = dXp.permute(2, 0, 1, 3)
+        dY[pk, :, :, pb] = dYp.permute(2, 0, 1, 3)
+        return X, Y, dX, dY
 
     def _features(self, o, q, dX, dY, dirs, frames, scale) -> torch.Tensor:
         """G (F, n_t, K): the derivative of a separable block's K features on each of its F
