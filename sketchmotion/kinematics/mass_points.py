@@ -18,9 +18,12 @@ from .fk import tables
 from .rotations import matmul_cm
 
 
-def mass_points(ch: Character, X: torch.Tensor) -> torch.Tensor:
-    """Y = X F (3, 4, B, T) from body transforms X (3, 4, B, T) of :func:`~.fk.world_states_by_level`."""
+def mass_points(ch: Character, X: torch.Tensor, bodies: torch.Tensor | None = None) -> torch.Tensor:
+    """Y = X F (3, 4, B, T) from body transforms X (3, 4, B, T) of :func:`~.fk.world_states_by_level`;
+    with ``bodies`` (level positions), X's third axis holds those bodies (repeats allowed)."""
     F = tables(ch).mass_factors.to(X.dtype)                               # (4, 4, B, 1)
+    if bodies is not None:
+        F = F[:, :, bodies]
     if not is_transformed(X):
         return matmul_cm(X, F)                                            # fewest ops: one pass
     # vmapped over hundreds of tangents in the solver's Jacobian: four broadcast products, not

@@ -143,10 +143,10 @@ def _contact_residuals(problem: Problem, X: torch.Tensor, pos, like: torch.Tenso
 
 
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
-    """The shape conditions (>= 0) of a curve's knot values (12,): p1 - p2, d1 - d2 and
-    -(p2 - p4)(p3 - p4) per component."""
-    p1, p2, p3, p4 = knots.reshape(4, 3)
-    return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)])
+    """The shape conditions (>= 0) of a curve's knot values (..., 12): p1 - p2, d1 - d2 and
+    -(p2 - p4)(p3 - p4) per component, (..., 9)."""
+    p1, p2, p3, p4 = knots.reshape(*knots.shape[:-1], 4, 3).unbind(-2)
+    return torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)], dim=-1)
 
 
 def _grouped(problem: Problem, q: torch.Tensor, params: torch.Tensor, mom) -> dict:
@@ -195,9 +195,7 @@ def _grouped(problem: Problem, q: torch.Tensor, params: torch.Tensor, mom) -> di
         idx, units, w = _group(shapes, lambda ts: (
             _param_index(problem, [o.param for o in ts]), _f64(np.stack([o.units() for o in ts])),
             _f64([[np.sqrt(o.weight)] for o in ts])), ctx)
-        p1, p2, p3, p4 = params[idx].reshape(len(shapes), 4, 3).unbind(1)
-        g = torch.cat([p1 - p2, (p1 - p2) - (p3 - p4), -(p2 - p4) * (p3 - p4)], dim=1)    # (n, 9)
-        r = constant(w, q) * torch.clamp(g / constant(units, q), max=0.0)
+        r = constant(w, q) * torch.clamp(curve_shape(params[idx]) / constant(units, q), max=0.0)    # (n, 9)
         out.update(zip((o.name for o in shapes), r.unbind(0)))
     return out
 

@@ -31,7 +31,6 @@ from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, momen
 from ..kinematics.axes import CoordinateAxes
 from ..kinematics.displacement import displacement_rows
 from ..kinematics.dual import is_transformed
-from ..kinematics.rotations import matmul_cm
 from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
@@ -341,7 +340,7 @@ class Residuals:
         dXp[:, 3] -= torch.linalg.cross(Wp, Op, dim=0)
         dXp[:, :, tr] = 0.0
         dXp[:, 3, tr] = Wp[:, tr]
-        dYp = matmul_cm(dXp, tables(ch).mass_factors[:, :, pb])             # the pairs' mass points
+        dYp = mass_points(ch, dXp, pb)                                      # the pairs' mass points
         dX, dY = X.new_zeros(nt, 3, 4, B, T), X.new_zeros(nt, 3, 4, B, T)
         dX[pk, :, :, pb] = dXp.permute(2, 0, 1, 3)
         dY[pk, :, :, pb] = dYp.permute(2, 0, 1, 3)
