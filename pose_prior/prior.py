@@ -1,10 +1,11 @@
 """The K-nearest-neighbour transition-pose estimator (paper, section 5.1).
 
 Examples are compared on their scaled features (:func:`pose_prior.features.scale`); the k most
-similar ones (k = 3 by default) are interpolated with weights proportional to their similarity
-(inverse distance). The index grows incrementally: new examples go to a small buffer searched by
-brute force next to the k-d tree of the rest, which is rebuilt only when the buffer passes a
-fraction of the tree's size.
+similar ones (k = 3 by default) are interpolated with weights proportional to their similarity,
+Shepard's inverse-distance weights with the usual power 2 (:func:`similarity_weights`). The
+index grows incrementally: new examples go to a small buffer searched by brute force next to
+the k-d tree of the rest, which is rebuilt only when the buffer passes a fraction of the tree's
+size.
 """
 from __future__ import annotations
 
@@ -19,6 +20,16 @@ from .store import Example, PoseStore
 
 _REBUILD_FRACTION = 0.1
 _EPS = 1e-9
+# Shepard's power: with 1 a neighbour 1.6x as far still got 0.6x the nearest's weight, and the
+# seed's one standing jump (DeepMimic's) was outvoted by two spin hops for the broad jump, whose
+# targets then asked for a trunk folded past the spine's range
+POWER = 2
+
+
+def similarity_weights(d: np.ndarray) -> np.ndarray:
+    """Normalized weights (..., k) of neighbours at scaled-feature distances d (..., k; inf: none)."""
+    w = np.where(np.isfinite(d), 1.0 / (np.asarray(d) + _EPS) ** POWER, 0.0)
+    return w / w.sum(axis=-1, keepdims=True)
 
 
 @dataclass(frozen=True)
@@ -109,8 +120,7 @@ class PosePrior:
         order = np.argsort(cand_d, kind="stable")[:k]
         idx = np.array(cand_i)[order]
         dist = np.array(cand_d)[order]
-        w = 1.0 / (dist + _EPS)
-        w /= w.sum()
+        w = similarity_weights(dist)
         ys = self._y[idx]
         if default is not None:
             ys = np.array([y if np.isnan(d).any() else rescale(y, d, default) for y, d in zip(ys, self._defaults[idx])])
@@ -151,8 +161,7 @@ class PosePrior:
         if (count == 0).any():
             raise ValueError("a group holds the whole database: nothing left to predict it from")
         mean /= count[:, None, None, None]
-        w = np.where(np.isfinite(d), 1.0 / (d + _EPS), 0.0)
-        w /= w.sum(axis=1, keepdims=True)
+        w = similarity_weights(d)
         err = lambda pred: np.linalg.norm(pred - self._y, axis=-1).mean(axis=(1, 2))  # noqa: E731
         sketch = np.broadcast_to(self._defaults[:, None], self._y.shape)
         return {"knn": err(np.einsum("nk,nkpij->npij", w, self._y[i])), "database_mean": err(mean),

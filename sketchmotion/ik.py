@@ -2,11 +2,13 @@
 
 :func:`solve_mass_point_ik` finds a full pose whose three mass points (lower body, upper body,
 arms COMs, relative to the centre of support in the transition's frame) meet given targets while
-its support points stay put, its soles stay above the floor and the pose stays close to a
-reference pose (the sketch's pose at that frame), weighted by a similarity weight. It runs
-Levenberg-Marquardt with geodesic acceleration on the stacked residuals, with exact Jacobians
-from the joint axes (no autodiff: :class:`_Tangent`), Euler angles held at a bound the step
-pushes against; :func:`solve_mass_point_ik_batch` solves several poses in one batched pass.
+its support points stay put, its soles stay above the floor, its joints within their limits,
+and the pose stays close to a reference pose (the sketch's pose at that frame) in mass
+displacement, weighted by a similarity weight. It runs Levenberg-Marquardt with geodesic
+acceleration on the stacked residuals, with exact Jacobians from the joint axes (no autodiff:
+:class:`_Tangent`), Euler angles and ball joints' cones held at a bound the step pushes
+against (:class:`_Limits`); :func:`solve_mass_point_ik_batch` solves several poses in one
+batched pass.
 """
 from __future__ import annotations
 
@@ -16,10 +18,18 @@ import numpy as np
 import torch
 
 from .character.model import Character
-from .kinematics import BodyStates, body_coms, forward_kinematics
+from .kinematics import BodyStates, body_coms, forward_kinematics, tables
 from .kinematics.axes import CoordinateAxes
 from .problem.build import sole_points
 from .transitions import group_masses
+
+
+# per rad^2 of every DOF's distance from q_ref, beside the mass displacement (IKJob.similarity):
+# a regularization that keeps Levenberg-Marquardt out of the many directions that move the mass
+# points little (at 1e-8 a DeepMimic spin landing with lowered targets ended 12 mm short after
+# 300 iterations, at 1e-5 6 mm; at 1e-4 alone, without the mass displacement, 1 mm, but the
+# broad jump's and the twist jumps' takeoffs then stand on straight knees)
+DOF_SIMILARITY = 1e-5
 
 
 @dataclass(frozen=True)
@@ -51,8 +61,10 @@ def solve_mass_point_ik(ch: Character, targets: np.ndarray, support_centre: np.n
     """targets (3, 3): mass points in the frame whose rows are ``frame`` (x, y, z axes, world)
     with origin ``support_centre``; q_ref (n,) the reference pose; support_points: (body name,
     body-frame point) pairs held at their world positions in q_ref; ``similarity`` weights
-    closeness to q_ref (per DOF, squared) against the mass points (m, squared); with a ``floor``
-    height the soles of the feet and toes are kept above it (a penalty on the depth below)."""
+    closeness to q_ref, the mass displacement between the poses per kg of the body (m^2, the
+    paper's section 7 metric), against the mass points (m, squared); with a ``floor``
+    height the soles of the feet and toes are kept above it (a penalty on the depth below). Euler
+    angles stay within their limits and ball joints within their ``max_angle``."""
     job = IKJob(targets, support_centre, frame, q_ref, q_init, tuple(support_points), similarity, floor)
     return solve_mass_point_ik_batch(ch, [job], iterations, tol)[0]
 
@@ -105,14 +117,15 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     with torch.no_grad():
         sup_ref = points(qr)[1]
     ws = torch.as_tensor(w_sup)[..., None]
-    w_ref = torch.as_tensor([float(np.sqrt(j.similarity)) for j in jobs])[:, None]
+    w_sim = torch.as_tensor([float(np.sqrt(j.similarity / ch.total_mass)) for j in jobs])[:, None]
+    w_dof = torch.full((P, 1), float(np.sqrt(DOF_SIMILARITY)), dtype=torch.float64)
 
     tg = _Tangent(ch)
     anc = torch.as_tensor(ch.ancestry[:, tg.body.numpy()], dtype=torch.float64)     # (B, nv)
     m_groups = W @ anc                                                            # (3, nv)
     m_sup, m_sole = anc[idx_t], anc[sole_body]                                    # (P, S, nv), (K, nv)
     lo_np, hi_np = ch.dof_bounds()
-    lo, hi = torch.as_tensor(lo_np), torch.as_tensor(hi_np)
+    limits = _Limits(ch, tg)
     ang = np.array([n.split(":")[1].startswith("r") for n in ch.dof_names])   # Euler angles only
     q0 = []
     for j in jobs:
@@ -125,19 +138,29 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         else:
             qi = np.array(j.q_init, dtype=float)
         q0.append(qi)
-    q = torch.as_tensor(np.stack(q0))
+    q = limits.project(torch.as_tensor(np.stack(q0)))
 
     per_pose = {k: tuple(_stack(x, k) for x in (tgt, ws, sup_ref, w_floor)) for k in (1, 2)}
 
-    def kinematic(q):
-        """(rows (k P, ...): targets, held support, floor; the transforms) for q, the P poses
-        stacked k times."""
-        g, s, fk = points(q)
-        tg_k, ws_k, ref_k, wf_k = per_pose[len(q) // P]
-        return torch.cat([(g - tg_k).reshape(len(q), -1), (ws_k * (s - ref_k)).reshape(len(q), -1),
-                          wf_k * depth(fk)], dim=1), fk
+    # closeness to q_ref as the mass displacement between the poses (section 7's metric: the
+    # paper's remedy for bending at the waist to lower the COM), per unit of the body's mass:
+    # the rows sqrt(similarity / M) (Y - Y_ref) of the bodies' equivalent mass points Y = X F
+    mp = _MassPoints(ch, anc)
+    with torch.no_grad():
+        Y_ref = mp.points(forward_kinematics(ch, qr).X)
 
-    def jacobian(q, fk):                                # d kinematic(retract(q, d)) / d d at d = 0
+    def kinematic(q, w_sim):
+        """(rows (k P, ...): targets, held support, floor, mass displacement from
+        q_ref weighted by w_sim (P, 1); the transforms) for q, the P poses stacked k times."""
+        g, s, fk = points(q)
+        k = len(q) // P
+        tg_k, ws_k, ref_k, wf_k = per_pose[k]
+        Y = mp.points(fk.X)
+        return torch.cat([(g - tg_k).reshape(len(q), -1), (ws_k * (s - ref_k)).reshape(len(q), -1),
+                          wf_k * depth(fk),
+                          _stack(w_sim, k) * (Y - _stack(Y_ref, k)).reshape(len(q), -1)], dim=1), fk
+
+    def jacobian(q, fk, w_sim):                         # d kinematic(retract(q, d)) / d d at d = 0
         Wc, Oc = tg.axes(q, fk)
         coms = body_coms(ch, fk)
         Mg = torch.einsum("gb,bc,pbi->pgci", W, anc, coms)
@@ -147,8 +170,9 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         Js = _moment_jacobian(Wc, Oc, tg.is_trans, m_sup, m_sup[..., None] * s[:, :, None])
         Jf = _moment_jacobian(Wc, Oc, tg.is_trans, m_sole[None], m_sole[None, ..., None] * y[:, :, None])[:, :, 1]
         below = ((y[..., 1] - floor) <= 0).to(q.dtype)
+        Jd = mp.jacobian(Wc, Oc, tg.is_trans, fk.X)
         return torch.cat([Jg.reshape(P, -1, tg.nv), (ws[..., None] * Js).reshape(P, -1, tg.nv),
-                          (w_floor * below)[..., None] * Jf], dim=1)
+                          (w_floor * below)[..., None] * Jf, w_sim[..., None] * Jd.reshape(P, -1, tg.nv)], dim=1)
 
     def error(q):
         with torch.no_grad():
@@ -159,12 +183,13 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
     # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
     for _ in range(3):
-        q, it = _levenberg_marquardt(kinematic, jacobian, (w_ref, qr), tg, q, lo, hi, iterations, tol, todo)
+        q, it = _levenberg_marquardt(lambda q, w=w_sim: kinematic(q, w), lambda q, fk, w=w_sim: jacobian(q, fk, w),
+                                     (w_dof, qr), tg, q, limits, iterations, tol, todo)
         k += it
         todo = error(q) >= 5e-3
         if not todo.any():
             break
-        w_ref = torch.where(todo[:, None], w_ref * 10 ** -0.5, w_ref)
+        w_sim = torch.where(todo[:, None], w_sim * 10 ** -0.5, w_sim)
     with torch.no_grad():
         gq, sq, fk = points(q)
         deep = -depth(fk).amin(dim=1) if len(sole_loc) else torch.zeros(P)
@@ -244,7 +269,79 @@ def _moment_jacobian(W, O, is_trans, m, M):
     return torch.where(is_trans[:, None], m[..., None] * W[:, None], rot).transpose(-1, -2)
 
 
-def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iterations, tol, active):
+class _MassPoints:
+    """Each body's four equivalent mass points (:mod:`.kinematics.mass_points`: their squared
+    differences sum to the mass displacement) at poses with body transforms X (P, B, 3, 4), as
+    (P, 4, B, 3), and their Jacobian in the tangent space; ``anc`` (B, nv): which tangent columns
+    move which body."""
+
+    def __init__(self, ch: Character, anc: torch.Tensor):
+        self.F = tables(ch).mass_factors[:, :, tables(ch).perm, 0]           # (4, 4, B) body order
+        # a point's weight: sqrt(m) for the COM column, 0 for the three direction columns
+        self.m = (self.F[3][:, :, None] * anc[None]).reshape(-1, anc.shape[1])   # (4 B, nv)
+        self.anc = anc.repeat(4, 1)
+
+    def points(self, X):
+        return torch.einsum("pbik,kjb->pjbi", X, self.F)
+
+    def jacobian(self, W, O, is_trans, X):
+        """(P, 4 B, 3, nv) given the tangent columns' world axes and centres W, O (P, nv, 3)."""
+        Y = self.points(X).reshape(X.shape[0], -1, 3)
+        return _moment_jacobian(W, O, is_trans, self.m[None], self.anc[None, ..., None] * Y[:, :, None])
+
+
+class _Limits:
+    """The pose's bounds in the tangent space of :class:`_Tangent`: Euler angles within their
+    limits, limited ball joints (``max_angle`` below a half turn) within their cone."""
+
+    def __init__(self, ch: Character, tg: "_Tangent"):
+        lo, hi = ch.dof_bounds()
+        self.lo, self.hi = torch.as_tensor(lo), torch.as_tensor(hi)
+        cols, angles = ch.ball_limits()
+        at = {int(a): int(b) for a, b in zip(tg.qs, tg.qd)}
+        self.cols = torch.as_tensor(cols[:, None] + np.arange(4)).reshape(-1, 4)         # (J, 4) q columns
+        self.dirs = torch.as_tensor(np.array([at[int(c)] for c in cols], dtype=np.int64)[:, None]
+                                    + np.arange(3)).reshape(-1, 3)                      # (J, 3) tangent columns
+        self.half = torch.as_tensor(0.5 * angles)
+        self.tg = tg
+
+    def project(self, q):
+        """q with Euler angles clipped and every limited quaternion turned back onto its cone."""
+        q = torch.clamp(q, self.lo, self.hi)
+        if len(self.half):
+            u = q[..., self.cols]
+            w, v = u[..., :1], u[..., 1:]
+            sign = torch.where(w < 0, -1.0, 1.0)                            # q and -q: keep q's sign
+            out = torch.cat([sign * torch.cos(self.half)[..., None],
+                             torch.sin(self.half)[..., None] * v / v.norm(dim=-1, keepdim=True).clamp(min=1e-12)], -1)
+            past = torch.acos((w.abs() / u.norm(dim=-1, keepdim=True)).clamp(max=1.0)) > self.half[..., None]
+            q = q.clone()
+            q[..., self.cols] = torch.where(past, out, u)
+        return q
+
+    def held(self, q, g):
+        """(P, nv, nv) projector onto the step directions left free: an Euler angle at a bound
+        or a ball joint on its cone whose descent direction -g points outwards is held (its
+        coordinate, the cone's radial direction: the rotation's own axis, along which the angle grows)."""
+        P, nv = q.shape[0], self.tg.nv
+        es, ed = self.tg.euler
+        keep = torch.ones(P, nv, dtype=q.dtype)
+        keep[:, ed] = 1.0 - (((q[:, es] <= self.lo[es] + 1e-12) & (g[:, ed] > 0))
+                             | ((q[:, es] >= self.hi[es] - 1e-12) & (g[:, ed] < 0))).to(q.dtype)
+        Pi = torch.diag_embed(keep)
+        if len(self.half):
+            u = q[:, self.cols]
+            a = u[..., 1:] * torch.sign(u[..., :1] + 1e-300)
+            a = a / a.norm(dim=-1, keepdim=True).clamp(min=1e-12)          # (P, J, 3) the axis
+            on = torch.acos(u[..., 0].abs().clamp(max=1.0)) >= self.half - 1e-9
+            out = (g[:, self.dirs] * a).sum(-1) < 0
+            h = (on & out).to(q.dtype)[..., None, None] * a[..., :, None] * a[..., None, :]     # (P, J, 3, 3)
+            rows = self.dirs[:, :, None].expand(-1, 3, 3)
+            Pi[:, rows, self.dirs[:, None, :].expand(-1, 3, 3)] -= h
+        return Pi
+
+
+def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, limits, iterations, tol, active):
     """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
     (P, n) over the pose manifold (steps in the tangent space, Euler angles projected onto their
     bounds), each pose with its own damping; ``kinematic(q)`` gives the rows and the transforms
@@ -277,31 +374,32 @@ def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, lo, hi, iteratio
         J = torch.cat([jacobian(q, BodyStates(X)), w_ref[..., None] * tg.retract_jacobian(q)], dim=1)
         A = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
-        # active set: an Euler angle at a bound that the descent direction pushes outwards is
-        # held (identity row), instead of stepping across and being clipped back every time
-        es, ed = tg.euler
-        held = torch.zeros(P, tg.nv, dtype=torch.bool)
-        held[:, ed] = (((q[:, es] <= lo[es] + 1e-12) & (g[:, ed] > 0))
-                       | ((q[:, es] >= hi[es] - 1e-12) & (g[:, ed] < 0)))
-        keep = (~held).to(q.dtype)
-        A = A * keep[:, :, None] * keep[:, None, :] + torch.diag_embed(held.to(q.dtype))
-        g = g * keep
+        # active set: a bound that the descent direction pushes outwards is held (its
+        # direction removed from the step, an identity block in its place), instead of stepping
+        # across and being projected back every time; then, per damping tried, one that the step
+        # would cross
+        Pi0 = limits.held(q, g)
         trying = active.clone()
         q_new, r_new, c_new, X_new = q.clone(), r.clone(), cost.clone(), X.clone()
         while trying.any():
-            M = A + lam[:, None, None] * (torch.diag_embed(torch.diagonal(A, dim1=1, dim2=2)) + 1e-9 * eye)
-            step = torch.linalg.solve(M, -g[..., None])[..., 0]
+            Pi = Pi0
+            for again in (True, False):
+                Ah = Pi @ A @ Pi + (eye - Pi)
+                M = Ah + lam[:, None, None] * (torch.diag_embed(torch.diagonal(Ah, dim1=1, dim2=2)) + 1e-9 * eye)
+                step = torch.linalg.solve(M, -(Pi @ g[..., None]))[..., 0]
+                if again:
+                    Pi = Pi @ limits.held(q, -step)
             with torch.no_grad():
                 # the trial and, for the geodesic acceleration (Transtrum & Sethna 2012), a
                 # tenth of it, in one batch: the residual's second directional derivative along
                 # the step bends it along the curved valley that the weak similarity term leaves
-                qb = torch.clamp(tg.retract(torch.cat([q, q]), torch.cat([step, 0.1 * step])), lo, hi)
+                qb = limits.project(tg.retract(torch.cat([q, q]), torch.cat([step, 0.1 * step])))
                 rb, Xb = residual(qb)
                 qt, (rt, rh), (Xt, _) = qb[:P], rb.split(P), Xb.split(P)
                 ct = (rt * rt).sum(1)
                 rvv = 20 * ((rh - r) / 0.1 - (J @ step[..., None])[..., 0])
-                acc = torch.linalg.solve(M, -(J.transpose(1, 2) @ rvv[..., None]))[..., 0] * keep
-                qg = torch.clamp(tg.retract(q, step + 0.5 * acc), lo, hi)
+                acc = (Pi @ torch.linalg.solve(M, -(J.transpose(1, 2) @ rvv[..., None])))[..., 0]
+                qg = limits.project(tg.retract(q, step + 0.5 * acc))
                 rg, Xg = residual(qg)
                 cg = (rg * rg).sum(1)
                 use = (2 * acc.norm(dim=1) <= 0.75 * step.norm(dim=1)) & (cg < ct)

@@ -11,9 +11,11 @@ import numpy as np
 
 from pose_prior import Example, PosePrior
 
+from .character.model import Character
 from .detect.result import Detection
 from .ik import IKJob, IKResult, solve_mass_point_ik_batch
 from .motion import Motion
+from .retarget import retarget_pose
 from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
 
 POSE_INDEX = {"takeoff": 0, "landing": 1}
@@ -59,11 +61,15 @@ class TransitionEditor:
     def ik_job(self, pose: str) -> IKJob:
         """The IK problem that poses the character to meet the current targets of ``pose``."""
         k = POSE_INDEX[pose]
-        init = None
+        ch, init = self.motion.character, None
         s = self.suggestion
-        if s is not None and s.skeleton == self.motion.character.name:
-            init = s.takeoff_pose if k == 0 else s.landing_pose
-        return IKJob(self.targets[k], self.tr.support[k], self._frame(k), self.motion.q[self.frames[k]], init,
+        q_ref = self.motion.q[self.frames[k]]
+        pose = None if s is None else (s.takeoff_pose if k == 0 else s.landing_pose)
+        if pose is not None and s.skeleton == ch.name:
+            init = pose
+        elif pose is not None and (src := _skeleton(s.skeleton)) is not None and len(pose) == src.n_dofs:
+            init = retarget_pose(src, pose, ch, q_ref)      # the example's pose on this skeleton
+        return IKJob(self.targets[k], self.tr.support[k], self._frame(k), q_ref, init,
                      tuple(self._support(k)), self.similarity, self.detection.params.get("ground"))
 
     def apply_suggestion(self, pose: str) -> IKResult:
@@ -102,6 +108,16 @@ class TransitionEditor:
         return self.prior.add(Example(self.tr.features, mp, "user", self.motion.name,
                                       self.motion.character.name, self.poses[0], self.poses[1],
                                       {"takeoff_frame": self.frames[0], "landing_frame": self.frames[1]}))
+
+
+def _skeleton(name: str | None) -> Character | None:
+    """The character of a skeleton id the seed examples carry (a preset, DeepMimic's humanoid),
+    or None for one that cannot be rebuilt from its name (a BVH rig)."""
+    from .character.presets import PRESETS, preset
+    from .io.deepmimic import deepmimic_character
+    if name in PRESETS:
+        return preset(name)
+    return deepmimic_character() if name == deepmimic_character().name else None
 
 
 def apply_suggestions(requests: list[tuple[TransitionEditor, str]]) -> list[IKResult]:

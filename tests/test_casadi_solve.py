@@ -111,18 +111,26 @@ def short_jump():
     return build_problem(Sketch(sk.character, 24, sk.fps, keys, "short jump", sk.parts))
 
 
-def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump):
-    """A small jump, both solvers from the crouched start: torch's tight continuation and IPOPT
-    with the exact Hessian (78 iterations, about 30 s with building it) converge to minima that
-    are each other's mirror images (the problem is left-right symmetric: torch lands leading
-    with one leg, IPOPT with the other). Measured: objectives 1.774229 and 1.774271 (torch
-    2.4e-5 lower); mirrored, COM paths 0.08 mm and joint rotations 0.019 rad apart, other
-    coordinates 0.003. The default continuation stops at 1.913 (7.8% above) after 34 steps."""
+@pytest.fixture(scope="module")
+def short_jump_torch(short_jump):
+    """The short jump solved by torch's tight continuation from the crouched start."""
     from sketchmotion.problem.initial import crouch_start
     from sketchmotion.solve import SolveOptions, solve_torch
+    return solve_torch(short_jump, crouch_start(short_jump), options=SolveOptions.tight(progress=False))[:3]
+
+
+def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump, short_jump_torch):
+    """A small jump, both solvers from the crouched start: torch's tight continuation and IPOPT
+    with the exact Hessian converge to the same minimum, the thorax on its rotation limit at
+    8 frames (the problem is left-right symmetric: the solvers may land leading with either
+    leg, so the comparison takes the nearer of the two mirror images). Measured: torch 347
+    steps (12 s) and IPOPT 86 iterations (34 s with building it) to 1.836896 both (1e-7
+    apart). (Before the ball joints' limits: 1.774229 and 1.774271, the thorax bent past its
+    0.6 rad.) The default continuation stops at 1.91 after about 40 steps."""
+    from sketchmotion.problem.initial import crouch_start
     pb = short_jump
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
-    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
+    qt, pt, rt = short_jump_torch
     qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=400))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
     assert not rt.violated and not rc.violated
@@ -133,31 +141,22 @@ def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump):
     assert d_com < 0.001 and d_rot < 0.05 and d_other < 0.05
 
 
-def test_ipopt_stays_at_the_torch_solution_of_the_broad_jump():
-    """The full broad jump (3117 unknowns, no prior): torch's tight continuation converges to
-    a near-KKT point, and IPOPT with the exact Hessian started there (warm) converges at once
-    without leaving it (from the crouched start, 300 limited-memory iterations end at a violation
-    of 2.7e-2: benchmarks/torch_vs_casadi.py). Measured: torch 191 steps, objective 13.65621,
-    KKT residual 1.7e-4 of the objective gradient (7.9e-6 before the motion had to start and end
-    at rest); IPOPT 21 iterations to 13.65617 (3e-6 lower), KKT 4e-7, COM paths 0.10 mm apart,
-    joints 0.18 rad (in the flight the torso and the arms can trade rotation at almost no cost:
-    a flat valley of the objective), other coordinates 0.016. IPOPT from the crouched start with
-    the exact Hessian converges too, to the mirror image of torch's minimum (objective 1.4e-5
-    lower) in 399 iterations and about 5 minutes (too long for the tests:
-    benchmarks/torch_vs_casadi.py with IPOPT_EXACT_ALL=1 IPOPT_ITER=1000)."""
-    from sketchmotion.problem.initial import crouch_start
-    from sketchmotion.solve import SolveOptions, solve_torch
-    pb = build_problem(load_sketch(example_path("broad-jump")))
-    qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
+def test_ipopt_stays_at_the_torch_solution(short_jump, short_jump_torch):
+    """Torch's tight continuation ends near a KKT point, and IPOPT with the exact Hessian
+    started there (warm) converges at once without leaving it. The same check on the full broad
+    jump (3117 unknowns) is a row of benchmarks/torch_vs_casadi.py: with the ball joints'
+    limits the tight continuation needs 561 steps (207 s) there, to objective 14.07914, KKT
+    residual 1.3e-4 of the objective gradient; IPOPT then converges in 39 iterations to
+    14.07523 (2.8e-4 lower)."""
+    pb = short_jump
+    qt, pt, rt = short_jump_torch
     assert rt.status == "converged" and not rt.violated, rt.message
     assert kkt_residual(pb, qt, pt)["relative"] < 1e-3
     qc, pc, rc = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=150, warm=True))
-    assert rc.status == "converged" and not rc.violated and rc.iterations <= 60, (rc.message, rc.iterations)
-    assert abs(rc.objective - rt.objective) <= 1e-3 * rt.objective, (rt.objective, rc.objective)
-    d_com, d_rot, d_other, mirrored = _differences(pb, qt, qc)
-    print(f"broad jump: objective torch {rt.objective:.7g} ipopt {rc.objective:.7g} ({rc.iterations} iterations); "
-          f"COM {d_com * 1000:.2f} mm, joint rotation {d_rot:.4f} rad, other coordinates {d_other:.4f}, mirrored {mirrored}")
-    assert d_com < 0.005
+    assert rc.status == "converged" and not rc.violated and rc.iterations <= 30, (rc.message, rc.iterations)
+    assert abs(rc.objective - rt.objective) <= 1e-4 * rt.objective, (rt.objective, rc.objective)
+    d_com, _, _, _ = _differences(pb, qt, qc)
+    assert d_com < 0.001
 
 
 def test_kkt_residual_refuses_a_point_of_another_shape(short):

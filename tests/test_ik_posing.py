@@ -183,3 +183,64 @@ def test_geometric_jacobians_equal_autodiff(name):
     np.testing.assert_allclose(got.numpy(), auto.numpy(), atol=1e-12)
     auto = jacrev(lambda d: tg.retract(q, d).sum(0))(zero).permute(1, 0, 2)
     np.testing.assert_allclose(tg.retract_jacobian(q).numpy(), auto.numpy(), atol=1e-12)
+    # the bodies' equivalent mass points, whose differences measure the mass displacement
+    from sketchmotion.ik import _MassPoints
+    mp = _MassPoints(ch, anc)
+    auto = jacrev(lambda d: mp.points(forward_kinematics(ch, tg.retract(q, d)).X).reshape(2, -1, 3).sum(0))(zero)
+    np.testing.assert_allclose(mp.jacobian(W, O, tg.is_trans, fk.X).numpy(), auto.permute(2, 0, 1, 3).numpy(), atol=1e-12)
+
+
+def test_ik_keeps_every_joint_within_its_limits_and_measures_closeness_by_mass_displacement():
+    """A target out of the spine's reach (upper body pulled 40 cm forward and down): the IK
+    answer keeps the Euler angles within their bounds and every ball joint within its max_angle
+    (the spine ends on its cones, not past them). The closeness to the reference pose it weighs
+    is the mass displacement between the poses (the squared differences of the bodies'
+    equivalent mass points)."""
+    import torch
+    from sketchmotion.ik import _MassPoints
+    from sketchmotion.kinematics import forward_kinematics, mass_displacement
+    m = ballistic_jump()
+    ch = m.character
+    sup, centre, frame = _standing_setup(ch)
+    tgt = np.array([[0.0, 0.65, 0.0], [0.4, 1.0, 0.0], [0.4, 0.9, 0.0]])
+    res = solve_mass_point_ik(ch, tgt, centre, frame, ch.default_q(), support_points=sup)
+    lo, hi = ch.dof_bounds()
+    assert np.all(res.q >= lo - 1e-12) and np.all(res.q <= hi + 1e-12)
+    cols, max_angles = ch.ball_limits()
+    angle = 2 * np.arccos(np.clip(np.abs(res.q[cols]), 0, 1))
+    assert np.all(angle <= max_angles + 1e-9) and np.any(angle >= max_angles - 1e-6)
+    anc = torch.as_tensor(ch.ancestry, dtype=torch.float64)
+    qs = torch.tensor(np.stack([res.q, ch.default_q()]))
+    Y = _MassPoints(ch, anc).points(forward_kinematics(ch, qs).X)
+    assert float(((Y[0] - Y[1]) ** 2).sum()) == pytest.approx(float(mass_displacement(ch, qs[:1], qs[1:])[0]), rel=1e-10)
+
+
+def test_retargeting_carries_segment_orientations_across_skeletons():
+    """A DeepMimic takeoff and landing on the adult: the same knee and hip flexion (joint
+    positions only), facing as the reference pose does, feet where the reference's are; the
+    adult's own pose carried to itself comes back unchanged."""
+    pytest.importorskip("pybullet_data", reason="pybullet (DeepMimic clips) is not installed")
+    import torch
+    from sketchmotion import preset
+    from sketchmotion.io.deepmimic import clip_paths, load_deepmimic
+    from sketchmotion.kinematics import forward_kinematics
+    from sketchmotion.retarget import retarget_pose
+    from sketchmotion.transitions import facing, leg_flexion
+    src = load_deepmimic(clip_paths()["jump"])
+    adult = preset("adult-male")
+    ref = adult.default_q()
+    ref[3:7] = [np.cos(0.3), 0.0, np.sin(0.3), 0.0]                    # the reference turned 34 deg
+    feet = [adult.body_index(n) for n in adult.bodies_of("foot")]
+    for f in (48, 78, 60):                                               # takeoff, landing, in the air
+        q = retarget_pose(src.character, src.q[f], adult, ref)
+        for a, b in zip(leg_flexion(src.character, src.q[f:f + 1]), leg_flexion(adult, q[None])):
+            assert b[0] == pytest.approx(a[0], abs=2.0)
+        np.testing.assert_allclose(facing(adult, q[None])[0], facing(adult, ref[None])[0], atol=1e-9)
+        p = forward_kinematics(adult, torch.tensor(np.stack([q, ref]))).p.numpy()
+        np.testing.assert_allclose(p[0, feet].mean(axis=0), p[1, feet].mean(axis=0), atol=1e-9)
+    rng = np.random.default_rng(2)
+    own = adult.default_q()
+    lo, hi = adult.dof_bounds()
+    euler = np.isfinite(lo) & (lo > -1)
+    own[euler] = np.clip(rng.normal(scale=0.3, size=euler.sum()), lo[euler], hi[euler])
+    np.testing.assert_allclose(retarget_pose(adult, own, adult, own), own, atol=1e-9)

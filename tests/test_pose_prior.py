@@ -44,7 +44,7 @@ def test_knn_matches_brute_force_and_interpolates(rng, tmp_path):
             d = np.linalg.norm(scale(X) - scale(q), axis=1)
             best = np.argsort(d)[:3]
             assert list(s.neighbours) == [int(b) + 1 for b in best]      # store ids start at 1
-            w = 1 / (d[best] + 1e-9)
+            w = 1 / (d[best] + 1e-9) ** 2
             np.testing.assert_allclose(s.mass_points, np.einsum("k,kpij->pij", w / w.sum(), Y[best]), atol=1e-12)
         exact = pr.suggest(X[42])
         assert exact.neighbours[0] == 43 and exact.weights[0] > 0.999999
@@ -67,7 +67,7 @@ def test_leave_one_out_against_brute_force_and_its_baselines(rng):
             d = np.linalg.norm(Xs - Xs[i], axis=1)
             d[~keep] = np.inf
             best = np.argsort(d)[:3]
-            w = 1 / (d[best] + 1e-9)
+            w = 1 / (d[best] + 1e-9) ** 2
             pred = np.einsum("k,kpij->pij", w / w.sum(), Y[best])
             assert res["knn"][i] == pytest.approx(np.linalg.norm(pred - Y[i], axis=-1).mean(), rel=1e-12)
             mean = Y[keep].mean(axis=0)

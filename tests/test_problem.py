@@ -176,3 +176,31 @@ def test_quaternion_norm_and_row_scales():
         expect = M if linear else 0.1 * M if "angmom" in t.name or "angular" in t.name else 1.0
         assert np.all(block == expect), t.name
         off += sizes[t.name]
+
+
+def test_ball_limit_rows_measure_the_rotation_angle_against_each_joints_range():
+    """One row per limited ball joint and frame: (cos th - cos m) / sin m, zero at the joint's
+    max_angle, about m - th radians near it, negative past it; joints allowed a half turn
+    have no row."""
+    from sketchmotion.rotations import quat_to_matrix
+    pb = build_problem(load_sketch(example_path("broad-jump")))
+    ch = pb.character
+    (lim,) = [t for t in pb.inequalities if type(t).__name__ == "BallLimit"]
+    cols, angles = ch.ball_limits()
+    assert list(lim.cols) == list(cols) and all(a < np.pi for a in lim.max_angles)
+    names = {s: b.name for b, s in zip(ch.bodies, ch.q_start[:-1])}
+    assert {"abdomen", "thorax", "head", "l_thigh", "r_upper_arm"} <= {names[c] for c in cols}
+    assert "pelvis" not in {names[c] for c in cols}                    # the free root has no limit
+    j = [names[c] for c in cols].index("thorax")
+    q = np.repeat(pb.q_sketch[:1], 3, axis=0)
+    m = angles[j]
+    for f, th in enumerate((m - 0.01, m, m + 0.01)):                  # about a skew axis
+        axis = np.array([0.6, 0.0, 0.8])
+        q[f, cols[j]:cols[j] + 4] = np.concatenate([[np.cos(th / 2)], np.sin(th / 2) * axis])
+        R = quat_to_matrix(q[f, cols[j]:cols[j] + 4])
+        assert np.degrees(np.arccos((np.trace(R) - 1) / 2)) == pytest.approx(np.degrees(th))
+    sub = Problem(ch, pb.fps, q, pb.lower, pb.upper, inequalities=[lim])
+    g = evaluate(sub, torch.tensor(q), torch.zeros(0, dtype=torch.float64)).inequalities["ball_limit"].numpy()
+    g = g.reshape(3, len(cols))
+    assert g[:, j] == pytest.approx([0.01, 0.0, -0.01], abs=2e-4)
+    assert np.all(g[:, np.arange(len(cols)) != j] > 0)                 # the others sit at their zero pose

@@ -11,9 +11,8 @@ from ..detect import Detection, detect
 from ..detect.geometry import surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
-from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
-                    GroundClearance,
-                    GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
+from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
+                    FlightMomentum, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
 
 # objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair;
 # soft keyframes per squared m or rad.
@@ -182,6 +181,9 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                       weight=w["curve_shape"])
                     (pb.inequalities if shape == "hard" else pb.objectives).append(term)
     pb.equalities.append(QuaternionNorm("quaternion_norm"))
+    cols, limits = ch.ball_limits()
+    if len(cols):
+        pb.inequalities.append(BallLimit("ball_limit", tuple(map(int, cols)), tuple(map(float, limits))))
     joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
     # the sketch's pose where the motion begins and ends at rest (weights['rest'] per rad^2):
     # nothing in the physics or the objective picks a pose to stand in, and without it the

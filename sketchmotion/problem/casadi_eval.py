@@ -16,7 +16,7 @@ import numpy as np
 
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
-from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, rows_at)
 
@@ -108,6 +108,10 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
         if isinstance(t, GroundClearance):
             ys = ca.vertcat(*[_body_point(R9, p3, t.body, x)[1, :] for x in t.points])   # (K, T)
             ineqs.append(ca.vec(ys - t.floor))
+        elif isinstance(t, BallLimit):
+            a, b = t.coefficients()
+            w = Q[list(t.cols), :]                                         # (J, T)
+            ineqs.append(ca.vec(_dm(np.repeat(a[:, None], T, 1)) * w ** 2 - _dm(np.repeat(b[:, None], T, 1))))
         elif isinstance(t, CurveShape):
             ineqs.append(_curve_shape(par(t.param)))
         else:

@@ -9,7 +9,8 @@ Equalities (residual = 0): keyframes, positional contact points, flight COM para
 (``C(q_t) = c0 + v0 tau + g tau^2 / 2`` at the flight's frames), flight angular momentum
 (``L_t = L``), ground-stage momentum curves (``P_t = S(t; p1..p4)``, figure 6); the momenta are
 those of the intervals between neighbouring frames (:func:`~sketchmotion.kinematics.interval_momentum`).
-Inequalities (g >= 0): ground clearance of sole points, the curve-shape conditions. Objective
+Inequalities (g >= 0): ground clearance of sole points, ball-joint rotation limits, the
+curve-shape conditions. Objective
 terms (weighted sums of squares): mass displacement between consecutive frames, DOF velocity,
 closeness to the sketch, static balance.
 """
@@ -120,6 +121,22 @@ class QuaternionNorm:
     """Every quaternion joint stays unit length at every frame (its scale is otherwise a free
     direction of the problem: the kinematics normalize)."""
     name: str
+
+
+@dataclass(frozen=True)
+class BallLimit:
+    """Each ball joint whose quaternion's w sits in column ``cols[j]`` rotates at most
+    ``max_angles[j]`` (rad) from its zero pose at every frame: ``(cos th - cos m) / sin m >= 0``
+    with ``cos th = 2 w^2 - 1`` on the unit quaternion, smooth everywhere (the angle itself is not
+    at th = 0) and about ``m - th`` radians near the bound."""
+    name: str
+    cols: tuple[int, ...]
+    max_angles: tuple[float, ...]
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b) (J,): the rows are ``a w^2 - b``."""
+        m = np.asarray(self.max_angles, dtype=np.float64)
+        return 2.0 / np.sin(m), (1.0 + np.cos(m)) / np.sin(m)
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ from ..kinematics import (LevelStates, Moments, displacement_residuals, interval
                           mass_points, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
-from .terms import (GRAVITY, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
                     GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
 
@@ -253,6 +253,9 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             pts = _constants(t, lambda: homogeneous(_f64(t.points).reshape(-1, 3)))
             y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
             ineq[t.name] = (y - constant(t.floor, q)).reshape(-1)
+        elif isinstance(t, BallLimit):
+            cols, a, b = _constants(t, lambda: (_long(t.cols), *map(_f64, t.coefficients())))
+            ineq[t.name] = (constant(a, q) * q[:, cols] ** 2 - constant(b, q)).reshape(-1)
         elif isinstance(t, CurveShape):
             ineq[t.name] = curve_shape(param(problem, params, t.param))
         else:

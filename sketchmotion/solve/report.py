@@ -121,6 +121,9 @@ def quality(pb: Problem, q) -> dict:
             y = np.einsum("tj,kj->tk", R[:, t.body, 1], np.asarray(t.points)) + p[:, t.body, 1:2]
             pen = max(pen, float((t.floor - y).max()))
     qn = qt.numpy()
-    limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max()))
+    cols, max_angles = ch.ball_limits()
+    ball = 2.0 * np.arccos(np.clip(np.abs(qn[:, cols]) / np.linalg.norm(qn[:, cols[:, None] + np.arange(4)], axis=-1),
+                                   0.0, 1.0)) - max_angles if len(cols) else np.zeros(1)
+    limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max(), ball.max()))
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
             "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit}

@@ -31,7 +31,7 @@ from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, momen
 from ..kinematics.axes import CoordinateAxes
 from ..kinematics.displacement import displacement_rows
 from ..kinematics.dual import is_transformed
-from ..problem.terms import (ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from ..problem.terms import (BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
 
@@ -39,7 +39,7 @@ from ..rotations import quat_multiply
 # the differences F_{t+1} - F_t of consecutive frames, 'unary' terms F_t itself. Their Jacobian
 # rows follow from the per-frame derivatives (G_t = dF_t), so they stay out of the coloured
 # products (mass displacement alone is 212 of the human's 383 rows per frame); so do the
-# contacts, clearances and quaternion norms (:meth:`Residuals._split_separable`).
+# contacts, clearances, quaternion norms and ball limits (:meth:`Residuals._split_separable`).
 SEPARABLE = {"mass_displacement": "pair", "dof_velocity": "pair", "sketch": "unary"}
 # Frames a coupled row may touch: its anchor frame a and the next (the momentum of the interval
 # a..a+1); the columns are coloured by frame mod WINDOW, and the Gauss-Newton matrix couples
@@ -184,7 +184,7 @@ class Residuals:
         the separate sub-problem's [c; g; r]) and per separable block (kind, its rows, the terms,
         the frames its rows sit on: None for every frame in order)."""
         pb = self.problem
-        per_frame = (ContactPoint, GroundClearance, QuaternionNorm)
+        per_frame = (ContactPoint, GroundClearance, QuaternionNorm, BallLimit)
         sep_e = [t for t in pb.equalities if isinstance(t, per_frame)]
         sep_i = [t for t in pb.inequalities if isinstance(t, per_frame)]
         sep_o = [o for o in pb.objectives if getattr(o, "kind", None) in SEPARABLE]
@@ -214,6 +214,13 @@ class Residuals:
         for t in sep_e + sep_i:
             if not isinstance(t, ContactPoint):
                 self._sep.append(("unary", where[id(t)], t, None))
+        # the ball limits' rows, coefficients and step coordinates, for :meth:`curvature`
+        self._ball = None
+        for t in sep_i:
+            if isinstance(t, BallLimit):
+                qc = tables(pb.character).quat_cols.numpy()
+                j = np.array([int(np.flatnonzero(qc[:, 0] == c)[0]) for c in t.cols])
+                self._ball = (where[id(t)], t.coefficients()[0], len(self.space.lin) + 3 * j, qc[j])
         for o in sep_o:
             self._sep.append((SEPARABLE[o.kind], where[id(o)], o, None))
 
@@ -362,6 +369,9 @@ class Residuals:
         elif isinstance(o, QuaternionNorm):     # d |q_j|^2 = 2 q_j . dq_j
             cols = tables(self.problem.character).quat_cols
             G = 2.0 * torch.einsum("tjc,ktjc->tkj", q[:, cols], dirs[:, :, cols])
+        elif isinstance(o, BallLimit):          # d (a w^2 - b) = 2 a w dw
+            cols, a = list(o.cols), torch.as_tensor(o.coefficients()[0])
+            G = torch.einsum("tj,ktj->tkj", 2.0 * a * q[:, cols], dirs[:, :, cols])
         else:
             w = float(np.sqrt(o.weight))
             if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent:
@@ -372,6 +382,34 @@ class Residuals:
             return (w * G).permute(1, 0, 2)
         s = torch.as_tensor(scale).reshape(G.shape[0], 1, G.shape[2])
         return G * s
+
+    def curvature(self, z: np.ndarray, coef: np.ndarray) -> torch.Tensor | None:
+        """Second-order part of a Gauss-Newton model that the Jacobian misses where it matters:
+        sum over the ball-limit rows of ``coef`` (per row of [c; g; r]: weight times residual,
+        negative on the active ones) times the row's Hessian, as diagonal frame blocks (T, n_t,
+        n_t); None without limits or active rows. A limit a w^2 - b of the quaternion (w, v)
+        moved by q exp(d / 2) has the Hessian (a / 2)(v v^T - w^2 I) in d: a cone is round, and
+        a step that slides along its boundary leaves it at second order (the straight steps'
+        zigzag along an active spine limit crawled: the short jump's tight solve was still
+        falling after 200 steps). Its positive semidefinite part is kept: (a / 2) |coef| (w^2
+        across the rotation axis, max(cos th, 0) along it)."""
+        if self._ball is None:
+            return None
+        rows, a, offs, qcols = self._ball
+        c = np.minimum(np.asarray(coef)[rows] * self.row_scale.numpy()[rows], 0.0).reshape(self.T, len(a))
+        if not c.any():
+            return None
+        u = z[:self.nq].reshape(self.T, self.n)[:, qcols]                    # (T, J, 4)
+        u = u / np.linalg.norm(u, axis=-1, keepdims=True)
+        w2, v = u[..., 0] ** 2, u[..., 1:]
+        s2 = np.maximum((v * v).sum(-1), 1e-300)
+        vv = v[..., :, None] * v[..., None, :] / s2[..., None, None]        # the axis' projector
+        blk = (-0.5 * c * a)[..., None, None] * (w2[..., None, None] * (np.eye(3) - vv)
+                                                   + np.maximum(w2 - s2, 0.0)[..., None, None] * vv)
+        out = np.zeros((self.T, self.space.nt, self.space.nt))
+        idx = offs[:, None] + np.arange(3)                                   # (J, 3) step coordinates
+        out[:, idx[:, :, None], idx[:, None, :]] += blk
+        return torch.as_tensor(out)
 
     # -- sparsity ---------------------------------------------------------------------------------
     def _row_layout(self):
@@ -660,11 +698,12 @@ class Linearization:
             g[R.space.nqt:] += gp[R.space.nqt:]
         return g
 
-    def gauss_newton(self, weights: np.ndarray) -> sp.csc_matrix:
+    def gauss_newton(self, weights: np.ndarray, curvature: torch.Tensor | None = None) -> sp.csc_matrix:
         """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
         the coupled q-q part from dense window blocks (batched products, in chunks) plus the separable
         terms' frame blocks (G_t^T W G_t and, for pair terms, -G_t^T W G_{t+1}), the parameter
-        parts from outer products of the few rows that touch parameters."""
+        parts from outer products of the few rows that touch parameters; plus ``curvature``
+        (T, n_t, n_t) on the frames' diagonal blocks (:meth:`Residuals.curvature`)."""
         R = self.res
         T, n = R.T, R.space.nt
         weights = np.asarray(weights, dtype=np.float64)
@@ -697,6 +736,8 @@ class Linearization:
                     U = -(F[a:e] * w[a:e, None, :]) @ F[a + 1:e + 1].transpose(1, 2)
                     blocks[a:e, c + 1] += U
                     blocks[a + 1:e + 1, c - 1] += U.transpose(1, 2)
+        if curvature is not None:
+            blocks[:, c] += curvature
         pieces = [store.reshape(-1)]
         if R.space.n_params:
             npairs, nblocks, pmax = R._h_sizes

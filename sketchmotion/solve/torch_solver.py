@@ -37,7 +37,8 @@ from .residuals import Residuals
 # differences of the COM within 1e-4 m/s^2 of g at 30 fps.
 DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "flight_angmom": 1e-6,
                       "ground_linear": 1e-5, "ground_angular": 1e-6, "quaternion_norm": 1e-9,
-                      "clearance": 1e-5, "curve_shape": 1e-3, "at_rest": 1e-6}
+                      "clearance": 1e-5, "curve_shape": 1e-3, "at_rest": 1e-6,
+                      "ball_limit": 1e-6}
 
 
 @dataclass
@@ -86,6 +87,14 @@ class SolveOptions:
     # 23.65, 26.29, 47.28, 93.20; with the at-rest ends since, 26, 24, 24, 23 steps). (With central differences and the earlier continuation it had
     # cost the twist jumps 16 steps.)
     geodesic: bool = True
+    # Settle (the objective test below) only on steps taken with at most the initial damping: the
+    # tight continuation's stop. At a bent active constraint a few trials are refused, and the
+    # heavily damped steps after them change the objective by under 1e-7 without its having
+    # settled (the short jump with its spine on the thorax's limit stopped 1.5% above IPOPT's
+    # minimum after 68 steps; settled on undamped steps, 347 steps to within 1e-7 of it). The
+    # default continuation stops on any small change: at mu = 1e5 its damping rarely comes back
+    # below 1e-3.
+    settle_undamped: bool = False
     progress: bool = True
     callback: Callable | None = None
 
@@ -98,7 +107,8 @@ class SolveOptions:
         13.656, KKT residual 1.7e-4 of the objective gradient, from where IPOPT (exact Hessian)
         converges in 21 iterations to within 3e-6; the default stops after 22 steps (3.3 s) at
         14.233, 4.2% higher."""
-        base = dict(max_iterations=200, rel_gain=1e-7, mu0=10.0, mu_max=1e3, inner_iterations=5, inner_gain=0.0)
+        base = dict(max_iterations=600, rel_gain=1e-8, mu0=10.0, mu_max=1e3, inner_iterations=5, inner_gain=0.0,
+                    settle_undamped=True)
         return cls(**{**base, **overrides})
 
 
@@ -220,7 +230,7 @@ class _Solver:
             w = np.concatenate([np.ones(me), act.astype(float), np.zeros(mo)])
             e = np.concatenate([c, np.where(act, g, 0.0), np.zeros(mo)])
             grad = lin.rmatvec(w * e)
-            H = lin.gauss_newton(w)
+            H = lin.gauss_newton(w, self.res.curvature(z, w * e))
             ok, zt, _, ratio, delta = self.damped_step(H, grad, z, delta, self.infeasibility,
                                                        self.infeasibility(lin.values))
             if not ok:
@@ -252,6 +262,10 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
     state = multipliers or {}
     S = _Solver(problem)
     res, me, mi = S.res, S.me, S.mi
+    if state and (len(state.get("lambda", ())) != me or len(state.get("nu", ())) != mi):
+        # the edit changed the constraints (a keyframe made hard, say): the multipliers belong to
+        # other rows, so the continuation starts afresh from the previous motion
+        state = {}
     lam = np.array(state.get("lambda", np.zeros(me)), dtype=np.float64)
     nu = np.array(state.get("nu", np.zeros(mi)), dtype=np.float64)
     mu = float(state.get("mu", opt.mu0))
@@ -274,7 +288,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
     history, status, message = [], "max_iterations", ""
     delta = opt.damping
     it = inner = 0
-    stat, objs = np.inf, []                      # objs: the objective before the first step and after each
+    stat, objs, trusted = np.inf, [], []        # objs: the objective before the first step and after each
     try:
         lin = res.jacobian(z)
         if opt.project_start and not multipliers:    # phase 0: the start projected onto the constraints
@@ -296,7 +310,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
             wc = w.copy()
             wc[:me] = mu
-            H = lin.gauss_newton(wc)
+            H = lin.gauss_newton(wc, res.curvature(z, w * e))
             phi0 = merit(lin.values)
             accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, phi0,
                                                           (lin, wc) if opt.geodesic else None)
@@ -333,9 +347,13 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             # updates make it swing by about 1e-4 a step, two-step means that no longer move):
             # hand over to the projection
             objs.append(obj)
-            small = len(objs) >= 4 and all(abs(a - b) < opt.rel_gain * max(a, 1e-12)
-                                           for a, b in zip(objs[-4:], objs[-3:]))
-            steady = len(objs) >= 5 and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
+            # (with settle_undamped a change is small only when the model was trusted: a tiny step
+            # under heavy damping, after trials refused, says the model is off there, not that the
+            # objective settled)
+            trusted.append(delta <= opt.damping or not opt.settle_undamped)
+            small = len(objs) >= 4 and all(trusted[-3:]) and all(abs(a - b) < opt.rel_gain * max(a, 1e-12)
+                                                                  for a, b in zip(objs[-4:], objs[-3:]))
+            steady = len(objs) >= 5 and all(trusted[-4:]) and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
                 opt.rel_gain * (objs[-3] + objs[-4])
             if viol <= opt.handover and (small or steady):
                 status = "converged"
