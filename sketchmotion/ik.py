@@ -181,12 +181,18 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     k = torch.zeros(P, dtype=torch.long)
     todo = torch.ones(P, dtype=torch.bool)
     # similarity continuation: where the targets are not met to 5 mm, the pull towards q_ref is
-    # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them
+    # relaxed (twice at most), so it acts as the tie-breaker among poses that meet them; a pose
+    # whose error a round did not cut by a fifth is held by its limits, not by the pull, and
+    # stops (the 4 jumps' last takeoff, 6 cm short with the spine on its cones, crawled through
+    # all 300 iterations: 3.7 s of IK instead of 1.0)
+    before = error(q)
     for _ in range(3):
         q, it = _levenberg_marquardt(lambda q, w=w_sim: kinematic(q, w), lambda q, fk, w=w_sim: jacobian(q, fk, w),
                                      (w_dof, qr), tg, q, limits, iterations, tol, todo)
         k += it
-        todo = error(q) >= 5e-3
+        now = error(q)
+        todo = todo & (now >= 5e-3) & (now <= 0.8 * before)
+        before = now
         if not todo.any():
             break
         w_sim = torch.where(todo[:, None], w_sim * 10 ** -0.5, w_sim)

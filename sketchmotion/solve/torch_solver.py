@@ -45,7 +45,7 @@ DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "fl
 class SolveOptions:
     """Knobs of :func:`solve_torch`. ``callback(info: dict)`` is called after every iteration
     (return True to stop); ``progress`` shows a tqdm bar."""
-    max_iterations: int = 40
+    max_iterations: int = 60
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     rel_gain: float = 1e-4
     handover: float = 1e-2
