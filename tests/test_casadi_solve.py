@@ -126,7 +126,7 @@ def test_torch_and_ipopt_converge_to_the_same_short_jump(short_jump, short_jump_
     leg, so the comparison takes the nearer of the two mirror images). Measured: torch 347
     steps (12 s) and IPOPT 86 iterations (34 s with building it) to 1.836896 both (1e-7
     apart). (Before the ball joints' limits: 1.774229 and 1.774271, the thorax bent past its
-    0.6 rad.) The default continuation stops at 1.91 after about 40 steps."""
+    0.6 rad.) The default continuation stops at 1.935 after 28 steps."""
     from sketchmotion.problem.initial import crouch_start
     pb = short_jump
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]

@@ -101,12 +101,13 @@ class SolveOptions:
     @classmethod
     def tight(cls, **overrides) -> "SolveOptions":
         """The continuation of the cross-checks against IPOPT: mu from 10 to at most 1e3, five
-        full steps per penalty (never ended early), stopped only when three steps change the
-        objective by under 1e-7 of it, at most 200 steps. Slower and lower than the default,
-        it ends near a KKT point: on the broad jump without the prior 191 steps (25 s) to
-        13.656, KKT residual 1.7e-4 of the objective gradient, from where IPOPT (exact Hessian)
-        converges in 21 iterations to within 3e-6; the default stops after 22 steps (3.3 s) at
-        14.233, 4.2% higher."""
+        full steps per penalty (never ended early), stopped only when three undamped steps
+        change the objective by under 1e-8 of it (:attr:`settle_undamped`), at most 600 steps.
+        Slower and lower than the default, it ends near a KKT point: on the short jump of the
+        tests 347 steps to IPOPT's minimum (1e-7); on the broad jump without the prior, its
+        spine on the ball joints' limits, 561 steps (207 s) to 14.0791, KKT residual 1.3e-4 of
+        the objective gradient, from where IPOPT (exact Hessian) converges in 39 iterations to
+        within 2.8e-4; the default stops after 33 steps (2.8 s) at 14.81, 5.2% higher."""
         base = dict(max_iterations=600, rel_gain=1e-8, mu0=10.0, mu_max=1e3, inner_iterations=5, inner_gain=0.0,
                     settle_undamped=True)
         return cls(**{**base, **overrides})
