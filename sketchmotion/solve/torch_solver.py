@@ -74,7 +74,10 @@ class SolveOptions:
     inner_gain: float = 1e-2
     damping: float = 1e-3
     feasibility: float = 1e-11
-    restoration_steps: int = 30
+    # the final projection's cap: the stiff-knee adult's broad jump without the prior, its spine
+    # on the ball limits, needs 49 steps (reported infeasible at the former 30); where fewer do,
+    # the cap costs nothing
+    restoration_steps: int = 80
     # Projecting the start first costs a third of the broad jump's solve and buys nothing: the
     # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
     # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
