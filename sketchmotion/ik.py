@@ -320,7 +320,7 @@ class _Limits:
             sign = torch.where(w < 0, -1.0, 1.0)                            # q and -q: keep q's sign
             out = torch.cat([sign * torch.cos(self.half)[..., None],
                              torch.sin(self.half)[..., None] * v / v.norm(dim=-1, keepdim=True).clamp(min=1e-12)], -1)
-            past = torch.acos((w.abs() / u.norm(dim=-1, keepdim=True)).clamp(max=1.0)) > self.half[..., None]
+            past = _half_angle(u)[..., None] > self.half[..., None]
             q = q.clone()
             q[..., self.cols] = torch.where(past, out, u)
         return q
@@ -339,7 +339,7 @@ class _Limits:
             u = q[:, self.cols]
             a = u[..., 1:] * torch.sign(u[..., :1] + 1e-300)
             a = a / a.norm(dim=-1, keepdim=True).clamp(min=1e-12)          # (P, J, 3) the axis
-            on = torch.acos(u[..., 0].abs().clamp(max=1.0)) >= self.half - 1e-9
+            on = _half_angle(u) >= self.half - 1e-9
             out = (g[:, self.dirs] * a).sum(-1) < 0
             h = (on & out).to(q.dtype)[..., None, None] * a[..., :, None] * a[..., None, :]     # (P, J, 3, 3)
             rows = self.dirs[:, :, None].expand(-1, 3, 3)
@@ -347,10 +347,15 @@ class _Limits:
         return Pi
 
 
+def _half_angle(u):
+    """Half the rotation angle (...,) of quaternions u (..., 4), whichever their sign and norm."""
+    return torch.acos((u[..., 0].abs() / u.norm(dim=-1)).clamp(max=1.0))
+
+
 def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, limits, iterations, tol, active):
     """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
-    (P, n) over the pose manifold (steps in the tangent space, Euler angles projected onto their
-    bounds), each pose with its own damping; ``kinematic(q)`` gives the rows and the transforms
+    (P, n) over the pose manifold (steps in the tangent space, within the joints' ``limits``,
+    :class:`_Limits`), each pose with its own damping; ``kinematic(q)`` gives the rows and the transforms
     (:class:`~.kinematics.BodyStates`) of q (k stacked copies of the batch at once),
     ``jacobian(q, transforms)`` the rows' Jacobian in the tangent space of ``tg``
     (:class:`_Tangent`); ``reference`` = (w (P, 1), q_ref (P, n)); the ``active`` ones move until

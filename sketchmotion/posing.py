@@ -117,7 +117,8 @@ def _skeleton(name: str | None) -> Character | None:
     from .io.deepmimic import deepmimic_character
     if name in PRESETS:
         return preset(name)
-    return deepmimic_character() if name == deepmimic_character().name else None
+    dm = deepmimic_character()
+    return dm if name == dm.name else None
 
 
 def apply_suggestions(requests: list[tuple[TransitionEditor, str]]) -> list[IKResult]:

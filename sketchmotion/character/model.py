@@ -286,10 +286,10 @@ class Character:
     def ball_limits(self) -> tuple[np.ndarray, np.ndarray]:
         """The limited ball joints (``max_angle`` below a half turn): the q column of each one's
         quaternion w (J,) and its ``max_angle`` (J,); the rotation angle is ``2 acos |w|``."""
-        cols = [s for b, s in zip(self.bodies, self.q_start[:-1])
-                if b.joint.type == "ball" and b.joint.max_angle < np.pi]
-        angles = [b.joint.max_angle for b in self.bodies if b.joint.type == "ball" and b.joint.max_angle < np.pi]
-        return np.array(cols, dtype=np.int64), np.array(angles, dtype=np.float64)
+        limited = [(s, b.joint.max_angle) for b, s in zip(self.bodies, self.q_start[:-1])
+                   if b.joint.type == "ball" and b.joint.max_angle < np.pi]
+        return (np.array([c for c, _ in limited], dtype=np.int64),
+                np.array([a for _, a in limited], dtype=np.float64))
 
     # ----- mass ------------------------------------------------------------------------------
     @cached_property

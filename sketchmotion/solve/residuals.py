@@ -8,7 +8,7 @@ step coordinate) plus (index inside a parameter block) lets ``2 n_t + max block 
 forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever the
 number of frames: the cost grows linearly with the motion's length. The rows of one frame's
 transforms, mass points or quaternions (mass displacement, DOF velocity, closeness to the sketch,
-contacts, ground clearances, quaternion norms: 97% of the rows) need no colours: they follow
+contacts, ground clearances, quaternion norms, ball limits: 97% of the rows) need no colours: they follow
 from each frame's own derivatives, which come first, from the joint axes.
 
 Steps live in the tangent space (:class:`StepSpace`): quaternion joints move by rotation vectors
@@ -179,7 +179,7 @@ class Residuals:
     def _split_separable(self):
         """The per-frame terms apart from the rest ('coupled'): the :data:`SEPARABLE` objectives
         and the equality / inequality rows of one frame's transforms or quaternions (contacts,
-        ground clearances, quaternion norms: 90% of the broad jump's constraint rows); two
+        ground clearances, quaternion norms, ball limits: 90% of the broad jump's constraint rows); two
         sub-problems, the coupled rows' positions in [c; g; r] (``_c_rows``, ``_s_rows`` those of
         the separate sub-problem's [c; g; r]) and per separable block (kind, its rows, the terms,
         the frames its rows sit on: None for every frame in order)."""
@@ -425,7 +425,7 @@ class Residuals:
             poff.append(np.full(len(a), off))
             psize.append(np.full(len(a), size))
 
-        # (contacts, clearances and quaternion norms are separable: not among these rows)
+        # (contacts, clearances, quaternion norms and ball limits are separable: not among these rows)
         for t in pb.equalities:
             if isinstance(t, Keyframe):
                 add(t.frames, 1)
