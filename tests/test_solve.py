@@ -203,9 +203,10 @@ def test_the_jacobian_does_not_wake_torch_dynamo():
 
 def test_rest_poses_begin_and_end_the_broad_jump_standing():
     """weights['rest'] (the CLI's --rest-poses): the joints take the sketch's pose at the first
-    and last frame, so the jump begins and ends standing. Measured: COM at 98% / 99% of the
-    standing (zero-pose) height, against 65% / 64% by default, where the motion begins and ends
-    squatting; knees within 2 deg of straight there; the physics holds as by default."""
+    and last frame, so the jump begins and ends standing. Measured: COM at 99% / 100% of the
+    standing (zero-pose) height, against 99% / 93% by default, where the motion ends with the
+    knees bent 50 deg (before the ball joints were limited it began and ended squatting, 65% /
+    64%); knees within 2 deg of straight there; the physics holds as by default."""
     from sketchmotion.problem.build import REST_WEIGHT
     from sketchmotion.transitions import leg_flexion
     sol = sm.synthesize("broad-jump", weights={"rest": REST_WEIGHT}, progress=False)

@@ -186,12 +186,12 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         pb.inequalities.append(BallLimit("ball_limit", tuple(map(int, cols)), tuple(map(float, limits))))
     joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
     # the sketch's pose where the motion begins and ends at rest (weights['rest'] per rad^2):
-    # nothing in the physics or the objective picks a pose to stand in, and without it the
-    # cheapest is to stay in the crouch (the broad jump begins and ends squatting, COM at 65% of
-    # its standing height, trunk folded 145 deg onto the thighs). Off by default: at REST_WEIGHT
-    # the broad jump begins and ends standing (98% / 99%), but the default continuation no longer
-    # settles every example (the broad jump without the prior stops at 40 steps) and the
-    # take-off's sagittal angular momentum loses figure 6's dip (p2 = p1 = 0)
+    # nothing in the physics or the objective picks a pose to stand in (before the ball joints
+    # were limited the broad jump began and ended squatting, COM at 65% of its standing height,
+    # trunk folded 145 deg onto the thighs; now it begins at 99% and ends at 93%, knees bent
+    # 50 deg). Off by default: at REST_WEIGHT
+    # the take-off's sagittal angular momentum loses figure 6's dip (with the prior p2 ends 0.09
+    # above p1 = 0)
     for i, f in ((0, 0), (len(st) - 1, T - 1)):
         if st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
             pb.objectives.append(Keyframe(f"rest:{f}", (f,) * len(joint_dofs), tuple(joint_dofs),
