@@ -23,7 +23,7 @@ from scipy.spatial.transform import Rotation
 
 from .character.model import Character
 from .kinematics import forward_kinematics
-from .rotations import matrix_to_axes, matrix_to_quat
+from .rotations import matrix_to_axes, matrix_to_quat, quat_angle
 from .transitions import facing
 
 _UP = np.array([0.0, 1.0, 0.0])
@@ -73,8 +73,7 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
         j = b.joint
         if j.type in ("free", "ball"):
             u = matrix_to_quat(local)
-            half = np.arccos(np.clip(u[0], -1.0, 1.0))
-            if j.type == "ball" and 2 * half > j.max_angle:      # onto the joint's cone
+            if j.type == "ball" and quat_angle(u, [1.0, 0.0, 0.0, 0.0]) > j.max_angle:   # onto its cone
                 axis = u[1:] / max(np.linalg.norm(u[1:]), 1e-12)
                 u = np.concatenate([[np.cos(0.5 * j.max_angle)], np.sin(0.5 * j.max_angle) * axis])
             k = s + (3 if j.type == "free" else 0)

@@ -12,6 +12,7 @@ import torch
 from ..kinematics import forward_kinematics, motion_momentum
 from ..motion import Motion
 from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem
+from ..rotations import quat_angle
 
 # statuses: converged | max_iterations | infeasible | interrupted | stopped (by a callback)
 STATUSES = ("converged", "max_iterations", "infeasible", "interrupted", "stopped")
@@ -122,8 +123,9 @@ def quality(pb: Problem, q) -> dict:
             pen = max(pen, float((t.floor - y).max()))
     qn = qt.numpy()
     cols, max_angles = ch.ball_limits()
-    ball = 2.0 * np.arccos(np.clip(np.abs(qn[:, cols]) / np.linalg.norm(qn[:, cols[:, None] + np.arange(4)], axis=-1),
-                                   0.0, 1.0)) - max_angles if len(cols) else np.zeros(1)
+    u = qn[:, cols[:, None] + np.arange(4)]
+    ball = quat_angle(u / np.linalg.norm(u, axis=-1, keepdims=True), [1.0, 0.0, 0.0, 0.0]) - max_angles \
+        if len(cols) else np.zeros(1)
     limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max(), ball.max()))
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
             "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit}
