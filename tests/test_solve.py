@@ -58,6 +58,11 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatc
     H0 = lin.gauss_newton(w0)
     assert np.array_equal(H0.indices, Hs.indices) and np.array_equal(H0.indptr, Hs.indptr)
     assert np.abs(H0.toarray() - dense.T @ (w0[:, None] * dense)).max() <= 1e-10 * np.abs(ref).max()
+    # weights alike on every row of a frame (the objectives' 1 or 0) scale the frame products
+    # instead of the factors: the same matrix
+    w1 = np.where(np.arange(R.m) >= R.me + R.mi, 1.0, w)
+    H1 = lin.gauss_newton(w1).toarray()
+    assert np.abs(H1 - dense.T @ (w1[:, None] * dense)).max() <= 1e-10 * np.abs(ref).max()
 
 
 def test_linearizing_at_an_evaluated_point_reuses_its_kinematics(short_problem):

@@ -76,11 +76,19 @@ def mass_moments(ch: Character, Y: torch.Tensor) -> Moments:
     return Moments(_com(ch, Y), cross_sum(Y[..., :-1], Y[..., 1:]))
 
 
-def moment_tangents(ch: Character, Y: torch.Tensor, dY: torch.Tensor):
-    """The derivatives of :func:`mass_moments` along a tangent dY of the mass points Y, split by
-    the frame that moves: (dC; dQ through the first frame of each pair, through the second).
-    The solver maps each part onto the frames of its colours."""
-    return _com(ch, dY), cross_sum(dY[..., :-1], Y[..., 1:]), cross_sum(Y[..., :-1], dY[..., 1:])
+def moment_tangents(ch: Character, Y: torch.Tensor, dY: torch.Tensor, bodies: torch.Tensor):
+    """Each body's share of the derivative of :func:`mass_moments`, split by the frame that
+    moves: dY (3, 4, P, T) holds tangents of the mass points of the bodies ``bodies`` (level
+    positions, repeats allowed: one per tangent and body it moves); returns (dC (3, P, T); dQ
+    (3, P, T - 1) through the first frame of each pair, through the second). Summed over the
+    bodies that one tangent moves, they are the moments' derivative along it: the solver sums
+    them per step coordinate (only the bodies below a joint move, 30% of all for the human)."""
+    tb = tables(ch)
+    Yb = Y[:, :, bodies]
+    dC = dY[:, 0] * constant((tb.mass_factors[3, 0] / tb.total_mass)[bodies], dY)
+    dQ1 = cross(dY[..., :-1], Yb[..., 1:], 0).sum(1)
+    dQ2 = cross(Yb[..., :-1], dY[..., 1:], 0).sum(1)
+    return dC, dQ1, dQ2
 
 
 def interval_momentum(ch: Character, mo: Moments, fps: float) -> Momentum:

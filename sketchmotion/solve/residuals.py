@@ -20,6 +20,7 @@ products, and no sparse chain-rule product afterwards).
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -29,7 +30,7 @@ from ..problem import Keyframe, Problem, evaluate, term_sizes
 from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, moment_tangents,
                           tables, world_states_by_level)
 from ..kinematics.axes import CoordinateAxes
-from ..kinematics.displacement import displacement_rows
+from ..kinematics.rotations import cross
 from ..kinematics.dual import is_transformed
 from ..problem.terms import (BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
@@ -49,6 +50,15 @@ WINDOW = 2
 # frames per chunk of the Gauss-Newton products, which then stay in cache (one pass over the 585
 # frames of 16 broad jumps took twice as long)
 FRAME_CHUNK = 64
+
+
+class _Tangents(NamedTuple):
+    """What :meth:`Residuals._frame_tangents` gives the rows' derivatives."""
+    X: torch.Tensor          # (3, 4, B, T) body transforms, level order
+    Y: torch.Tensor          # (3, 4, B, T) their mass points
+    W: torch.Tensor          # (n_t, 3, T) each step coordinate's world axis
+    O: torch.Tensor          # (n_t, 3, T) and centre
+    dYp: torch.Tensor        # (3, 4, P, T) the mass points' derivatives per moving pair
 
 
 class StepSpace:
@@ -175,6 +185,8 @@ class Residuals:
         # bodies of eighteen)
         pk, pb = np.nonzero(moved)
         self._moved = (torch.as_tensor(pk), torch.as_tensor(pb), self._axis_trans[torch.as_tensor(pk)])
+        self._moves = torch.as_tensor(moved.astype(np.float64))
+        self._root_mass = tables(ch).mass_factors[3, 0].to(torch.float64)    # (B, 1): sqrt(m) per body
 
     def _split_separable(self):
         """The per-frame terms apart from the rest ('coupled'): the :data:`SEPARABLE` objectives
@@ -202,18 +214,42 @@ class Residuals:
         self._s_rows = cat([where[id(t)] for t in sep_e + sep_i + sep_o])
         self._c_rows = np.setdiff1d(np.arange(self.m), self._s_rows)     # ascending: the coupled order
         self.mc = len(self._c_rows)
-        self._sep = []
+        # the separable blocks in three groups, each linearized as one batch of per-frame
+        # products (the Gauss-Newton matrix from ten blocks, many of them a few rows per frame,
+        # took 11 ms on the broad jump): the constraints on single frames, the objectives on
+        # single frames, the objectives on pairs of frames. A group's rows are a table (frames,
+        # K) of rows of [c; g; r], ``m`` where a frame has fewer (the contacts: each frame holds
+        # as many row triples as its busiest one)
+        T, sentinel = self.T, self.m
+        unary_c: list = []
         contacts = [t for t in sep_e if isinstance(t, ContactPoint)]
-        if contacts:                            # all contacts as one block: row triples on their frames
+        if contacts:
             sizes = [len(t.frames) for t in contacts]
             perm = tables(pb.character).perm.numpy()
             self._contact_level = torch.as_tensor(np.repeat([perm[t.body] for t in contacts], sizes))
             self._contact_local = torch.as_tensor(np.repeat([(*t.local, 1.0) for t in contacts], sizes, axis=0))
-            frames = torch.as_tensor(np.concatenate([t.frames for t in contacts]))
-            self._sep.append(("unary", cat([where[id(t)] for t in contacts]), contacts, frames))
+            frames = np.concatenate([t.frames for t in contacts]).astype(np.int64)
+            rows = cat([where[id(t)] for t in contacts])
+            order = np.argsort(frames, kind="stable")
+            rank = np.empty(len(frames), np.int64)
+            rank[order] = np.arange(len(frames)) - np.searchsorted(frames[order], frames[order])
+            self._contact_per = per = int(rank.max()) + 1
+            self._contact_frames = torch.as_tensor(frames)
+            self._contact_slot = torch.as_tensor(frames * per + rank)       # (R,) in (T per)
+            table = np.full((T * per, 3), sentinel, np.int64)
+            table[frames * per + rank] = rows.reshape(-1, 3)
+            unary_c.append(("contacts", rows, table.reshape(T, 3 * per)))
+        clear = [t for t in sep_i if isinstance(t, GroundClearance)]
+        if clear:                               # all sole points as one block: (T, points)
+            perm = tables(pb.character).perm.numpy()
+            self._clear_level = torch.as_tensor(np.concatenate([[perm[t.body]] * len(t.points) for t in clear]))
+            self._clear_points = torch.as_tensor(np.concatenate([np.c_[np.asarray(t.points, float), np.ones(len(t.points))]
+                                                                 for t in clear]))
+            table = np.concatenate([where[id(t)].reshape(T, -1) for t in clear], axis=1)
+            unary_c.append(("clearances", table.reshape(-1), table))
         for t in sep_e + sep_i:
-            if not isinstance(t, ContactPoint):
-                self._sep.append(("unary", where[id(t)], t, None))
+            if not isinstance(t, (ContactPoint, GroundClearance)):
+                unary_c.append((t, where[id(t)], where[id(t)].reshape(T, -1)))
         # the ball limits' rows, coefficients and step coordinates, for :meth:`curvature`
         self._ball = None
         for t in sep_i:
@@ -221,8 +257,12 @@ class Residuals:
                 qc = tables(pb.character).quat_cols.numpy()
                 j = np.array([int(np.flatnonzero(qc[:, 0] == c)[0]) for c in t.cols])
                 self._ball = (where[id(t)], t.coefficients()[0], len(self.space.lin) + 3 * j, qc[j])
-        for o in sep_o:
-            self._sep.append((SEPARABLE[o.kind], where[id(o)], o, None))
+        unary_o = [(o, where[id(o)], where[id(o)].reshape(T, -1)) for o in sep_o if SEPARABLE[o.kind] == "unary"]
+        pair_o = [(o, where[id(o)], where[id(o)].reshape(T - 1, -1)) for o in sep_o if SEPARABLE[o.kind] == "pair"]
+        # (kind, [(block, its rows)], row table (F, K), the same as a tensor)
+        self._groups = [(kind, [(o, r) for o, r, _ in g], np.concatenate([tb for *_, tb in g], axis=1))
+                        for kind, g in (("unary", unary_c), ("unary", unary_o), ("pair", pair_o)) if g]
+        self._groups = [(kind, blocks, tb, torch.as_tensor(tb)) for kind, blocks, tb in self._groups]
 
     # -- evaluation ---------------------------------------------------------------------------
     def split_z(self, z: torch.Tensor):
@@ -282,19 +322,23 @@ class Residuals:
 
         A frame's body transforms and mass points depend on that frame's pose only: their
         derivatives along each step coordinate of that frame come first, from the joint axes
-        (:meth:`_frame_tangents`), and give the separable terms' rows directly; masked to each
-        colour's frames they are handed to the products of the coupled terms (which couple
-        neighbouring frames), compressed to one column per colour."""
+        (:meth:`_frame_tangents`), and give the separable terms' rows directly; summed into the
+        moments of the mass points and masked to each colour's frames they are handed to the
+        products of the coupled terms (which couple neighbouring frames), compressed to one
+        column per colour."""
         z = torch.as_tensor(z, dtype=torch.float64)
         seeds = self.seeds(z.numpy())
         nt, T, ch = self.space.nt, self.T, self.problem.character
         q = z[:self.nq].reshape(T, self.n)
         dirs = seeds[:WINDOW * nt, :self.nq].reshape(WINDOW, nt, T, self.n).sum(0)   # (nt, T, n), all frames
         known = self._evaluated(z)
-        X, Y, dX, dY = self._frame_tangents(q, *(known[:2] if known else ()))
-        # dX, dY: (nt, 3, 4, B, T), derivatives along step coordinate k of each frame's own pose;
-        # the moments of the mass points likewise, split by the frame that moves (pairs: two)
-        dM = torch.func.vmap(lambda d: moment_tangents(ch, Y, d))(dY)
+        tan = self._frame_tangents(q, *(known[:2] if known else ()))
+        X, Y = tan.X, tan.Y
+        # the moments of the mass points along step coordinate k of each frame's own pose, split
+        # by the frame that moves (pairs: two): each moving (coordinate, body) pair's share, summed
+        pk = self._moved[0]
+        dM = [X.new_zeros(nt, *d.shape[:1], d.shape[2]).index_add_(0, pk, d.transpose(0, 1))
+              for d in moment_tangents(ch, Y, tan.dYp, self._moved[1])]
         frames = [np.arange(T), np.arange(T - 1), np.arange(1, T)]
 
         def by_colour(*parts):
@@ -321,67 +365,93 @@ class Residuals:
         values[self._c_rows] = vals_c
         values[self._s_rows] = known[2][self._s_rows] if known else _rows(self._separate, z, LevelStates(X), Y)
         scale = self.row_scale.numpy()
-        return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows],
-                             [(kind, rows, self._features(o, q, dX, dY, dirs, frames, scale[rows]), frames)
-                              for kind, rows, o, frames in self._sep])
+        groups = [(kind, table, torch.cat([self._features(o, q, tan, dirs, scale[rows]) for o, rows in blocks], dim=2))
+                  for kind, blocks, _, table in self._groups]
+        return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows], groups)
 
     def _frame_tangents(self, q: torch.Tensor, X: torch.Tensor | None = None, Y: torch.Tensor | None = None):
-        """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, and their
-        derivatives dX, dY (n_t, 3, 4, B, T) along each step coordinate of each frame: a
-        rotation about the world axis W through O moves a body's frame by W x [R | p - O], a
-        translation by [0 | W], for the bodies below the coordinate's joint (the IK's screws,
+        """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, each step
+        coordinate's world axis W and centre O (n_t, 3, T) at each frame, and the derivatives of
+        the mass points dYp (3, 4, P, T) along it for the P (coordinate, body) pairs it moves
+        (``_moved``): a rotation about W through O moves a body's frame by W x [R | p - O], so its
+        mass points Y = X F by W x Y - (W x O) F[3] (F's homogeneous row is (sqrt(m), 0, 0, 0)),
+        a translation by W F[3] (the IK's screws,
         :class:`~sketchmotion.kinematics.axes.CoordinateAxes`; the forward-mode product through
         the kinematics cost 5x more)."""
-        ch, T, nt = self.problem.character, self.T, self.space.nt
+        ch = self.problem.character
         if X is None:
             X = world_states_by_level(ch, q).X
             Y = mass_points(ch, X)
         Xb = X[:, :, tables(ch).perm]                                       # body order
         W, O = self._axes.world_axes(q, Xb[:, :3].permute(3, 2, 0, 1), Xb[:, 3].permute(2, 1, 0))
         W, O = W[:, self._axis_cols].permute(1, 2, 0), O[:, self._axis_cols].permute(1, 2, 0)   # (nt, 3, T)
-        B = X.shape[2]
         pk, pb, tr = self._moved                                            # the moving pairs
         Wp, Op = W[pk].permute(1, 0, 2), O[pk].permute(1, 0, 2)              # (3, P, T)
-        P = len(pk)
-        dXp = torch.linalg.cross(Wp[:, None].expand(3, 4, P, T), X[:, :, pb], dim=0)     # (3, 4, P, T)
-        dXp[:, 3] -= torch.linalg.cross(Wp, Op, dim=0)
-        dXp[:, :, tr] = 0.0
-        dXp[:, 3, tr] = Wp[:, tr]
-        dYp = mass_points(ch, dXp, pb)                                      # the pairs' mass points
-        dX, dY = X.new_zeros(nt, 3, 4, B, T), X.new_zeros(nt, 3, 4, B, T)
-        dX[pk, :, :, pb] = dXp.permute(2, 0, 1, 3)
-        dY[pk, :, :, pb] = dYp.permute(2, 0, 1, 3)
-        return X, Y, dX, dY
+        root_m = self._root_mass[pb]                                        # (P, 1)
+        dYp = cross(Wp[:, None], Y[:, :, pb], 0)     # (3, 4, P, T)
+        dYp[:, 0] -= cross(Wp, Op, 0) * root_m
+        dYp[:, :, tr] = 0.0
+        dYp[:, 0, tr] = Wp[:, tr] * root_m[tr]
+        return _Tangents(X, Y, W, O, dYp)
 
-    def _features(self, o, q, dX, dY, dirs, frames, scale) -> torch.Tensor:
-        """G (F, n_t, K): the derivative of a separable block's K features on each of its F
-        frames (every frame, or ``frames``) along each step coordinate of that frame, weight and
-        row ``scale`` included. ``o``: the objective, the per-frame constraint term, or the list
-        of contact terms; dX, dY (n_t, 3, 4, B, T) the frames' transform and mass-point tangents,
-        dirs (n_t, T, n) the step coordinates' directions in q."""
-        if isinstance(o, list):                 # contacts: d(X_body(t) [local; 1]) per row triple
-            dXc = dX[:, :, :, self._contact_level, frames]                  # (nt, 3, 4, R)
-            G = torch.einsum("kiar,ra->rki", dXc, self._contact_local)
-        elif isinstance(o, GroundClearance):    # heights of the sole points: (nt, T, K)
-            pts = torch.cat([torch.as_tensor(o.points, dtype=torch.float64),
-                             torch.ones(len(o.points), 1, dtype=torch.float64)], dim=1)
-            G = torch.einsum("kat,pa->tkp", dX[:, 1, :, int(tables(self.problem.character).perm[o.body])], pts)
+    def _point_tangents(self, tan: "_Tangents", p: torch.Tensor, bodies: torch.Tensor, frames: torch.Tensor,
+                        axis: int | None = None):
+        """(n_t, 3, R): the derivatives of world points p (3, R) fixed on the bodies ``bodies``
+        (level positions) at the frames ``frames`` along each step coordinate of that frame:
+        W x (p - O) for a rotation, W for a translation, 0 where the coordinate does not move
+        the body; with ``axis``, that component only (n_t, R)."""
+        W, O = tan.W[:, :, frames], tan.O[:, :, frames]
+        r = p[None] - O
+        if axis is None:
+            turn = cross(W, r, 1)
+        else:
+            i, j = (axis + 1) % 3, (axis + 2) % 3
+            turn = W[:, i] * r[:, j] - W[:, j] * r[:, i]
+            W = W[:, axis]
+        d = torch.where(self._axis_trans.reshape(-1, *[1] * (W.ndim - 1)), W, turn)
+        moves = self._moves[:, bodies]
+        return d * (moves[:, None, :] if axis is None else moves)
+
+    def _features(self, o, q, tan: "_Tangents", dirs, scale) -> torch.Tensor:
+        """G (F, n_t, K): the derivative of a separable block's K features on each frame along
+        each step coordinate of that frame, weight and row ``scale`` included. ``o``: the
+        objective, the per-frame constraint term, 'contacts' (every contact's row triples, padded
+        to the same number on every frame: ``_contact_slot``) or 'clearances' (every sole point's
+        height); ``tan`` the frames'
+        tangents (:meth:`_frame_tangents`), dirs (n_t, T, n) the step coordinates' directions in q."""
+        T, nt, ch = self.T, self.space.nt, self.problem.character
+        if isinstance(o, str) and o == "contacts":     # d(X_body(t) [local; 1]) per row triple
+            level, f = self._contact_level, self._contact_frames
+            p = torch.einsum("iar,ra->ir", tan.X[:, :, level, f], self._contact_local)
+            G = self._point_tangents(tan, p, level, f).permute(2, 0, 1) * torch.as_tensor(scale).reshape(-1, 1, 3)
+            per = self._contact_per
+            pad = G.new_zeros(T * per, nt, 3)
+            pad[self._contact_slot] = G
+            return pad.view(T, per, nt, 3).transpose(1, 2).reshape(T, nt, 3 * per)
+        if isinstance(o, str):                  # clearances: heights of the sole points, (T, nt, K)
+            level = self._clear_level
+            K = len(level)
+            p = torch.einsum("iakt,ka->itk", tan.X[:, :, level], self._clear_points).reshape(3, T * K)
+            d = self._point_tangents(tan, p, level.repeat(T), torch.arange(T).repeat_interleave(K), axis=1)
+            G = d.reshape(nt, T, K).transpose(0, 1)
         elif isinstance(o, QuaternionNorm):     # d |q_j|^2 = 2 q_j . dq_j
-            cols = tables(self.problem.character).quat_cols
+            cols = tables(ch).quat_cols
             G = 2.0 * torch.einsum("tjc,ktjc->tkj", q[:, cols], dirs[:, :, cols])
         elif isinstance(o, BallLimit):          # d (a w^2 - b) = 2 a w dw
             cols, a = list(o.cols), torch.as_tensor(o.coefficients()[0])
             G = torch.einsum("tj,ktj->tkj", 2.0 * a * q[:, cols], dirs[:, :, cols])
         else:
             w = float(np.sqrt(o.weight))
-            if o.kind == "mass_displacement":      # the layout of displacement_residuals, per tangent:
-                # (nt, T, K), K innermost for the products
-                G = displacement_rows(dY).contiguous()
+            if o.kind == "mass_displacement":      # the layout of displacement_residuals: (3, 4, B) per frame
+                pk, pb, _ = self._moved
+                B = tan.Y.shape[2]
+                G = tan.Y.new_zeros(T, nt, 3, 4, B)
+                G[:, pk, :, :, pb] = tan.dYp.permute(2, 3, 0, 1)
+                G = G.reshape(T, nt, 12 * B)
             else:                                   # dof_velocity, sketch: q[:, dofs]
-                G = dirs[:, :, list(o.dofs)]
-            return (w * G).permute(1, 0, 2)
-        s = torch.as_tensor(scale).reshape(G.shape[0], 1, G.shape[2])
-        return G * s
+                G = dirs[:, :, list(o.dofs)].transpose(0, 1)
+            return w * G
+        return G * torch.as_tensor(scale).reshape(T, 1, G.shape[2])
 
     def curvature(self, z: np.ndarray, coef: np.ndarray) -> torch.Tensor | None:
         """Second-order part of a Gauss-Newton model that the Jacobian misses where it matters:
@@ -625,7 +695,8 @@ class Linearization:
 
     def __init__(self, res: Residuals, values: torch.Tensor, JV: torch.Tensor, separable=()):
         self.res, self.values, self.JV = res, values, JV
-        # (kind, rows, G (F, n_t, K), frames: None for every frame, else (F,) the frame of each G)
+        # per group of separable blocks (Residuals._groups): (kind, row table (F, K) of rows of
+        # [c; g; r], m for padding; G (T, n_t, K))
         self.separable = list(separable)
         self._J = self._Jp = None
 
@@ -637,22 +708,18 @@ class Linearization:
             if R._full is None:
                 R._full = R._csr_pattern(np.arange(R.mc))
             row, colour, indices, indptr = R._full
-            Jc = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.mc, R.space.Nt))
-            blocks = [Jc] + [self._separable_csr(kind, G, f) for kind, _, G, f in self.separable]
-            sep = [rows for _, rows, _, _ in self.separable]
-            sep = np.concatenate(sep) if sep else np.zeros(0, np.int64)
-            order = np.empty(R.m, np.int64)
-            order[R._c_rows] = np.arange(R.mc)
-            order[sep] = R.mc + np.arange(len(sep))
-            self._J = sp.vstack(blocks, format="csr")[order]
+            Jc = sp.csr_matrix((self.JV.numpy()[colour, row], indices, indptr), shape=(R.mc, R.space.Nt)).tocoo()
+            parts = [(R._c_rows[Jc.row], Jc.col, Jc.data)] + [self._separable_coo(kind, table.numpy(), G)
+                                                             for kind, table, G in self.separable]
+            rows, cols, data = (np.concatenate(x) for x in zip(*parts))
+            self._J = sp.csr_matrix((data, (rows, cols)), shape=(R.m, R.space.Nt))
         return self._J
 
-    def _separable_csr(self, kind: str, G: torch.Tensor, frames) -> sp.csr_matrix:
-        R = self.res
+    def _separable_coo(self, kind: str, table: np.ndarray, G: torch.Tensor):
+        """(rows, columns, values) of a group's entries (its padding left out)."""
         T, nt, K = G.shape
         g = G.transpose(1, 2).numpy()                                        # (T, K, nt)
-        at = np.arange(T) if frames is None else frames.numpy()
-        frame_cols = at[:, None, None] * nt + np.arange(nt)                  # (T, 1, nt)
+        frame_cols = np.arange(T)[:, None, None] * nt + np.arange(nt)        # (T, 1, nt)
         if kind == "unary":
             cols = np.broadcast_to(frame_cols, g.shape).reshape(T * K, nt)
             data = g.reshape(T * K, nt)
@@ -660,9 +727,9 @@ class Linearization:
             cols = np.concatenate([np.broadcast_to(frame_cols[:-1], (T - 1, K, nt)),
                                    np.broadcast_to(frame_cols[1:], (T - 1, K, nt))], axis=2).reshape(-1, 2 * nt)
             data = np.concatenate([-g[:-1], g[1:]], axis=2).reshape(-1, 2 * nt)
-        rows, width = data.shape
-        return sp.csr_matrix((data.reshape(-1), cols.reshape(-1), np.arange(rows + 1) * width),
-                             shape=(rows, R.space.Nt))
+        rows = np.broadcast_to(table.reshape(-1, 1), cols.shape)
+        keep = rows < self.res.m
+        return rows[keep], cols[keep], data[keep]
 
     @property
     def J_params(self) -> sp.csr_matrix:
@@ -685,13 +752,9 @@ class Linearization:
         out = torch.zeros(T, nt, dtype=torch.float64)
         for k in range(WINDOW):
             out.index_add_(0, R._frames_t[:, k], M[k].T)
-        for kind, rows, G, frames in self.separable:
-            u = torch.as_tensor(v[rows]).reshape(-1, G.shape[2])
-            Gu = torch.einsum("tnk,tk->tn", G, _on_frames(kind, u, -1.0))
-            if frames is None:
-                out += Gu
-            else:
-                out.index_add_(0, frames, Gu)
+        v_ext = torch.as_tensor(np.append(v, 0.0))                         # the padding rows: 0
+        for kind, table, G in self.separable:
+            out += torch.einsum("tnk,tk->tn", G, _on_frames(kind, v_ext[table], -1.0))
         g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
         if len(R._param_rows):
             gp = self.J_params.T @ vc[R._param_rows]
@@ -720,20 +783,28 @@ class Linearization:
             store.index_add_(0, R._blk[WINDOW ** 2 * s0:WINDOW ** 2 * (s0 + FRAME_CHUNK)], G)
         blocks = store.view(T, 2 * WINDOW - 1, n, n)                  # (frame, frame offset + W - 1)
         c = WINDOW - 1                                                # the diagonal blocks
-        for kind, rows, F, frames in self.separable:
-            if not weights[rows].any():
+        w_ext = np.append(weights, 0.0)                               # the padding rows: 0
+        for kind, table, F in self.separable:
+            w = w_ext[table.numpy()]
+            if not w.any():
                 continue
-            w = torch.as_tensor(weights[rows]).reshape(-1, F.shape[2])
-            wd = _on_frames(kind, w, 1.0)                             # (T, K) weights of G_t^T G_t
-            if frames is not None:                                    # rows on some frames (unary)
-                blocks[:, c].index_add_(0, frames, (F * wd[:, None, :]) @ F.transpose(1, 2))
-                continue
+            # the objectives weigh every row of a frame alike (1, or 0 in the projection): then
+            # the weights scale the products instead of the (T, n_t, K) factors (2 of 8 ms)
+            uniform = bool((w == w[:, :1]).all())
+            w = torch.as_tensor(w[:, :1] if uniform else w)
+            wd = _on_frames(kind, w, 1.0)                             # (T, K or 1) weights of G_t^T G_t
             for a in range(0, T, FRAME_CHUNK):                        # in chunks of frames (cache)
                 b = min(a + FRAME_CHUNK, T)
-                blocks[a:b, c] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
+                if uniform:
+                    blocks[a:b, c] += (F[a:b] @ F[a:b].transpose(1, 2)) * wd[a:b, :, None]
+                else:
+                    blocks[a:b, c] += (F[a:b] * wd[a:b, None, :]) @ F[a:b].transpose(1, 2)
                 if kind == "pair":                                    # rows frame t, columns t + 1
                     e = min(b, T - 1)
-                    U = -(F[a:e] * w[a:e, None, :]) @ F[a + 1:e + 1].transpose(1, 2)
+                    if uniform:
+                        U = (F[a:e] @ F[a + 1:e + 1].transpose(1, 2)) * (-w[a:e, :, None])
+                    else:
+                        U = (F[a:e] * (-w[a:e, None, :])) @ F[a + 1:e + 1].transpose(1, 2)
                     blocks[a:e, c + 1] += U
                     blocks[a + 1:e + 1, c - 1] += U.transpose(1, 2)
         if curvature is not None:
