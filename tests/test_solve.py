@@ -41,6 +41,8 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatc
     assert np.abs(lin.values.numpy() - R(z).numpy()).max() == 0.0
     v = rng.normal(size=R.m)
     assert np.abs(lin.rmatvec(v) - dense.T @ v).max() <= 1e-10 * np.abs(dense.T @ v).max()
+    V = np.stack([v, rng.normal(size=R.m)], 1)                  # several vectors in one product
+    assert np.abs(lin.rmatvec(V) - dense.T @ V).max() <= 1e-10 * np.abs(dense.T @ V).max()
     # the per-kind violations the solver reads off the scaled rows are the evaluator's
     from sketchmotion.problem import evaluate
     ref_kinds = evaluate(short_problem, *R.split_z(z)).max_violation()

@@ -741,25 +741,28 @@ class Linearization:
         return self._Jp
 
     def rmatvec(self, v: np.ndarray) -> np.ndarray:
-        """J^T v (N_t,): the coupled rows straight from the compressed columns (row r's colour
-        block k belongs to the frame ``_frames[r, k]``; the parameter part from the parameter
-        rows), the separable ones from their G."""
+        """J^T v (N_t,), or J^T V (N_t, k) for the columns of V (m, k) at the cost of about one:
+        the coupled rows straight from the compressed columns (row r's colour block k belongs to
+        the frame ``_frames[r, k]``; the parameter part from the parameter rows), the separable
+        ones from their G."""
         R = self.res
         T, nt = R.T, R.space.nt
         v = np.asarray(v, dtype=np.float64)
-        vc = v[R._c_rows]
-        M = (self.JV[:WINDOW * nt] * torch.as_tensor(vc)).reshape(WINDOW, nt, R.mc)
-        out = torch.zeros(T, nt, dtype=torch.float64)
-        for k in range(WINDOW):
-            out.index_add_(0, R._frames_t[:, k], M[k].T)
-        v_ext = torch.as_tensor(np.append(v, 0.0))                         # the padding rows: 0
+        V = v.reshape(len(v), -1)
+        k = V.shape[1]
+        Vc = V[R._c_rows]                                                   # (mc, k)
+        M = (self.JV[:WINDOW * nt, :, None] * torch.as_tensor(Vc)).reshape(WINDOW, nt, R.mc, k)
+        out = torch.zeros(T, nt, k, dtype=torch.float64)
+        for w in range(WINDOW):
+            out.index_add_(0, R._frames_t[:, w], M[w].permute(1, 0, 2))
+        V_ext = torch.as_tensor(np.concatenate([V, np.zeros((1, k))]))      # the padding rows: 0
         for kind, table, G in self.separable:
-            out += torch.einsum("tnk,tk->tn", G, _on_frames(kind, v_ext[table], -1.0))
-        g = np.concatenate([out.numpy().reshape(-1), np.zeros(R.space.n_params)])
+            out += torch.einsum("tnr,trk->tnk", G, _on_frames(kind, V_ext[table], -1.0))
+        g = np.concatenate([out.numpy().reshape(-1, k), np.zeros((R.space.n_params, k))])
         if len(R._param_rows):
-            gp = self.J_params.T @ vc[R._param_rows]
+            gp = self.J_params.T @ Vc[R._param_rows]
             g[R.space.nqt:] += gp[R.space.nqt:]
-        return g
+        return g.reshape(-1) if v.ndim == 1 else g
 
     def gauss_newton(self, weights: np.ndarray, curvature: torch.Tensor | None = None) -> sp.csc_matrix:
         """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
@@ -839,12 +842,12 @@ class Linearization:
 
 
 def _on_frames(kind: str, u: torch.Tensor, sign: float) -> torch.Tensor:
-    """Per-row values u of a separable term gathered onto the frames (T, K): a pair row (t, t+1)
-    goes to frame t + 1 and, times ``sign``, to frame t (-1 for J^T v, +1 for the weights of
-    the diagonal blocks); a unary row stays on its frame."""
+    """Per-row values u (F, K, ...) of a separable group gathered onto the frames (T, K, ...): a
+    pair row (t, t+1) goes to frame t + 1 and, times ``sign``, to frame t (-1 for J^T v, +1 for
+    the weights of the diagonal blocks); a unary row stays on its frame."""
     if kind == "unary":
         return u
-    out = u.new_zeros(u.shape[0] + 1, u.shape[1])
+    out = u.new_zeros(u.shape[0] + 1, *u.shape[1:])
     out[1:] += u
     out[:-1] += sign * u
     return out

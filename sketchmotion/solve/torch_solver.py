@@ -307,8 +307,9 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             act = ge < 0
             w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
             e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
-            grad_f = lin.rmatvec(w * e)
-            grad = grad_f + lin.rmatvec(np.concatenate([lam + mu * c, np.zeros(len(w) - me)]))  # of Phi
+            # the gradients of the penalty's objective part and of Phi, in one product
+            both = lin.rmatvec(np.stack([w * e, w * e + np.concatenate([lam + mu * c, np.zeros(len(w) - me)])], 1))
+            grad_f, grad = both[:, 0], both[:, 1]
             stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
             # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
