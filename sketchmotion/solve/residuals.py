@@ -235,7 +235,7 @@ class Residuals:
             rank[order] = np.arange(len(frames)) - np.searchsorted(frames[order], frames[order])
             self._contact_per = per = int(rank.max()) + 1
             self._contact_frames = torch.as_tensor(frames)
-            self._contact_slot = torch.as_tensor(frames * per + rank)       # (R,) in (T per)
+            self._contact_rank = torch.as_tensor(rank)                      # (R,) slot in its frame
             table = np.full((T * per, 3), sentinel, np.int64)
             table[frames * per + rank] = rows.reshape(-1, 3)
             unary_c.append(("contacts", rows, table.reshape(T, 3 * per)))
@@ -259,8 +259,8 @@ class Residuals:
                 self._ball = (where[id(t)], t.coefficients()[0], len(self.space.lin) + 3 * j, qc[j])
         unary_o = [(o, where[id(o)], where[id(o)].reshape(T, -1)) for o in sep_o if SEPARABLE[o.kind] == "unary"]
         pair_o = [(o, where[id(o)], where[id(o)].reshape(T - 1, -1)) for o in sep_o if SEPARABLE[o.kind] == "pair"]
-        # (kind, [(block, its rows)], row table (F, K), the same as a tensor)
-        self._groups = [(kind, [(o, r) for o, r, _ in g], np.concatenate([tb for *_, tb in g], axis=1))
+        # (kind, [(block, its rows, its width in the table)], row table (F, K), the same as a tensor)
+        self._groups = [(kind, [(o, r, tb.shape[1]) for o, r, tb in g], np.concatenate([tb for *_, tb in g], axis=1))
                         for kind, g in (("unary", unary_c), ("unary", unary_o), ("pair", pair_o)) if g]
         self._groups = [(kind, blocks, tb, torch.as_tensor(tb)) for kind, blocks, tb in self._groups]
 
@@ -365,8 +365,13 @@ class Residuals:
         values[self._c_rows] = vals_c
         values[self._s_rows] = known[2][self._s_rows] if known else _rows(self._separate, z, LevelStates(X), Y)
         scale = self.row_scale.numpy()
-        groups = [(kind, table, torch.cat([self._features(o, q, tan, dirs, scale[rows]) for o, rows in blocks], dim=2))
-                  for kind, blocks, _, table in self._groups]
+        groups = []
+        for kind, blocks, _, table in self._groups:       # each block's G written into its group's
+            G, at = X.new_empty(T, nt, table.shape[1]), 0
+            for o, rows, width in blocks:
+                self._features(o, q, tan, dirs, scale[rows], G[:, :, at:at + width])
+                at += width
+            groups.append((kind, table, G))
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows], groups)
 
     def _frame_tangents(self, q: torch.Tensor, X: torch.Tensor | None = None, Y: torch.Tensor | None = None):
@@ -394,13 +399,17 @@ class Residuals:
         dYp[:, 0, tr] = Wp[:, tr] * root_m[tr]
         return _Tangents(X, Y, W, O, dYp)
 
-    def _point_tangents(self, tan: "_Tangents", p: torch.Tensor, bodies: torch.Tensor, frames: torch.Tensor,
+    def _point_tangents(self, tan: "_Tangents", p: torch.Tensor, bodies: torch.Tensor, frames: torch.Tensor | None,
                         axis: int | None = None):
         """(n_t, 3, R): the derivatives of world points p (3, R) fixed on the bodies ``bodies``
         (level positions) at the frames ``frames`` along each step coordinate of that frame:
         W x (p - O) for a rotation, W for a translation, 0 where the coordinate does not move
-        the body; with ``axis``, that component only (n_t, R)."""
-        W, O = tan.W[:, :, frames], tan.O[:, :, frames]
+        the body; with ``frames`` None, p (3, T, R) holds the points at every frame (n_t, 3, T,
+        R); with ``axis``, that component only (no axis 1)."""
+        if frames is None:
+            W, O = tan.W[..., None], tan.O[..., None]
+        else:
+            W, O = tan.W[:, :, frames], tan.O[:, :, frames]
         r = p[None] - O
         if axis is None:
             turn = cross(W, r, 1)
@@ -408,32 +417,29 @@ class Residuals:
             i, j = (axis + 1) % 3, (axis + 2) % 3
             turn = W[:, i] * r[:, j] - W[:, j] * r[:, i]
             W = W[:, axis]
-        d = torch.where(self._axis_trans.reshape(-1, *[1] * (W.ndim - 1)), W, turn)
-        moves = self._moves[:, bodies]
-        return d * (moves[:, None, :] if axis is None else moves)
+        d = torch.where(self._axis_trans.reshape(-1, *[1] * (turn.ndim - 1)), W, turn)
+        moves = self._moves[:, bodies]                                      # (n_t, R)
+        return d * moves.reshape(len(moves), *[1] * (d.ndim - 2), -1)
 
-    def _features(self, o, q, tan: "_Tangents", dirs, scale) -> torch.Tensor:
-        """G (F, n_t, K): the derivative of a separable block's K features on each frame along
-        each step coordinate of that frame, weight and row ``scale`` included. ``o``: the
-        objective, the per-frame constraint term, 'contacts' (every contact's row triples, padded
-        to the same number on every frame: ``_contact_slot``) or 'clearances' (every sole point's
-        height); ``tan`` the frames'
-        tangents (:meth:`_frame_tangents`), dirs (n_t, T, n) the step coordinates' directions in q."""
-        T, nt, ch = self.T, self.space.nt, self.problem.character
+    def _features(self, o, q, tan: "_Tangents", dirs, scale, out: torch.Tensor):
+        """Writes into ``out`` (T, n_t, K) the derivative of a separable block's K features on
+        each frame along each step coordinate of that frame, weight and row ``scale`` included.
+        ``o``: the objective, the per-frame constraint term, 'contacts' (every contact's row
+        triples, padded to the same number on every frame: ``_contact_rank``) or 'clearances'
+        (every sole point's height); ``tan`` the frames' tangents (:meth:`_frame_tangents`),
+        dirs (n_t, T, n) the step coordinates' directions in q."""
+        T, ch = self.T, self.problem.character
         if isinstance(o, str) and o == "contacts":     # d(X_body(t) [local; 1]) per row triple
             level, f = self._contact_level, self._contact_frames
             p = torch.einsum("iar,ra->ir", tan.X[:, :, level, f], self._contact_local)
             G = self._point_tangents(tan, p, level, f).permute(2, 0, 1) * torch.as_tensor(scale).reshape(-1, 1, 3)
-            per = self._contact_per
-            pad = G.new_zeros(T * per, nt, 3)
-            pad[self._contact_slot] = G
-            return pad.view(T, per, nt, 3).transpose(1, 2).reshape(T, nt, 3 * per)
+            out.zero_()
+            out.unflatten(2, (self._contact_per, 3))[f, :, self._contact_rank] = G
+            return
         if isinstance(o, str):                  # clearances: heights of the sole points, (T, nt, K)
             level = self._clear_level
-            K = len(level)
-            p = torch.einsum("iakt,ka->itk", tan.X[:, :, level], self._clear_points).reshape(3, T * K)
-            d = self._point_tangents(tan, p, level.repeat(T), torch.arange(T).repeat_interleave(K), axis=1)
-            G = d.reshape(nt, T, K).transpose(0, 1)
+            p = torch.einsum("iakt,ka->itk", tan.X[:, :, level], self._clear_points)      # (3, T, K)
+            G = self._point_tangents(tan, p, level, None, axis=1).transpose(0, 1)          # (T, nt, K)
         elif isinstance(o, QuaternionNorm):     # d |q_j|^2 = 2 q_j . dq_j
             cols = tables(ch).quat_cols
             G = 2.0 * torch.einsum("tjc,ktjc->tkj", q[:, cols], dirs[:, :, cols])
@@ -444,14 +450,18 @@ class Residuals:
             w = float(np.sqrt(o.weight))
             if o.kind == "mass_displacement":      # the layout of displacement_residuals: (3, 4, B) per frame
                 pk, pb, _ = self._moved
-                B = tan.Y.shape[2]
-                G = tan.Y.new_zeros(T, nt, 3, 4, B)
-                G[:, pk, :, :, pb] = tan.dYp.permute(2, 3, 0, 1)
-                G = G.reshape(T, nt, 12 * B)
-            else:                                   # dof_velocity, sketch: q[:, dofs]
-                G = dirs[:, :, list(o.dofs)].transpose(0, 1)
-            return w * G
-        return G * torch.as_tensor(scale).reshape(T, 1, G.shape[2])
+                out.zero_()
+                # (the weight on the moving pairs only)
+                out.unflatten(2, (3, 4, tan.Y.shape[2]))[:, pk, :, :, pb] = (w * tan.dYp).permute(2, 3, 0, 1)
+                return
+            dofs = list(o.dofs)                     # dof_velocity, sketch: q[:, dofs]
+            G = (dirs if dofs == list(range(self.n)) else dirs[:, :, dofs]).transpose(0, 1)
+            if w == 1.0:
+                out.copy_(G)
+            else:
+                torch.mul(G, w, out=out)
+            return
+        torch.mul(G, torch.as_tensor(scale).reshape(T, 1, G.shape[2]), out=out)
 
     def curvature(self, z: np.ndarray, coef: np.ndarray) -> torch.Tensor | None:
         """Second-order part of a Gauss-Newton model that the Jacobian misses where it matters:
