@@ -282,6 +282,22 @@ class Residuals:
         self._recent = [(z.numpy().copy(), X, Y, rows)] + self._recent[:2]
         return rows * self.row_scale
 
+    def many(self, zs: list) -> list[torch.Tensor]:
+        """:meth:`__call__` at several points, their forward kinematics and mass points as one
+        batch of frames (an evaluation is mostly per-op overhead: the solver's trial step and its
+        midpoint, for the geodesic acceleration, cost about 1.3 evaluations together)."""
+        ch, T = self.problem.character, self.T
+        zs = [torch.as_tensor(z) for z in zs]
+        X = world_states_by_level(ch, torch.cat([z[:self.nq].reshape(T, self.n) for z in zs])).X
+        Y = mass_points(ch, X)
+        out = []
+        for i, z in enumerate(zs):
+            Xi, Yi = X[..., i * T:(i + 1) * T].contiguous(), Y[..., i * T:(i + 1) * T].contiguous()
+            rows = self.unscaled(z, LevelStates(Xi), Yi)
+            self._recent = [(z.numpy().copy(), Xi, Yi, rows)] + self._recent[:2]
+            out.append(rows * self.row_scale)
+        return out
+
     def _evaluated(self, z: torch.Tensor):
         """(transforms, mass points, unscaled rows) of z if it is among the recent points, else None."""
         zn = z.numpy()

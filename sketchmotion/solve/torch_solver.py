@@ -160,10 +160,13 @@ class _Solver:
         for _ in range(10):
             d, factor = self.solve_step(system, grad, z, delta)
             zt = self.space.retract(z, d)
-            vt = self.res(torch.as_tensor(zt))
+            if accel is None:
+                vt = self.res(torch.as_tensor(zt))
+            else:                               # with the midpoint the acceleration needs
+                vt, vm = self.res.many([zt, self.space.retract(z, 0.5 * d)])
             phi1 = merit(vt)
             if accel is not None and np.isfinite(phi1):
-                za, va, phia = self.accelerated(factor, accel, z, d, vt, merit)
+                za, va, phia = self.accelerated(factor, accel, z, d, vt, vm.numpy(), merit)
                 if phia < phi1:
                     zt, vt, phi1 = za, va, phia
             pred = -(grad @ d + 0.5 * d @ (H @ d))
@@ -173,16 +176,15 @@ class _Solver:
             delta = max(delta * 10, 1e-8)
         return False, z, None, -1.0, delta
 
-    def accelerated(self, factor, accel, z, d, vt, merit):
+    def accelerated(self, factor, accel, z, d, vt, mid, merit):
         """The step d bent by its geodesic acceleration (Transtrum & Sethna 2012): with r_vv the
         residuals' second directional derivative along d (the second difference of the values
-        at z, at the midpoint z + d/2 and at the trial z + d, ``vt``: one more evaluation), a =
+        at z, at the midpoint z + d/2, ``mid``, and at the trial z + d, ``vt``), a =
         -(H + delta D)^-1 J^T W r_vv with the step's own factorization, and the trial is z + d +
         a/2, kept only while |a| <= 0.375 |d|. Large penalties make the merit a narrow curved
         valley around the constraints, where a straight Gauss-Newton step must stay short.
         Returns (z trial, values, merit; inf when refused)."""
         lin, w = accel
-        mid = self.res(torch.as_tensor(self.space.retract(z, 0.5 * d))).numpy()
         rvv = 4.0 * (np.asarray(vt) - 2.0 * mid + lin.values.numpy())
         a = factor.solve(-lin.rmatvec(w * rvv))
         if not np.linalg.norm(a) <= 0.375 * np.linalg.norm(d):
@@ -240,7 +242,9 @@ class _Solver:
             if not ok:
                 ended = "no decrease"
                 break
-            delta = max(delta / 10, 1e-12) if ratio > 0.5 else delta
+            # a step that the model predicted to the percent (Gauss-Newton near a feasible point)
+            # drops the damping a hundredfold: the broad jump's projection 5 -> 4 steps
+            delta = max(delta / (100 if ratio > 0.9 else 10), 1e-12) if ratio > 0.5 else delta
             z = zt
             lin = self.res.jacobian(z)
         if ended == "steps" and self.violation(lin.values) <= target:
