@@ -1,5 +1,5 @@
 """Where one synthesis of an example goes (default: the broad jump), by part: the solver's
-Jacobians, Gauss-Newton matrices, factorizations, solves, evaluations, products J^T v, the final
+Jacobians, Gauss-Newton matrices, factorizations, solves, evaluations (single, and a trial with its midpoint), products J^T v, the final
 projection, and the transition poses' IK, each as calls, total and mean time. The parts are
 timed by wrapping them (a few microseconds a call); the process's first synthesis runs first,
 untimed (imports, torch's first forward-mode products).
@@ -21,6 +21,7 @@ import sketchmotion.solve.torch_solver as torch_solver
 PARTS = [(residuals.Residuals, "jacobian", "Jacobian"), (residuals.Linearization, "gauss_newton", "Gauss-Newton matrix"),
          (linear.BandedSystem, "__init__", "band storage"), (linear.BandedSystem, "factor", "factorization"),
          (linear.Held, "solve", "solve (held set)"), (residuals.Residuals, "__call__", "evaluation"),
+         (residuals.Residuals, "many", "2 evaluations, one FK"),
          (residuals.Linearization, "rmatvec", "J^T v"), (torch_solver._Solver, "restore", "final projection"),
          (posing, "solve_mass_point_ik_batch", "transition poses (IK)")]
 
