@@ -416,19 +416,3 @@ def test_a_warm_start_with_multipliers_of_other_rows_starts_them_afresh(short_pr
                                    multipliers={"lambda": np.ones(3), "nu": np.ones(2), "mu": 1e5})
     me, mi = rep.rows["equality_rows"], rep.rows["inequality_rows"]
     assert len(state["lambda"]) == me and len(state["nu"]) == mi and state["mu"] < 1e5
-
-
-def test_the_solve_stops_where_the_merit_is_stationary(short_problem):
-    """With the objective test switched off (rel_gain 0) a near-feasible solve stops on the
-    stationarity of its merit (the projected gradient over 1 + the objective's) and reports it;
-    without that test either it runs to its cap."""
-    from sketchmotion.solve import solve_torch
-    _, _, rep, _ = solve_torch(short_problem, options=SolveOptions(progress=False, rel_gain=0.0, stationarity=1e-3,
-                                                                   max_iterations=80))
-    assert rep.status == "converged" and rep.iterations < 80
-    last = rep.history[-1]
-    assert last["stationarity"] <= 1e-3 and last["violation"] <= 1e-2
-    assert all(h["stationarity"] > 1e-3 or h["violation"] > 1e-2 for h in rep.history[:-1])
-    _, _, rep0, _ = solve_torch(short_problem, options=SolveOptions(progress=False, rel_gain=0.0, stationarity=0.0,
-                                                                    max_iterations=rep.iterations + 3))
-    assert rep0.status == "max_iterations" and rep0.iterations == rep.iterations + 3

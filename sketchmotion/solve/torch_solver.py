@@ -49,12 +49,6 @@ class SolveOptions:
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     rel_gain: float = 1e-4
     handover: float = 1e-2
-    # Near feasible (violation <= handover) the solve also stops where the projected gradient of
-    # the merit, over 1 + the objective's, falls to ``stationarity`` (the first-order condition
-    # of the penalty's subproblem). The multiplier updates keep it near 1e-2..1 at the default's
-    # end, where the objective test above stops first; the short problem of the tests, run on,
-    # reaches 1.3e-5 after 41 steps.
-    stationarity: float = 1e-5
     # The penalty starts soft and grows tenfold after each subproblem (or, when the violation
     # fell 4x, the multipliers move instead), to at most 1e5. The start decides the basin.
     # Measured with two fixed steps per subproblem: broad jump (objective, iterations,
@@ -370,7 +364,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
                                                                   for a, b in zip(objs[-4:], objs[-3:]))
             steady = len(objs) >= 5 and all(trusted[-4:]) and abs(objs[-1] + objs[-2] - objs[-3] - objs[-4]) < \
                 opt.rel_gain * (objs[-3] + objs[-4])
-            if viol <= opt.handover and (small or steady or stat <= opt.stationarity):
+            if viol <= opt.handover and (small or steady):
                 status = "converged"
                 break
         if status in ("converged", "max_iterations"):
