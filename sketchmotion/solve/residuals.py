@@ -284,8 +284,9 @@ class Residuals:
 
     def many(self, zs: list) -> list[torch.Tensor]:
         """:meth:`__call__` at several points, their forward kinematics and mass points as one
-        batch of frames (an evaluation is mostly per-op overhead: the solver's trial step and its
-        midpoint, for the geodesic acceleration, cost about 1.3 evaluations together)."""
+        batch of frames: the solver's trial step and its midpoint (for the geodesic
+        acceleration). Two broad-jump points 3.4 ms against 3.75 one by one, measured alone; in
+        the solve the rows' evaluation dominates and the gain is within the machine's drift."""
         ch, T = self.problem.character, self.T
         zs = [torch.as_tensor(z) for z in zs]
         X = world_states_by_level(ch, torch.cat([z[:self.nq].reshape(T, self.n) for z in zs])).X
@@ -409,7 +410,7 @@ class Residuals:
         pk, pb, tr = self._moved                                            # the moving pairs
         Wp, Op = W[pk].permute(1, 0, 2), O[pk].permute(1, 0, 2)              # (3, P, T)
         root_m = self._root_mass[pb]                                        # (P, 1)
-        dYp = cross(Wp[:, None], Y[:, :, pb], 0)     # (3, 4, P, T)
+        dYp = cross(Wp[:, None], Y[:, :, pb], 0)                            # (3, 4, P, T)
         dYp[:, 0] -= cross(Wp, Op, 0) * root_m
         dYp[:, :, tr] = 0.0
         dYp[:, 0, tr] = Wp[:, tr] * root_m[tr]
