@@ -1,6 +1,6 @@
-"""Experiment (about 30 s): the broad jump with the pose prior's transition poses against without
-them (the crouched start alone), and with the rest poses (weights['rest']), set beside real
-standing jumps.
+"""Experiment (about 40 s): the broad jump with the pose prior's transition poses against without
+them (the crouched start alone), with the sketch's own poses in their place, and with the rest
+poses (weights['rest']), set beside real standing jumps.
 
 Per motion: the deepest knee and hip flexion before takeoff (and the frame), the angles at the
 takeoff frame, the lowest COM before takeoff and the COM at the first frame, both as fractions
@@ -53,9 +53,16 @@ def main():
             f"{'COM start':>17}")
     print(head)
     print("-" * len(head))
-    for label, kw in (("prior", {}), ("prior, rest poses", {"weights": {"rest": REST_WEIGHT}}),
-                      ("no prior (heuristic)", {"use_prior": False})):
-        sol = sm.synthesize("broad-jump", progress=False, **kw)
+    # the last row: the sketch's own poses (straight legs) as the transition poses, at the frames
+    # the prior's are given, with the prior's weight: the suggestion an animator without a prior has
+    runs = [("prior", lambda first: {}), ("prior, rest poses", lambda first: {"weights": {"rest": REST_WEIGHT}}),
+            ("no prior (heuristic)", lambda first: {"use_prior": False}),
+            ("sketch's poses", lambda first: {"transition_poses": {
+                f: first.problem.q_sketch[f].copy() for f in first.transition_poses}})]
+    first = None
+    for label, kw in runs:
+        sol = sm.synthesize("broad-jump", progress=False, **kw(first))
+        first = first or sol
         ch, q = sol.problem.character, sol.motion.q
         (_, a0, b0), _, (_, a2, b2) = sol.problem.stages
         m = measures(ch, q, a0, b0)
