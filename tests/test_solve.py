@@ -416,3 +416,26 @@ def test_a_warm_start_with_multipliers_of_other_rows_starts_them_afresh(short_pr
                                    multipliers={"lambda": np.ones(3), "nu": np.ones(2), "mu": 1e5})
     me, mi = rep.rows["equality_rows"], rep.rows["inequality_rows"]
     assert len(state["lambda"]) == me and len(state["nu"]) == mi and state["mu"] < 1e5
+
+
+def test_the_cyclic_gc_pauses_during_the_solve_and_comes_back(short_problem):
+    """A full collection walks every object of the process (86 ms of a broad jump's solve):
+    the solve turns the cyclic collector off and gives it back as it was, also when a callback
+    raises."""
+    import gc
+    from sketchmotion.solve import solve_torch
+    inside = []
+    solve_torch(short_problem, options=SolveOptions(progress=False, callback=lambda i: inside.append(gc.isenabled()) or True))
+    assert inside == [False] and gc.isenabled()
+
+    def boom(info):
+        raise RuntimeError("callback failed")
+    with pytest.raises(RuntimeError, match="callback failed"):
+        solve_torch(short_problem, options=SolveOptions(progress=False, callback=boom))
+    assert gc.isenabled()
+    gc.disable()
+    try:                                          # a caller that had it off keeps it off
+        solve_torch(short_problem, options=SolveOptions(progress=False, callback=lambda i: True))
+        assert not gc.isenabled()
+    finally:
+        gc.enable()

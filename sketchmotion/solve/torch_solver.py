@@ -20,6 +20,8 @@ the tolerances. DOF bounds (joint limits) hold throughout by an active set.
 """
 from __future__ import annotations
 
+import contextlib
+import gc
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -260,8 +262,23 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
     """Solve ``problem`` from q0 (default: the sketch) and params0 (default: fitted to the
     sketch). Returns (q (T, n), params, SolveReport, state) — pass ``multipliers=state`` back
     with a warm start to resume the continuation where it ended."""
-    with single_blas_thread():
+    with single_blas_thread(), _cyclic_gc_paused():
         return _solve_torch(problem, q0, params0, options, multipliers)
+
+
+@contextlib.contextmanager
+def _cyclic_gc_paused():
+    """Python's cyclic garbage collector off for the solve (reference counting still frees
+    everything the solve drops: its tensors and arrays form no cycles). A full collection walks
+    every object of the process, 230,000 after importing torch, scipy and scikit-learn: 86 ms of
+    the broad jump's 2.1 s, once per solve."""
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, multipliers):
