@@ -30,6 +30,8 @@ where each stored entry goes, the LDL's upper triangle) is worked out once per s
 """
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import qdldl
 import scipy.linalg as sla
@@ -41,12 +43,27 @@ from threadpoolctl import ThreadpoolController
 _THREADS = ThreadpoolController()
 
 
+_HELD = 0          # how many single_blas_thread contexts are open
+
+
+@contextlib.contextmanager
 def single_blas_thread():
     """A context in which numpy's and scipy's BLAS run one thread. The solver's small dense and
     banded products take turns with torch's OpenMP-parallel ops every few milliseconds, and
     two thread pools on the same cores then fight: on 2 cores the broad jump took 9.0-9.6 s with
-    both pools at two threads, 5.2-6.2 s with BLAS at one (torch keeping its two)."""
-    return _THREADS.limit(limits=1, user_api="blas")
+    both pools at two threads, 5.2-6.2 s with BLAS at one (torch keeping its two). Inside an
+    open one (the whole solve holds one) a nested context costs nothing: setting and restoring
+    the limit took 0.12 ms, 29 ms over the 236 a broad jump opens."""
+    global _HELD
+    if _HELD:
+        yield
+        return
+    with _THREADS.limit(limits=1, user_api="blas"):
+        _HELD += 1
+        try:
+            yield
+        finally:
+            _HELD -= 1
 
 
 # Parameters per band width above which the sparse LDL beats the band and its Schur complement

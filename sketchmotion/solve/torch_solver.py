@@ -211,7 +211,8 @@ class _Solver:
         factor = Held(system.factor(damping, fixed))
         for _ in range(6):
             free = ~fixed
-            d = factor.solve(-grad - H @ d_fix)
+            held = np.flatnonzero(d_fix)             # H d_fix from the few columns it moves
+            d = factor.solve(-grad - H[:, held] @ d_fix[held] if len(held) else -grad)
             d[fixed] = d_fix[fixed]
             cross = free & ((d < down) | (d > up))
             if not cross.any():
