@@ -196,7 +196,7 @@ class _BandedSchur(Factor):
 
     def __init__(self, order, fixed, ab, B, C, first):
         self.order, self.fixed = order, fixed
-        self.cb = sla.cholesky_banded(ab, lower=False, check_finite=False)
+        self.cb = sla.cholesky_banded(ab, overwrite_ab=True, lower=False, check_finite=False)   # ab: the factor's own copy
         self.nq = ab.shape[1]
         if C.size:
             self.W = _forward_columns(self.cb, B, first)

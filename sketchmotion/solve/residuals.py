@@ -328,11 +328,12 @@ class Residuals:
         return out
 
     def seeds(self, z: np.ndarray) -> torch.Tensor:
-        """(colours, N): each colour's tangent direction at z, in z coordinates."""
-        seeds = self._seeds.clone()
+        """(colours, N): each colour's tangent direction at z, in z coordinates; one buffer,
+        overwritten by the next call (only the quaternions' entries change with z; a copy of the
+        2.4 MB for each Jacobian was 0.4 ms of it)."""
         E = torch.as_tensor(self.space.basis(z))                          # (T J, 4, 3)
-        seeds[self._quat_colour, self._quat_col] = E.permute(0, 2, 1).reshape(-1)
-        return seeds
+        self._seeds[self._quat_colour, self._quat_col] = E.permute(0, 2, 1).reshape(-1)
+        return self._seeds
 
     def jacobian(self, z) -> "Linearization":
         """Values at z and the exact Jacobian in step space.
@@ -805,7 +806,12 @@ class Linearization:
         # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
         # columns of the (3n, mc) layout instead was the slowest part of the assembly)
         A = torch.cat([self.JV[:WINDOW * n].T * sw[:, None], torch.zeros(1, WINDOW * n, dtype=torch.float64)])
-        store = torch.zeros(T * (2 * WINDOW - 1), n * n, dtype=torch.float64)
+        # the q-q blocks, then the parameter-q and parameter blocks, in one flat buffer: the
+        # pattern's ``take`` gathers from it directly
+        npairs, nblocks, pmax = R._h_sizes if R.space.n_params else (0, 0, 0)
+        sizes = [T * (2 * WINDOW - 1) * n * n, npairs * pmax * n, nblocks * pmax * pmax]
+        flat = torch.zeros(sum(sizes), dtype=torch.float64)
+        store = flat[:sizes[0]].view(T * (2 * WINDOW - 1), n * n)
         # slots (windows) in chunks, so that the products stay in cache (16x: 0.41 s a call at once)
         for s0 in range(0, len(R._pad), FRAME_CHUNK):
             Ac = A[R._pad[s0:s0 + FRAME_CHUNK]]                      # (slots, width, 3n)
@@ -839,17 +845,15 @@ class Linearization:
                     blocks[a + 1:e + 1, c - 1] += U.transpose(1, 2)
         if curvature is not None:
             blocks[:, c] += curvature
-        pieces = [store.reshape(-1)]
         if R.space.n_params:
-            npairs, nblocks, pmax = R._h_sizes
             P = torch.as_tensor(R._param_rows)
             Jp = self.JV[WINDOW * n:WINDOW * n + pmax, P].T                # (|P|, pmax)
             WJp = Jp * torch.as_tensor(wc[R._param_rows])[:, None]
-            pp = torch.zeros(nblocks, pmax, pmax, dtype=torch.float64).index_add_(
+            flat[sizes[0] + sizes[1]:].view(nblocks, pmax, pmax).index_add_(
                 0, R._pp_block, WJp[:, :, None] * Jp[:, None, :])
             Q = torch.as_tensor(R._pq_rows)
             Jq = self.JV[:WINDOW * n, P[Q]].T.reshape(-1, WINDOW, n)       # (|Q|, frame k, n)
-            pq = torch.zeros(npairs, pmax, n, dtype=torch.float64).index_add_(
+            flat[sizes[0]:sizes[0] + sizes[1]].view(npairs, pmax, n).index_add_(
                 0, R._pq_pair, (WJp[Q][:, None, :, None] * Jq[:, :, None, :]).reshape(-1, pmax, n))
             # which (parameter, frame) rows of H can be nonzero, from the unweighted products:
             # a parameter enters its rows linearly with constant coefficients (the curves are
@@ -861,10 +865,9 @@ class Linearization:
             if R._pq_live is not None:
                 live |= R._pq_live
             indices, indptr, take = R._h_pattern(live)
-            pieces += [pq.reshape(-1), pp.reshape(-1)]
         else:
             indices, indptr, take = R._h_pattern(np.zeros((0, 0), bool))
-        data = torch.cat(pieces).numpy()[take]
+        data = flat.numpy()[take]
         return sp.csc_matrix((data, indices, indptr), shape=(R.space.Nt, R.space.Nt))
 
 
