@@ -20,7 +20,6 @@ import torch
 from .character.model import Character
 from .kinematics import BodyStates, body_coms, forward_kinematics, tables
 from .kinematics.axes import CoordinateAxes
-from .kinematics.rotations import cross
 from .problem.build import sole_points
 from .transitions import group_masses
 
@@ -272,7 +271,7 @@ def _moment_jacobian(W, O, is_trans, m, M):
     """Jacobian (P, K, 3, nv) of K weighted point sums (sum of w_b x_b over the bodies moved by
     each column: total weight m (P or 1, K, nv), weighted sum M (P, K, nv, 3)) given the column
     axes and centres (P, nv, 3): a rotation moves the sum by W x (M - m O), a translation by m W."""
-    rot = cross(W[:, None], M - m[..., None] * O[:, None], -1)        # (by components: half the time)
+    rot = torch.linalg.cross(W[:, None], M - m[..., None] * O[:, None])
     return torch.where(is_trans[:, None], m[..., None] * W[:, None], rot).transpose(-1, -2)
 
 
