@@ -245,7 +245,7 @@ class _Solver:
             if not ok:
                 ended = "no decrease"
                 break
-            # a step that the model predicted to the percent (Gauss-Newton near a feasible point)
+            # a step that the model predicted to within 10% (Gauss-Newton near a feasible point)
             # drops the damping a hundredfold: the broad jump's projection 5 -> 4 steps
             delta = max(delta / (100 if ratio > 0.9 else 10), 1e-12) if ratio > 0.5 else delta
             z = zt
