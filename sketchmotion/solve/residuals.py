@@ -260,9 +260,11 @@ class Residuals:
         unary_o = [(o, where[id(o)], where[id(o)].reshape(T, -1)) for o in sep_o if SEPARABLE[o.kind] == "unary"]
         pair_o = [(o, where[id(o)], where[id(o)].reshape(T - 1, -1)) for o in sep_o if SEPARABLE[o.kind] == "pair"]
         # (kind, [(block, its rows, its width in the table)], row table (F, K), the same as a tensor)
-        self._groups = [(kind, [(o, r, tb.shape[1]) for o, r, tb in g], np.concatenate([tb for *_, tb in g], axis=1))
-                        for kind, g in (("unary", unary_c), ("unary", unary_o), ("pair", pair_o)) if g]
-        self._groups = [(kind, blocks, tb, torch.as_tensor(tb)) for kind, blocks, tb in self._groups]
+        self._groups = []
+        for kind, g in (("unary", unary_c), ("unary", unary_o), ("pair", pair_o)):
+            if g:
+                table = np.concatenate([tb for *_, tb in g], axis=1)
+                self._groups.append((kind, [(o, r, tb.shape[1]) for o, r, tb in g], table, torch.as_tensor(table)))
 
     # -- evaluation ---------------------------------------------------------------------------
     def split_z(self, z: torch.Tensor):
@@ -285,8 +287,8 @@ class Residuals:
     def many(self, zs: list) -> list[torch.Tensor]:
         """:meth:`__call__` at several points, their forward kinematics and mass points as one
         batch of frames: the solver's trial step and its midpoint (for the geodesic
-        acceleration). Two broad-jump points 3.4 ms against 3.75 one by one, measured alone; in
-        the solve the rows' evaluation dominates and the gain is within the machine's drift."""
+        acceleration). Two broad-jump points 3.4 ms against 3.75 one by one; whole broad-jump
+        syntheses 2.32-2.42 s against 2.47-2.62 evaluating them apart (three alternations)."""
         ch, T = self.problem.character, self.T
         zs = [torch.as_tensor(z) for z in zs]
         X = world_states_by_level(ch, torch.cat([z[:self.nq].reshape(T, self.n) for z in zs])).X
@@ -423,7 +425,7 @@ class Residuals:
         (level positions) at the frames ``frames`` along each step coordinate of that frame:
         W x (p - O) for a rotation, W for a translation, 0 where the coordinate does not move
         the body; with ``frames`` None, p (3, T, R) holds the points at every frame (n_t, 3, T,
-        R); with ``axis``, that component only (no axis 1)."""
+        R); with ``axis``, only that component (the axis of size 3 dropped)."""
         if frames is None:
             W, O = tan.W[..., None], tan.O[..., None]
         else:
@@ -447,14 +449,14 @@ class Residuals:
         (every sole point's height); ``tan`` the frames' tangents (:meth:`_frame_tangents`),
         dirs (n_t, T, n) the step coordinates' directions in q."""
         T, ch = self.T, self.problem.character
-        if isinstance(o, str) and o == "contacts":     # d(X_body(t) [local; 1]) per row triple
+        if isinstance(o, str) and o == "contacts":      # d(X_body(t) [local; 1]) per row triple
             level, f = self._contact_level, self._contact_frames
             p = torch.einsum("iar,ra->ir", tan.X[:, :, level, f], self._contact_local)
             G = self._point_tangents(tan, p, level, f).permute(2, 0, 1) * torch.as_tensor(scale).reshape(-1, 1, 3)
             out.zero_()
             out.unflatten(2, (self._contact_per, 3))[f, :, self._contact_rank] = G
             return
-        if isinstance(o, str):                  # clearances: heights of the sole points, (T, nt, K)
+        if isinstance(o, str) and o == "clearances":   # heights of the sole points, (T, nt, K)
             level = self._clear_level
             p = torch.einsum("iakt,ka->itk", tan.X[:, :, level], self._clear_points)      # (3, T, K)
             G = self._point_tangents(tan, p, level, None, axis=1).transpose(0, 1)          # (T, nt, K)
