@@ -407,6 +407,18 @@ def test_straight_steps_reach_the_tolerances(short_problem):
     assert rep.projections[-1]["ended"] == "target"
 
 
+def test_the_refusal_factor_is_an_option_of_the_trials(short_problem):
+    """A refused trial damps the next by ``refusal_factor``: another factor takes other steps
+    and still ends feasible; a factor that would not damp more is refused where it is given."""
+    from sketchmotion.solve import solve_torch
+    runs = [solve_torch(short_problem, options=SolveOptions(progress=False, refusal_factor=f))[2] for f in (10.0, 3.0)]
+    for rep in runs:
+        assert rep.status in ("converged", "max_iterations") and not rep.violated
+    assert [h["delta"] for h in runs[0].history] != [h["delta"] for h in runs[1].history]
+    with pytest.raises(ValueError, match="refusal_factor"):
+        SolveOptions(refusal_factor=1.0)
+
+
 def test_a_warm_start_with_multipliers_of_other_rows_starts_them_afresh(short_problem):
     """A keyframe made hard since the solve changes the constraint rows: the previous
     multipliers cannot be resumed, and the solve starts its continuation afresh instead of

@@ -75,6 +75,13 @@ class SolveOptions:
     inner_iterations: int = 4
     inner_gain: float = 1e-2
     damping: float = 1e-3
+    # A refused trial multiplies the damping by this (phase 1; the final projection keeps 10: its
+    # ten trials must span 1e-8 to 1e2). Smaller factors settle most examples in fewer steps but
+    # move others into other basins (benchmarks/experiments/continuation_settings.py, 12 cases:
+    # 10: 433 steps; 3: 395, broad jump 24 steps to 28.68 instead of 29 to 32.16, twist jumps 28 to
+    # 27.80 instead of 52 to 28.67, but the stiff-knee adult with the prior infeasible at 60; 4: 395,
+    # the stiff-knee adult at the cap with 140.6 instead of 103.0; 5: 413, stiff-knee infeasible).
+    refusal_factor: float = 10.0
     feasibility: float = 1e-11
     # the final projection's cap: the stiff-knee adult's broad jump without the prior, its spine
     # on the ball limits, needs 49 steps (reported infeasible at the former 30); where fewer do,
@@ -102,6 +109,11 @@ class SolveOptions:
     settle_undamped: bool = False
     progress: bool = True
     callback: Callable | None = None
+
+    def __post_init__(self):
+        if not self.refusal_factor > 1.0:
+            raise ValueError(f"refusal_factor must be > 1 (a refused trial must damp the next one more), "
+                             f"got {self.refusal_factor!r}")
 
     @classmethod
     def tight(cls, **overrides) -> "SolveOptions":
@@ -152,9 +164,9 @@ class _Solver:
         down, up = self.space.box(z)
         return ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
 
-    def damped_step(self, H, grad, z, delta, merit, phi0, accel=None):
+    def damped_step(self, H, grad, z, delta, merit, phi0, accel=None, refusal: float = 10.0):
         """Levenberg-Marquardt trials: solve, retract, accept when the actual decrease of
-        ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by 10.
+        ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by ``refusal``.
         With ``accel`` = (values at z, row weights of the model) each trial also tries the step
         bent by its geodesic acceleration and keeps the better of the two.
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
@@ -175,7 +187,7 @@ class _Solver:
             ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
             if ratio > 1e-4 and np.isfinite(phi1):
                 return True, zt, vt, ratio, delta
-            delta = max(delta * 10, 1e-8)
+            delta = max(delta * refusal, 1e-8)
         return False, z, None, -1.0, delta
 
     def accelerated(self, factor, accel, z, d, vt, mid, merit):
@@ -340,7 +352,7 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
             H = lin.gauss_newton(wc, res.curvature(z, w * e))
             phi0 = merit(lin.values)
             accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, phi0,
-                                                          (lin, wc) if opt.geodesic else None)
+                                                          (lin, wc) if opt.geodesic else None, opt.refusal_factor)
             settled = False
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
