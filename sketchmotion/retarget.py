@@ -1,4 +1,5 @@
-"""A pose carried from one skeleton to another by the orientations of its segments.
+"""A pose carried from one skeleton to another by the orientations of its segments; a sketch
+carried to another character by the size of its stance.
 
 The pose prior's IK starts from the nearest example's pose (paper, section 5.1: "the initial
 states of the unknown DOFs equivalent to the DOFs of the poses from the nearest training-set
@@ -22,6 +23,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from .character.model import Character
+from .errors import SketchError
 from .kinematics import forward_kinematics
 from .rotations import matrix_to_axes, matrix_to_quat, quat_angle
 from .transitions import facing
@@ -90,3 +92,24 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
     if feet and dst.bodies[0].joint.type == "free":
         q[:3] += _world(dst, q_ref)[1][feet].mean(axis=0) - _world(dst, q)[1][feet].mean(axis=0)
     return q
+
+
+def retarget_sketch(sketch, character: Character):
+    """``sketch`` (a :class:`~sketchmotion.motion.Sketch`) for ``character``: the root's
+    translation keys scaled by the ratio of the two characters' standing root heights (every
+    preset stands on the floor y = 0 in its default pose), so that feet keyed on the floor stay
+    on it and the motion keeps its proportions (the child's broad jump is 0.62 times as long and
+    as high as the adult's); every other key as it is. Unscaled, a shorter character stood in the
+    air (the adult female 2.8 cm above the floor) or, shorter still, had no contact to push off
+    from (the child)."""
+    from .motion import Keyframe, Sketch
+
+    src, dst = sketch.character, character
+    if src.bodies[0].joint.type != "free" or dst.bodies[0].joint.type != "free":
+        raise SketchError(f"a sketch moves between characters with a free root joint; {src.name!r} or "
+                          f"{dst.name!r} has none")
+    old, new = src.dof_names[:3], dst.dof_names[:3]            # the root's tx, ty, tz
+    scale = float(dst.default_q()[1]) / float(src.default_q()[1])
+    keys = tuple(Keyframe(k.frame, {(new[old.index(n)] if n in old else n): (v * scale if n in old else v)
+                                    for n, v in k.values.items()}, k.hard) for k in sketch.keyframes)
+    return Sketch(dst, sketch.n_frames, sketch.fps, keys, sketch.name, sketch.parts)

@@ -58,7 +58,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                warm_start: Solution | None = None, progress: bool = True, callback=None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
-    ``character`` overrides the sketch's; ``prior`` is a PosePrior, 'default' (the user's store,
+    ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
+    translation keys scaled to its stance (:func:`~sketchmotion.retarget.retarget_sketch`); ``prior`` is a PosePrior, 'default' (the user's store,
     seeded from the DeepMimic clips) or None; ``use_prior=False`` (or prior=None) means no
     transition poses unless given; the examples used are in ``report.prior_examples``; ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
@@ -70,7 +71,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
     sk = resolve_sketch(sketch)
     if character is not None:
-        sk = Sketch(character, sk.n_frames, sk.fps, sk.keyframes, sk.name, sk.parts)
+        from .character import resolve_character
+        from .retarget import retarget_sketch
+        sk = retarget_sketch(sk, resolve_character(character))
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
     motion = sk.interpolate()

@@ -253,7 +253,7 @@ def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
                 "status", "objective", "objective_terms", "max_violation", "flight_com_acceleration_error",
                 "flight_angular_momentum_drift", "contact_slide", "penetration"):
         assert key in doc, key
-    assert doc["frames"] == 60 and doc["dofs"] == 51
+    assert doc["frames"] == 60 and doc["dofs"] == 51 and doc["character"] == "adult-male"
     assert [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]
     assert doc["constraints"]["equality_rows"] > 1000
     (used,) = doc["prior_examples"]                     # one transition, suggested by the seed prior
@@ -326,6 +326,44 @@ def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     assert clip.motion.n_frames == 12
     assert main(["synthesize", str(tmp_path / "missing.json"), "-o", str(out)]) == 2
     assert "neither a sketch file nor an example" in capsys.readouterr().err
+
+
+def test_a_sketch_moves_to_another_character_by_its_stance():
+    """The root's translation keys scale by the ratio of the standing root heights, every other
+    key (the twist jumps' pelvis turns, hard or soft) stays; the same character gets its keys back."""
+    from sketchmotion.retarget import retarget_sketch
+    child = sm.preset("child")
+    for name in ("broad-jump", "twist-jumps"):
+        sk = load_sketch(example_path(name))
+        assert retarget_sketch(sk, sk.character).keyframes == sk.keyframes
+        out = retarget_sketch(sk, child)
+        s = child.default_q()[1] / sk.character.default_q()[1]
+        assert out.character is child and 0.6 < s < 0.65 and len(out.keyframes) == len(sk.keyframes)
+        for a, b in zip(sk.keyframes, out.keyframes):
+            assert (a.frame, a.hard, set(a.values)) == (b.frame, b.hard, set(b.values))
+            for n, v in a.values.items():
+                if n in ("pelvis:tx", "pelvis:ty", "pelvis:tz"):
+                    assert b.values[n] == pytest.approx(s * v, abs=1e-12)
+                else:
+                    np.testing.assert_array_equal(b.values[n], v)
+
+
+def test_the_adult_sketch_given_to_the_child_stands_on_the_floor(tmp_path, capsys):
+    """The broad jump's sketch (keyed for the adult) synthesized for the child, by name as the
+    CLI passes it: its feet are held on the floor (unscaled, they were 35 cm above it and the
+    sketch had no contact) and the motion meets the physical tolerances."""
+    sol = sm.synthesize("broad-jump", character="child", progress=False)
+    assert sol.motion.character.name == "child" and sol.report_dict()["character"] == "child"
+    heights = [t.world[1] for t in sol.problem.equalities if isinstance(t, ContactPoint)]
+    assert heights and max(abs(h) for h in heights) < 1e-6
+    q = sol.quality()
+    assert sol.report.status in ("converged", "max_iterations") and not sol.report.violated
+    assert q["flight_com_acceleration_error"] < 1e-3 and q["penetration"] < 1e-3 and q["contact_slide"] < 1e-3
+    from sketchmotion.cli import main
+    out = tmp_path / "female"
+    assert main(["synthesize", "broad-jump", "-o", str(out), "--character", "adult-female", "--no-prior",
+                 "--max-iterations", "2", "--quiet"]) == 0
+    assert json.loads((out / "report.json").read_text())["character"] == "adult-female"
 
 
 def test_warm_start_after_changing_one_keyframe(broad_jump):

@@ -66,7 +66,7 @@ class Solution:
         """The content of ``report.json``."""
         pb, r = self.problem, self.report
         summary = pb.summary()
-        return {"frames": pb.n_frames, "fps": pb.fps, "dofs": int(pb.q_sketch.shape[1]),
+        return {"character": pb.character.name, "frames": pb.n_frames, "fps": pb.fps, "dofs": int(pb.q_sketch.shape[1]),
                 "variables": pb.n_variables,
                 "constraints": {**r.rows, "equalities": summary["equalities"],
                                 "inequalities": summary["inequalities"]},

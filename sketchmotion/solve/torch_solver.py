@@ -78,9 +78,9 @@ class SolveOptions:
     # A refused trial multiplies the damping by this (phase 1; the final projection keeps 10: its
     # ten trials must span 1e-8 to 1e2). Smaller factors settle most examples in fewer steps but
     # move others into other basins (benchmarks/experiments/continuation_settings.py, 12 cases:
-    # 10: 433 steps; 3: 395, broad jump 24 steps to 28.68 instead of 29 to 32.16, twist jumps 28 to
-    # 27.80 instead of 52 to 28.67, but the stiff-knee adult with the prior infeasible at 60; 4: 395,
-    # the stiff-knee adult at the cap with 140.6 instead of 103.0; 5: 413, stiff-knee infeasible).
+    # 10: 434 steps; 3: 398, broad jump 24 steps to 28.68 instead of 29 to 32.16, twist jumps 28 to
+    # 27.80 instead of 52 to 28.67, but the stiff-knee adult with the prior infeasible at 60; 4: 391,
+    # the stiff-knee adult at the cap with 140.6 instead of 103.0; 5: 418, stiff-knee infeasible).
     refusal_factor: float = 10.0
     feasibility: float = 1e-11
     # the final projection's cap: the stiff-knee adult's broad jump without the prior, its spine
