@@ -346,6 +346,9 @@ def test_a_sketch_moves_to_another_character_by_its_stance():
                     assert b.values[n] == pytest.approx(s * v, abs=1e-12)
                 else:
                     np.testing.assert_array_equal(b.values[n], v)
+    knee = Sketch(sm.preset("adult-male"), 10, 30.0, (Keyframe(3, {"l_shank:rx": 0.5}),), "bend")
+    with pytest.raises(SketchError, match="'bend' for character 'stiff-knee'.*l_shank:rx"):
+        retarget_sketch(knee, sm.preset("stiff-knee"))
 
 
 def test_the_adult_sketch_given_to_the_child_stands_on_the_floor(tmp_path, capsys):
