@@ -116,7 +116,9 @@ def cmd_physics(args) -> int:
         sys.stdout.write(text)
     if not args.no_plot:
         from .render import plot_physics
-        plot = Path(args.plot) if args.plot else Path(Path(args.motion).stem + "_physics.png")
+        # by default beside the table when it goes to a file, else in the working directory
+        where = Path(args.output).parent if args.output else Path()
+        plot = Path(args.plot) if args.plot else where / (Path(args.motion).stem + "_physics.png")
         plot_physics(phys, motion.fps, plot, title=Path(args.motion).name)
         print(f"plot: {plot}", file=sys.stderr)
     return 0
@@ -307,7 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("motion")
     s.add_argument("--json", action="store_true", help="JSON instead of CSV")
     s.add_argument("-o", "--output", help="write the table here instead of stdout")
-    s.add_argument("--plot", help="plot path (default: MOTION_physics.png)")
+    s.add_argument("--plot", help="plot path (default: MOTION_physics.png beside -o's file, or here)")
     s.add_argument("--no-plot", action="store_true")
     motion_opts(s)
     s.set_defaults(func=cmd_physics)

@@ -50,17 +50,20 @@ def test_physics_json_matches_api(capsys, tmp_path):
     assert plot.stat().st_size > 10_000
 
 
-@needs_mocap
-def test_physics_csv_with_preset_character(capsys, tmp_path):
+def test_physics_csv_with_preset_character(capsys, tmp_path, monkeypatch):
+    """A table written to a file gets its plot beside it, not in the working directory."""
     from sketchmotion import Motion, preset
     from sketchmotion.io.bvh import write_bvh
     ch = preset("child")
     q = np.tile(ch.default_q(), (5, 1))
     q[:, ch.dof_index("l_shank:rx")] = np.linspace(0, 1, 5)
     write_bvh(Motion(ch, q, 25.0), tmp_path / "c.bvh")
-    out_csv = tmp_path / "c.csv"
-    rc, _, _ = run(["physics", str(tmp_path / "c.bvh"), "--character", "child", "-o", str(out_csv), "--no-plot"],
-                   capsys)
+    (tmp_path / "out").mkdir()
+    out_csv = tmp_path / "out" / "c.csv"
+    (tmp_path / "cwd").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
+    rc, _, _ = run(["physics", str(tmp_path / "c.bvh"), "--character", "child", "-o", str(out_csv)], capsys)
+    assert (tmp_path / "out" / "c_physics.png").stat().st_size > 10_000 and not any((tmp_path / "cwd").iterdir())
     rows = out_csv.read_text().strip().splitlines()
     assert rc == 0 and rows[0].startswith("frame,time_s,com_x") and len(rows) == 6
     vals = np.array([r.split(",") for r in rows[1:]], float)
