@@ -95,6 +95,25 @@ def test_preset_motion_round_trip_into_the_preset(name, rng, tmp_path):
     np.testing.assert_allclose(back.q[:, euler], m.q[:, euler], atol=1e-6)
 
 
+@pytest.mark.parametrize("name", ["adult-male", "three-legged"])
+def test_our_own_bvh_read_without_its_character_gets_its_masses(name, rng, tmp_path):
+    """Read back without the preset, our BVH's hierarchy names every segment (the shanks were
+    taken for thighs, 5.7 kg instead of 3.2) and weighs it as the preset does (the same de
+    Leva table and 73 kg); the three-legged creature's middle leg weighs as one of the pair
+    (it weighed nothing). Only the foot's split with the toes differs (by bone length)."""
+    m = _preset_motion(rng, name, T=3)
+    write_bvh(m, tmp_path / "p.bvh")
+    imp = load_bvh(tmp_path / "p.bvh")
+    ours, back = m.character, imp.character
+    assert not imp.report.unmapped and not imp.report.missing_segments
+    assert [b.segment for b in back.bodies] == [b.segment for b in ours.bodies]
+    feet = [b.name for b in ours.bodies if b.segment in ("foot", "toes")]
+    for b in ours.bodies:
+        if b.name not in feet:
+            assert back.body(b.name).mass == pytest.approx(b.mass, rel=1e-9), b.name
+    assert sum(back.body(f).mass for f in feet) == pytest.approx(sum(ours.body(f).mass for f in feet), rel=1e-9)
+
+
 def test_independent_reader_agrees(rng, tmp_path):
     """bvhio (PyPI) reads our file and computes the same joint positions as our FK."""
     m = _preset_motion(rng, "child", T=5)

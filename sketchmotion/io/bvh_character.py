@@ -29,7 +29,7 @@ _INHERIT = {"hand", "toes", "head"}
 _RULES = [  # (class, pattern) on the lower-cased name, first match wins
     ("toes", r"toe"),
     ("foot", r"foot|ankle"),
-    ("shank", r"calf|shin|knee|lowerleg|lower_leg|(?<!up)(?<!upper)leg"),
+    ("shank", r"shank|calf|shin|knee|lowerleg|lower_leg|(?<!up)(?<!upper)leg"),
     ("thigh", r"thigh|upleg|upperleg|upper_leg"),
     ("hip", r"hip"),
     ("hand", r"hand|wrist|finger|thumb|palm|index|pinky|carpal"),
@@ -116,7 +116,10 @@ def character_from_bvh(bvh, keep, root, offsets, root_offset, weight, sex, repor
              for k, c in enumerate(cls)]
     frac = {}
     for c, s in _DELEVA.items():
-        for side in (("",) if c in ("pelvis", "abdomen", "thorax", "head") else ("left", "right")):
+        # a limb on neither side (a three-legged creature's middle leg) weighs as one of a pair
+        sides_c = ("",) if c in ("pelvis", "abdomen", "thorax", "head") else \
+            ("left", "right") + tuple(sorted({sd for g, sd in group if g == c} - {"left", "right"}))
+        for side in sides_c:
             frac[(c, side)] = segment(s, sex).mass_fraction
     present = set(group)
     report.missing_segments.extend(f"{c}{' ' + s if s else ''}" for c, s in frac if (c, s) not in present)
