@@ -15,6 +15,7 @@ from .detect import detect
 from .errors import SketchError
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
+from .problem.build import check_weights
 from .problem.initial import crouch_start
 from .solve import Solution, SolveOptions, solve_torch
 
@@ -59,8 +60,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
-    translation keys scaled to its stance (:func:`~sketchmotion.retarget.retarget_sketch`); ``prior`` is a PosePrior, 'default' (the user's store,
-    seeded from the DeepMimic clips) or None; ``use_prior=False`` (or prior=None) means no
+    translation keys scaled to its stance (:func:`~sketchmotion.retarget.retarget_sketch`);
+    ``prior`` is a PosePrior, 'default' (the user's store, seeded from the DeepMimic clips), an
+    existing store file's path or None; ``use_prior=False`` (or prior=None) means no
     transition poses unless given; the examples used are in ``report.prior_examples``; ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
     same sketch) starts from its motion and continuation state, and keeps its transition poses
@@ -69,6 +71,12 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     ``callback(info)`` sees every iteration and may stop the solve by returning True."""
     if backend not in ("torch", "casadi"):
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+    check_weights(weights)
+    if options is not None:
+        from .solve.casadi_solver import IpoptOptions
+        kind = SolveOptions if backend == "torch" else IpoptOptions
+        if not isinstance(options, kind):
+            raise TypeError(f"options for the {backend} backend must be {kind.__name__}, got {type(options).__name__}")
     sk = resolve_sketch(sketch)
     if character is not None:
         from .character import resolve_character
@@ -87,10 +95,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         # an edit of the same motion: keep the poses the previous solve was given (no new IK)
         transition_poses, used = dict(warm_start.transition_poses), list(warm_start.report.prior_examples)
     elif transition_poses is None and prior is not None and use_prior:
-        if isinstance(prior, str) and prior == "default":
-            from .prior import default_prior
-            prior = default_prior()
-        transition_poses = suggest_transition_poses(motion, detection, prior, used)
+        transition_poses = suggest_transition_poses(motion, detection, _resolve_prior(prior), used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
     if warm_start is None:
         q0, p0, state = crouch_start(pb), None, None
@@ -106,12 +111,28 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         opt = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
         q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
     else:
-        from .solve.casadi_solver import IpoptOptions, solve_casadi
-        q, params, report = solve_casadi(pb, q0, p0, options if isinstance(options, IpoptOptions) else None)
+        from .solve.casadi_solver import solve_casadi
+        q, params, report = solve_casadi(pb, q0, p0, options)
         state = None
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
     return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)
+
+
+def _resolve_prior(prior):
+    """A PosePrior from ``prior``: one already, 'default' (the user's store) or the path of an
+    existing store file."""
+    from .prior import default_prior
+    if isinstance(prior, str) and prior == "default":
+        return default_prior()
+    if isinstance(prior, (str, os.PathLike)):
+        if not Path(prior).is_file():
+            raise ValueError(f"prior {str(prior)!r}: no such store file (give a PosePrior, 'default', "
+                             "a store's path or None)")
+        return default_prior(prior)
+    if not callable(getattr(prior, "suggest", None)):
+        raise TypeError(f"prior must be a PosePrior, 'default', a store's path or None, got {type(prior).__name__}")
+    return prior
 
 
 def _same_transitions(a, b) -> bool:

@@ -284,6 +284,25 @@ def test_unknown_backend_is_refused():
         sm.synthesize("broad-jump", backend="snopt", progress=False, prior=None)
 
 
+@pytest.mark.parametrize("kw, error, match", [
+    ({"weights": {"skecth": 1.0}}, ValueError, "unknown objective weight 'skecth'"),
+    ({"weights": {"sketch": -1.0}}, ValueError, "'sketch' must be a finite number >= 0"),
+    ({"weights": {"transition": float("nan")}}, ValueError, "'transition' must be a finite number"),
+    ({"prior": "no-such-store.sqlite"}, ValueError, "no such store file"),
+    ({"prior": object()}, TypeError, "prior must be a PosePrior"),
+    ({"options": {"max_iterations": 3}}, TypeError, "must be SolveOptions, got dict"),
+    ({"options": SolveOptions(), "backend": "casadi"}, TypeError, "must be IpoptOptions, got SolveOptions"),
+])
+def test_bad_synthesis_arguments_are_refused_before_any_work(kw, error, match, tmp_path, monkeypatch):
+    """A misspelt or negative weight (it used to be ignored, or to make the objective
+    unbounded), a prior that is neither a PosePrior nor a store file, options of the wrong kind
+    (a dict reached the solver as an AttributeError): each a clear error, and no file written."""
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(error, match=match):
+        sm.synthesize("broad-jump", progress=False, **kw)
+    assert not any(tmp_path.iterdir())
+
+
 def test_callback_stops_and_ctrl_c_returns_the_last_iterate(short_problem):
     from sketchmotion.solve import solve_torch
     seen = []

@@ -77,6 +77,19 @@ def heel_toe_roll(ch, detection: Detection, frames: int) -> list:
     return out
 
 
+def check_weights(weights: dict | None) -> None:
+    """ValueError unless every weight is one of :data:`DEFAULT_WEIGHTS`' names and a finite
+    number >= 0 (a misspelt name would silently leave the default; a negative one makes the
+    objective unbounded)."""
+    unknown = sorted(set(weights or {}) - set(DEFAULT_WEIGHTS))
+    if unknown:
+        raise ValueError(f"unknown objective weight {unknown[0]!r}; the weights are {', '.join(DEFAULT_WEIGHTS)}")
+    bad = [(k, v) for k, v in (weights or {}).items()
+           if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v < 0]
+    if bad:
+        raise ValueError(f"weight {bad[0][0]!r} must be a finite number >= 0, got {bad[0][1]!r}")
+
+
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
                   roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
@@ -93,6 +106,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     planted foot can make, while the momentum equalities themselves stay hard)."""
     if shape not in ("hard", "soft"):
         raise ValueError(f"shape must be 'hard' or 'soft', got {shape!r}")
+    check_weights(weights)
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
     motion = sketch.interpolate()
     ch, fps = motion.character, motion.fps
