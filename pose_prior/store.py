@@ -103,6 +103,8 @@ class PoseStore:
 
     def __init__(self, path: str | os.PathLike | None = None, timeout: float = 30.0):
         self.path = Path(path) if path is not None else default_path()
+        if self.path.is_dir():
+            raise StoreError(f"{self.path}: a folder, not a pose store file (give the file's path)")
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._timeout = timeout
         fresh = not self.path.exists() or self.path.stat().st_size == 0
@@ -250,6 +252,8 @@ class PoseStore:
             "landing_pose": None if e.landing_pose is None else e.landing_pose.tolist(), "meta": e.meta}
             for e in exs]}
         path = Path(path)
+        if not path.parent.is_dir():
+            raise StoreError(f"{path}: its folder {path.parent} does not exist")
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps(doc))
         os.replace(tmp, path)

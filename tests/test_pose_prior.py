@@ -204,6 +204,10 @@ def test_corrupted_and_foreign_files_are_refused_and_left_alone(tmp_path):
     with pytest.raises(StoreError, match="not a sketchmotion pose store"):
         PoseStore(foreign)
     assert foreign.read_bytes() == before
+    with pytest.raises(StoreError, match="a folder, not a pose store file"):     # (was sqlite's OperationalError)
+        PoseStore(tmp_path)
+    with PoseStore(tmp_path / "s.sqlite") as st, pytest.raises(StoreError, match="does not exist"):
+        st.export_json(tmp_path / "no" / "where.json")
 
 
 def _v0_store(path, rows):
