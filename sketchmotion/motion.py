@@ -190,7 +190,11 @@ class Sketch:
         return d
 
     def save(self, path: str | os.PathLike) -> None:
+        """Write the sketch as JSON (atomically) to a ``.json`` path: TOML is read only, and a
+        file of another suffix would not load back."""
         path = Path(path)
+        if path.suffix.lower() != ".json":
+            raise SketchError(f"{path}: sketches are written as JSON, so give a .json path (TOML is read only)")
         tmp = path.with_name(path.name + ".tmp")
         tmp.write_text(json.dumps(self.to_dict(), indent=1))
         os.replace(tmp, path)

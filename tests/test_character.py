@@ -99,6 +99,9 @@ def test_json_round_trip(tmp_path):
         back = load_character(p)
         assert character_to_dict(back) == character_to_dict(ch)
         assert back.n_dofs == ch.n_dofs
+    with pytest.raises(CharacterError, match="give a .json path"):      # TOML is read only
+        save_character(ch, tmp_path / "c.toml")
+    assert not (tmp_path / "c.toml").exists()
 
 
 def test_toml_character(tmp_path):

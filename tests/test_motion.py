@@ -50,6 +50,10 @@ def test_sketch_file_round_trip(tmp_path):
     back = load_sketch(p)
     assert back.to_dict() == sk.to_dict()
     np.testing.assert_array_equal(back.interpolate().q, sk.interpolate().q)
+    for name in ("bj.toml", "bj.txt"):          # JSON under another suffix would not load back
+        with pytest.raises(SketchError, match="give a .json path"):
+            sk.save(tmp_path / name)
+        assert not (tmp_path / name).exists()
     assert json.loads(p.read_text())["character"] == "adult-male"
 
 

@@ -58,8 +58,11 @@ def character_to_dict(ch: Character) -> dict:
 
 
 def save_character(ch: Character, path: str | os.PathLike) -> None:
-    """Write a character as JSON (atomically: a temporary file renamed into place)."""
+    """Write a character as JSON (atomically: a temporary file renamed into place) to a
+    ``.json`` path (TOML is read only; another suffix would not load back)."""
     path = Path(path)
+    if path.suffix.lower() != ".json":
+        raise CharacterError(f"{path}: characters are written as JSON, so give a .json path (TOML is read only)")
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(character_to_dict(ch), indent=1))
     os.replace(tmp, path)
