@@ -35,6 +35,11 @@ class SketchError(SketchmotionError, ValueError):
     """A sketch (keyframes) is invalid: unknown DOF, frame out of range, bad file."""
 
 
+class DetectionError(SketchmotionError, ValueError):
+    """Bad input to constraint detection (too few frames, unknown part, bad parameter, a file
+    that is not a detection)."""
+
+
 class CharacterError(SketchmotionError, ValueError):
     """A character is built or used inconsistently (unknown preset, body, DOF count)."""
 

@@ -184,6 +184,11 @@ def test_detection_is_plain_json_data(tmp_path):
     back = Detection.from_dict(json.loads((tmp_path / "d.json").read_text()))
     assert back == det
     assert len(det.markers()) == len(det.contacts)
+    doc = det.to_dict()
+    for bad, msg in (({"format": "other"}, "not a sketchmotion detection .format 'other'"), ([], "format 'list'"),
+                     ({**doc, "stages": [{"kind": "flight"}]}, "damaged detection document: KeyError")):
+        with pytest.raises(DetectionError, match=msg):
+            Detection.from_dict(bad)
 
 
 @pytest.mark.parametrize("kwargs,msg", [

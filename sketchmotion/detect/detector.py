@@ -7,7 +7,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
-from ..errors import SketchmotionError
+from ..errors import DetectionError
 from ..kinematics import forward_kinematics
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
@@ -17,10 +17,6 @@ from .result import Contact, Detection, Stage
 from .sliding import choose_per_body, sliding_runs
 
 _UP = np.array([0.0, 1.0, 0.0])
-
-
-class DetectionError(SketchmotionError, ValueError):
-    """Bad input to constraint detection (too few frames, unknown part, bad parameter)."""
 
 
 def default_parts(character) -> list[str]:

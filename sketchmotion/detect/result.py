@@ -6,6 +6,8 @@ import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+from ..errors import DetectionError
+
 SHAPES = ("point", "line", "plane")
 CATEGORIES = ("positional", "sliding")
 STAGE_KINDS = ("ground", "hands", "bar", "flight")
@@ -105,13 +107,21 @@ class Detection:
 
     @classmethod
     def from_dict(cls, d: dict) -> "Detection":
+        """The detection of a :meth:`to_dict` document (``detect --json``); DetectionError for
+        anything else."""
         def tup(x):
             return None if x is None else tuple(x)
-        contacts = tuple(Contact(**{**c, "local_point": tup(c["local_point"]), "local_axis": tup(c["local_axis"]),
-                                    "world_point": tup(c["world_point"]), "world_axis": tup(c["world_axis"])})
-                         for c in d["contacts"])
-        stages = tuple(Stage(s["kind"], s["first"], s["last"], tuple(s["bodies"])) for s in d["stages"])
-        return cls(contacts, stages, d["n_frames"], d["fps"], d.get("params", {}))
+        if not isinstance(d, dict) or d.get("format") != "sketchmotion-detection":
+            got = d.get("format") if isinstance(d, dict) else type(d).__name__
+            raise DetectionError(f"not a sketchmotion detection (format {got!r})")
+        try:
+            contacts = tuple(Contact(**{**c, "local_point": tup(c["local_point"]), "local_axis": tup(c["local_axis"]),
+                                        "world_point": tup(c["world_point"]), "world_axis": tup(c["world_axis"])})
+                             for c in d["contacts"])
+            stages = tuple(Stage(s["kind"], s["first"], s["last"], tuple(s["bodies"])) for s in d["stages"])
+            return cls(contacts, stages, d["n_frames"], d["fps"], d.get("params", {}))
+        except (KeyError, TypeError, ValueError) as e:
+            raise DetectionError(f"a damaged detection document: {type(e).__name__}: {e}") from None
 
     def save(self, path: str | os.PathLike) -> None:
         path = Path(path)
