@@ -252,3 +252,16 @@ def test_bvh_built_characters_agree_with_mujoco(clip, rng):
     ch = load_bvh(MOCAP / f"{clip}.bvh").character
     q = random_q(ch, rng, 4, spread=0.4)
     assert_agrees_with_mujoco(ch, q, rng.normal(size=q.shape))
+
+
+def test_kinematics_take_numpy_poses_and_refuse_a_frame_rate_that_is_not_one(rng):
+    """A numpy q (as Motion.q is) gives the tensor's transforms (it was a TypeError from inside
+    torch); momentum at fps <= 0 is refused (it returned infinities)."""
+    ch = preset("adult-male")
+    q = random_q(ch, rng, 4)
+    np.testing.assert_array_equal(forward_kinematics(ch, q).p.numpy(), forward_kinematics(ch, torch.as_tensor(q)).p.numpy())
+    for f in (motion_momentum, motion_interval_momentum):
+        for fps in (0.0, -30.0, float("nan"), True):
+            with pytest.raises(ValueError, match="fps must be a positive number"):
+                f(ch, torch.as_tensor(q), fps)
+        f(ch, torch.as_tensor(q), np.int64(30))

@@ -160,6 +160,8 @@ def forward_kinematics(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None
 def world_states_by_level(ch: Character, q: torch.Tensor, qdot: torch.Tensor | None = None) -> LevelStates:
     """Like :func:`forward_kinematics`, as :class:`LevelStates` (sums over bodies need no
     reordering, and products are cheap in that layout)."""
+    if not isinstance(q, torch.Tensor):                    # a numpy array or nested lists
+        q = torch.as_tensor(np.asarray(q, dtype=np.float64))
     if q.ndim != 2 or q.shape[1] != ch.n_dofs:
         raise ValueError(f"q must have shape (T, {ch.n_dofs}) for {ch.name!r}, got {tuple(q.shape)}")
     tb = tables(ch)

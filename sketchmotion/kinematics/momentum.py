@@ -10,6 +10,8 @@ between two frames (:func:`interval_momentum`, what the spacetime problem constr
 """
 from __future__ import annotations
 
+import numbers
+
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -55,7 +57,13 @@ def motion_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
     """Momentum of a sampled motion q (T, n) at ``fps``: that of the mass moving at the
     finite-difference velocities of its points (the stencil of :func:`time_derivative`, O(h^2);
     :func:`momentum_of_mass_points`)."""
+    _check_fps(fps)
     return momentum_of_mass_points(ch, mass_points(ch, world_states_by_level(ch, q).X), fps)
+
+
+def _check_fps(fps) -> None:
+    if isinstance(fps, bool) or not isinstance(fps, numbers.Real) or not 0 < fps < float("inf"):
+        raise ValueError(f"fps must be a positive number of frames per second, got {fps!r}")
 
 
 class Moments(NamedTuple):
@@ -113,6 +121,7 @@ def interval_momentum(ch: Character, mo: Moments, fps: float) -> Momentum:
 
 def motion_interval_momentum(ch: Character, q: torch.Tensor, fps: float) -> Momentum:
     """:func:`interval_momentum` of a sampled motion q (T, n)."""
+    _check_fps(fps)
     return interval_momentum(ch, mass_moments(ch, mass_points(ch, world_states_by_level(ch, q).X)), fps)
 
 
