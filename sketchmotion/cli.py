@@ -31,7 +31,7 @@ def _frame_range(spec: str | None, n: int) -> range:
     except ValueError:
         raise SketchmotionError(f"--frames takes START:STOP (e.g. 1:400), got {spec!r}") from None
     if not (0 <= start < stop <= n):
-        raise SketchmotionError(f"--frames {spec} lies outside the motion's {n} frames")
+        raise SketchmotionError(f"--frames {spec}: need 0 <= START < STOP <= {n} (the motion's frames)")
     return range(start, stop)
 
 
@@ -126,7 +126,12 @@ def cmd_physics(args) -> int:
 
 def cmd_render(args) -> int:
     from .render import render_motion, save_frames
+    from .render.video import check_output
 
+    try:
+        out = check_output(args.output)
+    except ValueError as e:
+        raise SketchmotionError(str(e)) from None
     motion, _ = _load_motion(args.motion, args.character, args.scale)
     frames = _frame_range(args.frames, motion.n_frames)
     step = args.every or max(1, int(round(motion.fps / args.fps)))
@@ -137,7 +142,6 @@ def cmd_render(args) -> int:
         markers = detect(motion).markers()
     imgs = render_motion(motion, args.width, args.height, frames=idx, show_com=not args.no_com,
                          markers=markers, progress=not args.quiet)
-    out = Path(args.output)
     save_frames(imgs if out.suffix.lower() != ".png" else imgs[0], out, fps=motion.fps / step)
     print(f"wrote {out} ({len(idx)} frames at {motion.fps / step:.3g} fps)", file=sys.stderr)
     return 0

@@ -106,6 +106,17 @@ def test_errors_are_messages_not_tracebacks(capsys, tmp_path):
     assert rc == 2 and "line 5" in err and "bad.bvh" in err
     rc, _, err = run(["render", str(bad), "-o", str(tmp_path / "x.mp4")], capsys)
     assert rc == 2
+    # an output the video writer cannot take is refused before any frame is rendered (an mp4 in
+    # a missing folder was ffmpeg's traceback after the rendering; a folder, after it too)
+    good = tmp_path / "still.bvh"
+    from sketchmotion import Motion, preset
+    from sketchmotion.io.bvh import write_bvh
+    write_bvh(Motion(preset("child"), np.tile(preset("child").default_q(), (3, 1)), 30.0), good)
+    for target, msg in ((tmp_path / "no" / "x.mp4", "does not exist"), (tmp_path, "unknown image/video format")):
+        rc, _, err = run(["render", str(good), "-o", str(target)], capsys)
+        assert rc == 2 and msg in err and "frame/s" not in err and "Traceback" not in err   # no frame rendered
+    rc, _, err = run(["render", str(good), "-o", str(tmp_path / "x.gif"), "--frames", "2:1"], capsys)
+    assert rc == 2 and "need 0 <= START < STOP <= 3" in err
 
 
 def test_module_entry_point():

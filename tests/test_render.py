@@ -43,6 +43,20 @@ def test_png_gif_mp4(frames, tmp_path):
     assert not list(tmp_path.glob("*.partial*"))
     with pytest.raises(ValueError, match="unknown image/video format"):
         save_frames(frames, tmp_path / "a.avi")
+    with pytest.raises(ValueError, match="does not exist"):
+        save_frames(frames, tmp_path / "nowhere" / "a.mp4")
+
+
+def test_a_failed_video_write_leaves_no_partial_file(frames, tmp_path, monkeypatch):
+    import sketchmotion.render.video as video
+
+    def broken(path, frames, fps):
+        path.write_bytes(b"half a video")
+        raise OSError("disk full")
+    monkeypatch.setattr(video, "_write_mp4", broken)
+    with pytest.raises(OSError, match="disk full"):
+        save_frames(frames, tmp_path / "v.mp4")
+    assert not any(tmp_path.iterdir())
 
 
 def test_mp4_is_decodable(frames, tmp_path):

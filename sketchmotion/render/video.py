@@ -12,19 +12,32 @@ def save_frames(frames: np.ndarray, path: str | os.PathLike, fps: float = 30.0) 
     """frames: (N, H, W, 3) uint8 (or one (H, W, 3) frame for .png). Format from the suffix.
 
     Written to a temporary name and renamed, so a failed write leaves no half file behind."""
-    path = Path(path)
+    path = check_output(path)
     suffix = path.suffix.lower()
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
     frames = np.asarray(frames)
-    if suffix == ".png":
-        iio.imwrite(tmp, frames if frames.ndim == 3 else frames[0])
-    elif suffix == ".gif":
-        iio.imwrite(tmp, frames, duration=1000.0 / fps, loop=0)
-    elif suffix == ".mp4":
-        _write_mp4(tmp, frames, fps)
-    else:
-        raise ValueError(f"unknown image/video format {suffix!r}: use .png, .gif or .mp4")
+    try:
+        if suffix == ".png":
+            iio.imwrite(tmp, frames if frames.ndim == 3 else frames[0])
+        elif suffix == ".gif":
+            iio.imwrite(tmp, frames, duration=1000.0 / fps, loop=0)
+        else:
+            _write_mp4(tmp, frames, fps)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
+    return path
+
+
+def check_output(path: str | os.PathLike) -> Path:
+    """``path`` as a Path if :func:`save_frames` can write it (a .png, .gif or .mp4 file in an
+    existing folder), else ValueError: checked before the frames are rendered, not after."""
+    path = Path(path)
+    if path.suffix.lower() not in (".png", ".gif", ".mp4"):
+        raise ValueError(f"{path}: unknown image/video format {path.suffix.lower()!r}: use .png, .gif or .mp4")
+    if not path.parent.is_dir():
+        raise ValueError(f"{path}: its folder {path.parent} does not exist")
     return path
 
 
