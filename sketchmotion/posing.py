@@ -7,6 +7,8 @@ pose, which stores the transition in the prior as a user example (one transactio
 """
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 from pose_prior import Example, PosePrior
@@ -19,6 +21,24 @@ from .retarget import retarget_pose
 from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
 
 POSE_INDEX = {"takeoff": 0, "landing": 1}
+MASS_POINTS = ("lower_body", "upper_body", "arms")
+
+
+def _pose_index(pose) -> int:
+    if pose not in POSE_INDEX:
+        raise ValueError(f"pose must be 'takeoff' or 'landing', got {pose!r}")
+    return POSE_INDEX[pose]
+
+
+def _finite(x, shape: tuple, what: str) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        a = None
+    if a is None or a.shape != shape or not np.all(np.isfinite(a)):
+        raise ValueError(f"{what} must be {shape[0] if len(shape) == 1 else ' x '.join(map(str, shape))} "
+                         f"finite numbers (m, transition frame), got {x!r}")
+    return a
 
 
 class TransitionEditor:
@@ -54,13 +74,13 @@ class TransitionEditor:
 
     def mass_points(self, pose: str) -> np.ndarray:
         """The current pose's mass points (3, 3) in the transition frame."""
-        k = POSE_INDEX[pose]
+        k = _pose_index(pose)
         g = group_coms(self.motion.character, self.poses[k][None])[0]
         return (g - self.tr.support[k]) @ self._frame(k).T
 
     def ik_job(self, pose: str) -> IKJob:
         """The IK problem that poses the character to meet the current targets of ``pose``."""
-        k = POSE_INDEX[pose]
+        k = _pose_index(pose)
         ch, init = self.motion.character, None
         s = self.suggestion
         q_ref = self.motion.q[self.frames[k]]
@@ -79,24 +99,26 @@ class TransitionEditor:
     def move_mass_point(self, pose: str, point: str, delta) -> IKResult:
         """Drag one mass point ('lower_body', 'upper_body', 'arms') by ``delta`` (m, transition
         frame); the other two stay where they are; IK re-poses the character."""
+        if point not in MASS_POINTS:
+            raise ValueError(f"point must be one of {', '.join(MASS_POINTS)}, got {point!r}")
         d = np.zeros((3, 3))
-        d[("lower_body", "upper_body", "arms").index(point)] = delta
+        d[MASS_POINTS.index(point)] = _finite(delta, (3,), "delta")
         return self.move_mass_points(pose, d)
 
     def move_mass_points(self, pose: str, deltas) -> IKResult:
         """Move all three mass points by ``deltas`` (3, 3) (m, transition frame) and re-pose."""
-        k = POSE_INDEX[pose]
-        self.targets[k] = self.mass_points(pose) + np.asarray(deltas, float)
+        k = _pose_index(pose)
+        self.targets[k] = self.mass_points(pose) + _finite(deltas, (3, 3), "deltas")
         return self.apply_suggestion(pose)
 
     def set_pose(self, pose: str, q) -> None:
         q = np.asarray(q, float)
         if q.shape != (self.motion.character.n_dofs,) or not np.all(np.isfinite(q)):
             raise ValueError(f"a pose of {self.motion.character.name!r} is {self.motion.character.n_dofs} finite numbers")
-        self.poses[POSE_INDEX[pose]] = q.copy()
+        self.poses[_pose_index(pose)] = q.copy()
 
     def set_similarity(self, weight: float) -> None:
-        if not (np.isfinite(weight) and weight >= 0):
+        if isinstance(weight, bool) or not isinstance(weight, numbers.Real) or not (np.isfinite(weight) and weight >= 0):
             raise ValueError(f"the similarity weight must be >= 0, got {weight}")
         self.similarity = float(weight)
 

@@ -83,6 +83,17 @@ def test_editor_moves_points_and_accepts_into_the_store(tmp_path):
         ed.set_pose("takeoff", np.zeros(3))
     with pytest.raises(ValueError):
         ed.set_similarity(-1)
+    # the widgets' calls with a wrong name or shape: a message naming what is expected (they were
+    # KeyError 'takeof', "'hands' is not in tuple", numpy's broadcast error, a TypeError)
+    for call, msg in ((lambda: ed.mass_points("takeof"), "pose must be 'takeoff' or 'landing'"),
+                      (lambda: ed.move_mass_point("takeoff", "hands", [0, 0, 0]), "point must be one of lower_body"),
+                      (lambda: ed.move_mass_point("takeoff", "arms", [0.1, 0.2]), "delta must be 3 finite numbers"),
+                      (lambda: ed.move_mass_points("landing", np.full((3, 3), np.nan)), "deltas must be 3 x 3 finite"),
+                      (lambda: ed.set_pose("middle", m.q[0]), "pose must be"),
+                      (lambda: ed.set_similarity("high"), "similarity weight must be >= 0")):
+        with pytest.raises(ValueError, match=msg):
+            call()
+    assert store.counts() == {"user": 1}                          # nothing half-done reached the store
     store.close()
 
 
