@@ -72,6 +72,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     if backend not in ("torch", "casadi"):
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
     check_weights(weights)
+    if prior is not None and use_prior:
+        _check_prior(prior)
     if options is not None:
         from .solve.casadi_solver import IpoptOptions
         kind = SolveOptions if backend == "torch" else IpoptOptions
@@ -119,20 +121,24 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)
 
 
-def _resolve_prior(prior):
-    """A PosePrior from ``prior``: one already, 'default' (the user's store) or the path of an
-    existing store file."""
-    from .prior import default_prior
+def _check_prior(prior) -> None:
+    """ValueError / TypeError unless ``prior`` is a PosePrior, 'default' or an existing store file's path."""
     if isinstance(prior, str) and prior == "default":
-        return default_prior()
+        return
     if isinstance(prior, (str, os.PathLike)):
         if not Path(prior).is_file():
             raise ValueError(f"prior {str(prior)!r}: no such store file (give a PosePrior, 'default', "
                              "a store's path or None)")
-        return default_prior(prior)
-    if not callable(getattr(prior, "suggest", None)):
+    elif not callable(getattr(prior, "suggest", None)):
         raise TypeError(f"prior must be a PosePrior, 'default', a store's path or None, got {type(prior).__name__}")
-    return prior
+
+
+def _resolve_prior(prior):
+    """The PosePrior that ``prior`` (checked by :func:`_check_prior`) names."""
+    from .prior import default_prior
+    if isinstance(prior, str) and prior == "default":
+        return default_prior()
+    return default_prior(prior) if isinstance(prior, (str, os.PathLike)) else prior
 
 
 def _same_transitions(a, b) -> bool:
