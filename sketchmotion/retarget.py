@@ -96,8 +96,8 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
 
 def retarget_sketch(sketch, character: Character):
     """``sketch`` (a :class:`~sketchmotion.motion.Sketch`) for ``character``: the root's
-    translation keys scaled by the ratio of the two characters' standing root heights (every
-    preset stands on the floor y = 0 in its default pose), so that feet keyed on the floor stay
+    translation keys scaled by the ratio of the two characters' standing root heights (the
+    root's height above the lowest point of the default pose), so that feet keyed on the floor stay
     on it and the motion keeps its proportions (the child's broad jump is 0.62 times as long and
     as high as the adult's); every other key as it is. Unscaled, a shorter character stood in the
     air (the adult female 2.8 cm above the floor) or, shorter still, had no contact to push off
@@ -109,10 +109,26 @@ def retarget_sketch(sketch, character: Character):
         raise SketchError(f"a sketch moves between characters with a free root joint; {src.name!r} or "
                           f"{dst.name!r} has none")
     old, new = src.dof_names[:3], dst.dof_names[:3]            # the root's tx, ty, tz
-    scale = float(dst.default_q()[1]) / float(src.default_q()[1])
+    scale = _stance(dst) / _stance(src)
     keys = tuple(Keyframe(k.frame, {(new[old.index(n)] if n in old else n): (v * scale if n in old else v)
                                     for n, v in k.values.items()}, k.hard) for k in sketch.keyframes)
     try:
         return Sketch(dst, sketch.n_frames, sketch.fps, keys, sketch.name, sketch.parts)
     except SketchError as e:                      # a key or part the other character lacks
         raise SketchError(f"sketch {sketch.name or '(unnamed)'!r} for character {dst.name!r}: {e}") from None
+
+
+def _stance(ch: Character) -> float:
+    """The root's height above the lowest surface point of the default pose (the presets stand
+    on y = 0: their lowest points lie within 1e-16 of it, rounded to the nanometre so that the
+    ratio of two of them is that of their root heights)."""
+    from .detect.geometry import surface_samples
+
+    q = ch.default_q()
+    R, p = _world(ch, q)
+    lows = [float(((R[i] @ s.T).T[:, 1] + p[i, 1]).min()) for i, b in enumerate(ch.bodies)
+            if len(s := surface_samples(b))]
+    h = float(q[1]) - (round(min(lows), 9) if lows else 0.0)
+    if not h > 0:
+        raise SketchError(f"character {ch.name!r} does not stand above its lowest point in its default pose")
+    return h
