@@ -4,7 +4,7 @@ imports nothing from ``sketchmotion`` or ``widgets``."""
 from .features import BOUNDS, FEATURES, MASS_POINTS, POSES, FeatureError, feature_vector, scale
 from .prior import PosePrior, Suggestion
 from .scaling import rescale
-from .store import Example, PoseStore, StoreError, default_path
+from .store import Example, PoseStore, StoreError, StoreUnavailable, default_path
 
 __all__ = ["BOUNDS", "FEATURES", "MASS_POINTS", "POSES", "Example", "FeatureError", "PosePrior", "PoseStore",
-           "StoreError", "Suggestion", "default_path", "feature_vector", "rescale", "scale"]
+           "StoreError", "StoreUnavailable", "Suggestion", "default_path", "feature_vector", "rescale", "scale"]

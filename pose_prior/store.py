@@ -48,6 +48,11 @@ class StoreError(RuntimeError):
     """The pose store cannot be opened or written: foreign or damaged file, bad example."""
 
 
+class StoreUnavailable(StoreError):
+    """The store's file cannot be created or opened at all (a folder that cannot be made, no
+    permission): unlike a damaged or foreign file, nothing is there to protect."""
+
+
 @dataclass(frozen=True)
 class Example:
     """One transition: features (11,), mass points (2, 3, 3), where it came from, and an optional
@@ -105,10 +110,13 @@ class PoseStore:
         self.path = Path(path) if path is not None else default_path()
         if self.path.is_dir():
             raise StoreError(f"{self.path}: a folder, not a pose store file (give the file's path)")
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._timeout = timeout
-        fresh = not self.path.exists() or self.path.stat().st_size == 0
-        self._con = self._connect()
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            fresh = not self.path.exists() or self.path.stat().st_size == 0
+            self._con = self._connect()
+        except (OSError, sqlite3.OperationalError) as e:
+            raise StoreUnavailable(f"{self.path}: cannot create or open the pose store: {e}") from None
         try:
             if fresh:
                 self._create()

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pose_prior import Example, PosePrior, PoseStore, default_path
+from pose_prior import Example, PosePrior, PoseStore, StoreUnavailable, default_path
 
 from .detect import detect
 from .motion import Motion
@@ -74,11 +74,33 @@ def _clip_examples(motions):
         yield name, examples_from_motion(m, "mocap", name)
 
 
+_FALLBACK: Path | None = None     # this process's temporary store, when the user data dir cannot hold one
+
+
 def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
     """The prior at ``path`` (default: the user data dir), seeded from the DeepMimic clips on
     first use, and reseeded (the DeepMimic examples only, in one transaction) when they come from
-    another :data:`SEED_VERSION`."""
-    store = PoseStore(path or default_path())
+    another :data:`SEED_VERSION`. Where the user data dir cannot hold a store (a read-only home on
+    a classroom machine) the default is a temporary one for this process, with a warning: accepted
+    poses then last until it ends. A damaged or foreign file there is an error, never replaced."""
+    global _FALLBACK
+    if path is None and _FALLBACK is not None:
+        path = _FALLBACK
+    try:
+        store = PoseStore(path or default_path())
+    except StoreUnavailable as e:
+        if path is not None:
+            raise
+        import atexit
+        import shutil
+        import tempfile
+        import warnings
+        folder = tempfile.mkdtemp(prefix="sketchmotion-prior-")
+        atexit.register(shutil.rmtree, folder, ignore_errors=True)
+        _FALLBACK = Path(folder) / "pose_prior.sqlite"
+        warnings.warn(f"{e}; using a temporary pose store for this session ({_FALLBACK}): poses accepted "
+                      "into it will not persist (pass a store path to keep them)", stacklevel=2)
+        store = PoseStore(_FALLBACK)
     if len(store) == 0:
         build_seed([DEEPMIMIC], store, progress=False)
     else:

@@ -163,3 +163,26 @@ def test_default_prior_reseeds_a_stale_seed_and_keeps_user_examples(tmp_path):
     assert all(e.meta["seed_version"] == SEED_VERSION for e in exs if e.source == "mocap")
     assert [e.label for e in exs if e.source == "user"] == ["mine"] and pr.store.get(user).label == "mine"
     assert len(default_prior(path)) == n + 1                     # current: left as it is
+
+
+def test_default_prior_without_a_writable_data_dir_uses_a_temporary_store(tmp_path, monkeypatch):
+    """A user data dir that cannot hold the store (a read-only home): the default prior is a
+    temporary seeded store for the process, with a warning, reused by later calls (it was a bare
+    FileNotFoundError out of synthesize); a damaged file where a store is asked for stays an error."""
+    _deepmimic()
+    import sketchmotion.prior as prior_mod
+    from pose_prior import StoreError, StoreUnavailable
+    (tmp_path / "home").write_text("a file where a folder should be")
+    monkeypatch.setattr(prior_mod, "default_path", lambda: tmp_path / "home" / "sketchmotion" / "p.sqlite")
+    monkeypatch.setattr(prior_mod, "_FALLBACK", None)
+    with pytest.warns(UserWarning, match="using a temporary pose store"):
+        pr = prior_mod.default_prior()
+    assert len(pr) > 20 and pr.store.path != tmp_path / "home" / "sketchmotion" / "p.sqlite"
+    again = prior_mod.default_prior()
+    assert again.store.path == pr.store.path and len(again) == len(pr)
+    with pytest.raises(StoreUnavailable):                      # an explicit path is not replaced
+        prior_mod.default_prior(tmp_path / "home" / "p.sqlite")
+    junk = tmp_path / "junk.sqlite"
+    junk.write_bytes(b"not a database" * 50)
+    with pytest.raises(StoreError, match="not a pose store"):
+        prior_mod.default_prior(junk)
