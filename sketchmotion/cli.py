@@ -357,7 +357,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("synthesize", help="synthesize a physical motion from a sketch file or example")
     s.add_argument("sketch", help="sketch file (.json/.toml) or an example's name (see 'examples')")
     s.add_argument("-o", "--output", required=True, help="output folder")
-    s.add_argument("--character", help="preset or character file instead of the sketch's")
+    s.add_argument("--character", help="preset or character file instead of the sketch's (root keys scaled to its stance)")
     s.add_argument("--backend", choices=["torch", "casadi"], default="torch")
     s.add_argument("--render", action="store_true", help="also write motion.mp4")
     s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
