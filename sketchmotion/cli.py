@@ -12,13 +12,26 @@ from .errors import SketchmotionError
 
 
 def _load_motion(path: str, character: str | None = None, scale: float | None = None):
-    """(Motion, import report or None) from a BVH file, with an optional character spec."""
+    """(Motion, import report or None) from a BVH file, or a sketch file or example's name (its
+    interpolated motion: look at a sketch, or at its stages, before synthesizing it), with an
+    optional character spec (a sketch's root keys then follow its stance)."""
     from .character import resolve_character
-    from .io.bvh import load_bvh
+    from .examples import example_names
 
     ch = resolve_character(character) if character else None
+    if path in example_names() or (path.lower().endswith((".json", ".toml")) and _is_sketch(path)):
+        from .retarget import retarget_sketch
+        from .synthesis import resolve_sketch
+        if scale is not None:
+            raise SketchmotionError("--scale applies to BVH files; a sketch is in metres")
+        sk = resolve_sketch(path)
+        return (retarget_sketch(sk, ch) if ch is not None else sk).interpolate(), None
+    from .io.bvh import load_bvh
     imp = load_bvh(path, character=ch, scale=scale)
     return imp.motion, imp.report
+
+
+MOTION_HELP = "a .bvh file, or a sketch file (.json/.toml) or example's name: its interpolated motion"
 
 
 def _frame_range(spec: str | None, n: int) -> range:
@@ -300,7 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     def motion_opts(sp):
-        sp.add_argument("--character", help="preset name or character file; default: built from the BVH")
+        sp.add_argument("--character", help="preset name or character file; default: built from the BVH (or the sketch's)")
         sp.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
 
     s = sub.add_parser("info", help="summary of a preset, character file, sketch or BVH motion")
@@ -309,8 +322,8 @@ def build_parser() -> argparse.ArgumentParser:
     motion_opts(s)
     s.set_defaults(func=cmd_info)
 
-    s = sub.add_parser("physics", help="per-frame COM, linear and angular momentum of a BVH motion")
-    s.add_argument("motion")
+    s = sub.add_parser("physics", help="per-frame COM, linear and angular momentum of a BVH motion or a sketch")
+    s.add_argument("motion", help=MOTION_HELP)
     s.add_argument("--json", action="store_true", help="JSON instead of CSV")
     s.add_argument("-o", "--output", help="write the table here instead of stdout")
     s.add_argument("--plot", help="plot path (default: MOTION_physics.png beside -o's file, or here)")
@@ -318,8 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     motion_opts(s)
     s.set_defaults(func=cmd_physics)
 
-    s = sub.add_parser("render", help="render a BVH motion to .mp4, .gif or .png")
-    s.add_argument("motion")
+    s = sub.add_parser("render", help="render a BVH motion or a sketch to .mp4, .gif or .png")
+    s.add_argument("motion", help=MOTION_HELP)
     s.add_argument("-o", "--output", required=True)
     s.add_argument("--frames", help="START:STOP frame range")
     s.add_argument("--fps", type=float, default=30.0, help="target video frame rate (frames are skipped)")
@@ -333,7 +346,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_render)
 
     s = sub.add_parser("detect", help="positional/sliding constraints and ground/flight stages of a motion")
-    s.add_argument("motion")
+    s.add_argument("motion", help=MOTION_HELP)
     s.add_argument("--parts", nargs="+", help="constrainable bodies (default: feet, toes, hands)")
     s.add_argument("--min-frames", type=int, help="n: minimal frames of a constraint (default: 50 ms, >= 2)")
     s.add_argument("--tol", type=float, default=0.01, help="e: intersection tolerance in metres (0.01)")

@@ -119,6 +119,25 @@ def test_errors_are_messages_not_tracebacks(capsys, tmp_path):
     assert rc == 2 and "need 0 <= START < STOP <= 3" in err
 
 
+def test_motion_commands_take_a_sketch_or_an_example(capsys, tmp_path):
+    """detect, physics and render read a sketch (file or example name) as its interpolated
+    motion (they parsed the JSON as a BVH: "no MOTION section"); --character retargets it."""
+    from sketchmotion import load_sketch
+    from sketchmotion.examples import example_path
+    rc, out, _ = run(["detect", "broad-jump", "--ground", "0", "--json", str(tmp_path / "d.json")], capsys)
+    stages = [(s["kind"], s["first"], s["last"]) for s in json.loads((tmp_path / "d.json").read_text())["stages"]]
+    assert rc == 0 and stages == [("ground", 0, 25), ("flight", 26, 40), ("ground", 41, 59)]
+    rc, out, _ = run(["physics", str(example_path("twist-jumps")), "--json", "--no-plot"], capsys)
+    ref = load_sketch(example_path("twist-jumps")).interpolate().physics()
+    assert rc == 0 and np.allclose(json.loads(out)["com"], ref["com"], atol=1e-12)
+    gif = tmp_path / "child.gif"
+    rc, _, _ = run(["render", "broad-jump", "-o", str(gif), "--frames", "0:2", "--character", "child",
+                    "--width", "160", "--height", "120", "--quiet"], capsys)
+    assert rc == 0 and gif.stat().st_size > 1000
+    rc, _, err = run(["detect", "broad-jump", "--scale", "2"], capsys)
+    assert rc == 2 and "--scale applies to BVH files" in err
+
+
 def test_module_entry_point():
     r = subprocess.run([sys.executable, "-m", "sketchmotion", "info", "stiff-knee"], capture_output=True, text=True)
     assert r.returncode == 0 and "50 DOFs" in r.stdout
