@@ -50,6 +50,7 @@ def _frame_range(spec: str | None, n: int) -> range:
 
 def cmd_info(args) -> int:
     from .character import PRESETS, resolve_character
+    from .examples import example_names
 
     target = args.target
     if target.lower().endswith(".bvh"):
@@ -57,9 +58,9 @@ def cmd_info(args) -> int:
         info = {"file": target, "frames": motion.n_frames, "fps": motion.fps,
                 "duration_s": motion.duration, "character": motion.character.summary(),
                 "import": report.to_dict()}
-    elif target.lower().endswith((".json", ".toml")) and _is_sketch(target):
-        from .motion import load_sketch
-        sk = load_sketch(target)
+    elif target in example_names() or (target.lower().endswith((".json", ".toml")) and _is_sketch(target)):
+        from .synthesis import resolve_sketch
+        sk = resolve_sketch(target)
         info = {"file": target, "sketch": sk.name, "frames": sk.n_frames, "fps": sk.fps,
                 "keyframes": [{"frame": k.frame, "values": sorted(k.values)} for k in sk.keyframes],
                 "character": sk.character.summary()}
@@ -317,7 +318,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
 
     s = sub.add_parser("info", help="summary of a preset, character file, sketch or BVH motion")
-    s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, or .bvh")
+    s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, example, or .bvh")
     s.add_argument("--json", action="store_true")
     motion_opts(s)
     s.set_defaults(func=cmd_info)

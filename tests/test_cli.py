@@ -136,6 +136,8 @@ def test_motion_commands_take_a_sketch_or_an_example(capsys, tmp_path):
     assert rc == 0 and gif.stat().st_size > 1000
     rc, _, err = run(["detect", "broad-jump", "--scale", "2"], capsys)
     assert rc == 2 and "--scale applies to BVH files" in err
+    rc, out, _ = run(["info", "twist-jumps", "--json"], capsys)        # (was: "neither a preset nor ...")
+    assert rc == 0 and json.loads(out)["frames"] == 76 and len(json.loads(out)["keyframes"]) == 6
 
 
 def test_module_entry_point():
