@@ -16,10 +16,9 @@ def _load_motion(path: str, character: str | None = None, scale: float | None = 
     interpolated motion: look at a sketch, or at its stages, before synthesizing it), with an
     optional character spec (a sketch's root keys then follow its stance)."""
     from .character import resolve_character
-    from .examples import example_names
 
     ch = resolve_character(character) if character else None
-    if path in example_names() or (path.lower().endswith((".json", ".toml")) and _is_sketch(path)):
+    if _names_sketch(path):
         from .retarget import retarget_sketch
         from .synthesis import resolve_sketch
         if scale is not None:
@@ -50,7 +49,6 @@ def _frame_range(spec: str | None, n: int) -> range:
 
 def cmd_info(args) -> int:
     from .character import PRESETS, resolve_character
-    from .examples import example_names
 
     target = args.target
     if target.lower().endswith(".bvh"):
@@ -58,7 +56,7 @@ def cmd_info(args) -> int:
         info = {"file": target, "frames": motion.n_frames, "fps": motion.fps,
                 "duration_s": motion.duration, "character": motion.character.summary(),
                 "import": report.to_dict()}
-    elif target in example_names() or (target.lower().endswith((".json", ".toml")) and _is_sketch(target)):
+    elif _names_sketch(target):
         from .synthesis import resolve_sketch
         sk = resolve_sketch(target)
         info = {"file": target, "sketch": sk.name, "frames": sk.n_frames, "fps": sk.fps,
@@ -75,9 +73,15 @@ def cmd_info(args) -> int:
     return 0
 
 
-def _is_sketch(path: str) -> bool:
+def _names_sketch(target: str) -> bool:
+    """Whether ``target`` is an example's name or a sketch file (.json/.toml)."""
+    from .examples import example_names
+    if target in example_names():
+        return True
+    if not target.lower().endswith((".json", ".toml")):
+        return False
     try:
-        text = Path(path).read_text()
+        text = Path(target).read_text()
     except OSError:
         return False
     return "sketchmotion-sketch" in text
