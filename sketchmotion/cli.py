@@ -146,10 +146,7 @@ def cmd_render(args) -> int:
     from .render import render_motion, save_frames
     from .render.video import check_output
 
-    try:
-        out = check_output(args.output)
-    except ValueError as e:
-        raise SketchmotionError(str(e)) from None
+    out = check_output(args.output)          # before any frame is rendered
     motion, _ = _load_motion(args.motion, args.character, args.scale)
     frames = _frame_range(args.frames, motion.n_frames)
     step = args.every or max(1, int(round(motion.fps / args.fps)))
