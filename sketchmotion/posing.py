@@ -78,6 +78,19 @@ class TransitionEditor:
         g = group_coms(self.motion.character, self.poses[k][None])[0]
         return (g - self.tr.support[k]) @ self._frame(k).T
 
+    def world_points(self, pose: str, points=None) -> np.ndarray:
+        """Mass points (3, 3) of ``pose`` given in the transition frame (default: the current
+        pose's; ``self.targets[k]`` for its targets) in world coordinates."""
+        k = _pose_index(pose)
+        pts = self.mass_points(pose) if points is None else _finite(points, (3, 3), "points")
+        return self.tr.support[k] + pts @ self._frame(k)
+
+    def reset(self, pose: str) -> IKResult:
+        """Targets back to the prior's suggestion (the sketch's own mass points without one), re-posed."""
+        k = _pose_index(pose)
+        self.targets[k] = (self.tr.mass_points if self.suggestion is None else self.suggestion.mass_points)[k]
+        return self.apply_suggestion(pose)
+
     def ik_job(self, pose: str) -> IKJob:
         """The IK problem that poses the character to meet the current targets of ``pose``."""
         k = _pose_index(pose)

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .detect import detect
+from .detect import Detection, detect
 from .errors import SketchError
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
@@ -32,6 +32,17 @@ def resolve_sketch(sketch) -> Sketch:
             return load_sketch(sketch)
         raise SketchError(f"{sketch!s}: neither a sketch file nor an example ({', '.join(example_names())})")
     raise TypeError(f"sketch must be a Sketch, an example name or a path, got {type(sketch).__name__}")
+
+
+def sketch_contacts(sk: Sketch) -> tuple[Motion, Detection]:
+    """The sketch's dense motion and its detected contacts and stages (the floor at y = 0), as
+    :func:`synthesize` sees them; SketchError when nothing touches the floor."""
+    motion = sk.interpolate()
+    detection = detect(motion, parts=list(sk.parts) or None, ground=0.0)
+    if not any(c.support for c in detection.contacts):
+        raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
+                          "check 'parts' and that the feet touch the floor in the keyframes")
+    return motion, detection
 
 
 def suggest_transition_poses(motion: Motion, detection, prior, used: list | None = None) -> dict[int, np.ndarray]:
@@ -86,18 +97,14 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         sk = retarget_sketch(sk, resolve_character(character))
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
-    motion = sk.interpolate()
-    detection = detect(motion, parts=list(sk.parts) or None, ground=0.0)
-    if not any(c.support for c in detection.contacts):
-        raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
-                          "check 'parts' and that the feet touch the floor in the keyframes")
+    motion, detection = sketch_contacts(sk)
     used: list = []
     if (transition_poses is None and warm_start is not None and warm_start.transition_poses
             and _same_transitions(warm_start.detection, detection)):
         # an edit of the same motion: keep the poses the previous solve was given (no new IK)
         transition_poses, used = dict(warm_start.transition_poses), list(warm_start.report.prior_examples)
     elif transition_poses is None and prior is not None and use_prior:
-        transition_poses = suggest_transition_poses(motion, detection, _resolve_prior(prior), used)
+        transition_poses = suggest_transition_poses(motion, detection, resolve_prior(prior), used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
     if warm_start is None:
         q0, p0, state = crouch_start(pb), None, None
@@ -133,8 +140,10 @@ def _check_prior(prior) -> None:
         raise TypeError(f"prior must be a PosePrior, 'default', a store's path or None, got {type(prior).__name__}")
 
 
-def _resolve_prior(prior):
-    """The PosePrior that ``prior`` (checked by :func:`_check_prior`) names."""
+def resolve_prior(prior):
+    """The PosePrior that ``prior`` names: a PosePrior, 'default' or a store file's path
+    (ValueError / TypeError for anything else)."""
+    _check_prior(prior)
     from .prior import default_prior
     if isinstance(prior, str) and prior == "default":
         return default_prior()

@@ -5,24 +5,35 @@ import os
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
 
 STAGE_COLORS = {"flight": "#fde0c5", "ground": "#d5e8d4", "hands": "#dae8fc", "bar": "#e1d5e7"}
 
 
 def plot_physics(physics: dict, fps: float, path: str | os.PathLike, title: str = "",
                  stages: Sequence[tuple[str, int, int]] = ()) -> Path:
+    """:func:`physics_figure` written to ``path`` (PNG, or the format its suffix names)."""
+    fig = physics_figure(physics, fps, title, stages)
+    path = Path(path)
+    tmp = path.with_name(path.stem + ".partial" + path.suffix)
+    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    os.replace(tmp, path)
+    return path
+
+
+def physics_figure(physics: dict, fps: float, title: str = "", stages: Sequence[tuple[str, int, int]] = ()) -> Figure:
     """Three panels (COM, linear momentum, angular momentum about the COM) against time.
 
     physics: the dict of :meth:`Motion.physics` (arrays (T, 3)); stages: (kind, first, last)
-    frame ranges drawn as shaded bands (flight, ground, ...)."""
+    frame ranges drawn as shaded bands (flight, ground, ...). Made without pyplot, so importing
+    this module leaves a notebook's backend alone (a notebook displays the returned Figure)."""
     T = len(physics["com"])
     t = np.arange(T) / fps
-    fig, axes = plt.subplots(3, 1, figsize=(9, 8), sharex=True)
+    fig = Figure(figsize=(9, 8))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 1, sharex=True)
     panels = [("com", "COM (m)"), ("linear_momentum", "linear momentum (kg m/s)"),
               ("angular_momentum", "angular momentum about COM (kg m²/s)")]
     for ax, (key, label) in zip(axes, panels):
@@ -40,9 +51,4 @@ def plot_physics(physics: dict, fps: float, path: str | os.PathLike, title: str 
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    path = Path(path)
-    tmp = path.with_name(path.stem + ".partial" + path.suffix)
-    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
-    plt.close(fig)
-    os.replace(tmp, path)
-    return path
+    return fig

@@ -1,0 +1,132 @@
+"""Stick figures of poses with matplotlib (no OpenGL): the quick views of the widgets and the
+tutorials. A pose is drawn as its bones (each body's joint to its children's joints and to its
+end sites) projected on a vertical plane, left limbs blue and right limbs red, with the floor
+and, optionally, mass points and their targets."""
+from __future__ import annotations
+
+import io
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
+from matplotlib.figure import Figure
+
+from ..kinematics import forward_kinematics
+
+AXES = {"x": 0, "z": 2}
+TURN = np.radians(30.0)      # the view turned from the side so that both legs show
+SIDE_COLORS = {"left": "tab:blue", "right": "tab:red", "centre": "0.25"}
+POINT_COLORS = ("tab:green", "tab:orange", "tab:purple")     # lower body, upper body, arms
+
+
+def _side(name: str) -> str:
+    n = name.lower()
+    if n.startswith(("l_", "left")) or "_l_" in n:
+        return "left"
+    if n.startswith(("r_", "right")) or "_r_" in n:
+        return "right"
+    return "centre"
+
+
+def bones(ch, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """Segments (T, S, 2, 3) in world coordinates of the poses q (T, n), and each segment's side
+    ('left', 'right', 'centre')."""
+    q = np.array(np.atleast_2d(q), dtype=np.float64)      # a copy: torch wants writable memory
+    with torch.no_grad():
+        fk = forward_kinematics(ch, torch.from_numpy(q))
+    P, R = fk.p.numpy(), fk.R.numpy()
+    segs, sides = [], []
+    for i, b in enumerate(ch.bodies):
+        if b.parent is not None:
+            segs.append(np.stack([P[:, ch.body_index(b.parent)], P[:, i]], axis=1))
+            sides.append(_side(b.name))
+        for _, site in b.sites:
+            end = np.einsum("tij,j->ti", R[:, i], np.asarray(site, float)) + P[:, i]
+            segs.append(np.stack([P[:, i], end], axis=1))
+            sides.append(_side(b.name))
+    return np.stack(segs, axis=1), sides
+
+
+def travel_axis(ch, q: np.ndarray) -> str:
+    """'x' or 'z': the horizontal axis along which the poses' root moves more (a side view of
+    a jump), 'z' when they stand still."""
+    q = np.atleast_2d(q)
+    span = np.ptp(q[:, [0, 2]], axis=0) if ch.bodies[0].joint.type == "free" else np.zeros(2)
+    return "x" if span[0] > span[1] else "z"
+
+
+@dataclass
+class Panel:
+    """One pose to draw: character, pose q (n,), a title, and optional world points (k, 3):
+    ``points`` drawn as filled dots (mass points), ``targets`` as crosses (their targets)."""
+    character: object
+    q: np.ndarray
+    title: str = ""
+    points: np.ndarray | None = None
+    targets: np.ndarray | None = None
+    limits: tuple | None = None          # (h0, h1, y0, y1) metres; default: around the pose
+    extra: dict = field(default_factory=dict)
+
+
+def horizontal(points: np.ndarray, axis: str) -> np.ndarray:
+    """The horizontal picture coordinate of world points (..., 3): along ``axis`` ('x' or 'z'),
+    seen from the side turned by :data:`TURN` (the other horizontal axis foreshortened)."""
+    a, b = AXES[axis], 2 - AXES[axis]
+    return np.cos(TURN) * points[..., a] + np.sin(TURN) * points[..., b]
+
+
+def limits_of(ch, q: np.ndarray, axis: str, margin: float = 0.15) -> tuple[float, float, float, float]:
+    """(h0, h1, y0, y1): a view that holds every pose of q (T, n) along ``axis``, the floor in it."""
+    s, _ = bones(ch, q)
+    h, y = horizontal(s, axis), s[..., 1]
+    return (float(h.min()) - margin, float(h.max()) + margin, min(0.0, float(y.min())) - 0.05,
+            float(y.max()) + margin)
+
+
+def draw(ax, panel: Panel, axis: str) -> None:
+    """Draws ``panel`` on a matplotlib Axes, horizontal ``axis`` 'x' or 'z', y up."""
+    s, sides = bones(panel.character, panel.q)
+    lines = np.stack([horizontal(s[0], axis), s[0, ..., 1]], axis=-1)          # (S, 2, 2)
+    ax.add_collection(LineCollection(lines, colors=[SIDE_COLORS[x] for x in sides], linewidths=2.2,
+                                     capstyle="round"))
+    for k, pts, marker in ((0, panel.points, "o"), (1, panel.targets, "x")):
+        if pts is None:
+            continue
+        for i, p in enumerate(np.atleast_2d(pts)):
+            ax.plot(horizontal(p, axis), p[1], marker, color=POINT_COLORS[i % 3], ms=9 if marker == "o" else 11,
+                    mew=2.5, zorder=5)
+    lim = panel.limits or limits_of(panel.character, panel.q, axis)
+    ax.axhline(0.0, color="0.55", lw=1)
+    ax.set_xlim(lim[0], lim[1])
+    ax.set_ylim(lim[2], lim[3])
+    ax.set_aspect("equal")
+    ax.set_xlabel(f"{axis} (m, seen {np.degrees(TURN):.0f} deg from the side)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(panel.title, fontsize=10)
+    ax.grid(alpha=0.25)
+
+
+def stick_figure(panels: list[Panel], axis: str | None = None, width: float = 4.0, height: float = 3.6) -> Figure:
+    """A matplotlib Figure with the panels side by side (``width`` x ``height`` inches each);
+    ``axis`` defaults to the first panel's :func:`travel_axis`. Not drawn through pyplot, so it
+    leaves the notebook's backend alone; a notebook displays the returned Figure."""
+    if not panels:
+        raise ValueError("stick_figure needs at least one panel")
+    axis = axis or travel_axis(panels[0].character, panels[0].q)
+    if axis not in AXES:
+        raise ValueError(f"axis must be 'x' or 'z', got {axis!r}")
+    fig = Figure(figsize=(width * len(panels), height))
+    FigureCanvasAgg(fig)
+    for k, p in enumerate(panels):
+        draw(fig.add_subplot(1, len(panels), k + 1), p, axis)
+    fig.tight_layout()
+    return fig
+
+
+def png(fig: Figure, dpi: int = 80) -> bytes:
+    """The figure as PNG bytes (for an ipywidgets Image)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    return buf.getvalue()

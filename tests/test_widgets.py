@@ -1,0 +1,141 @@
+"""The widgets' logic, driven through their controls (slider values set, buttons clicked) as a
+notebook user would, without a browser: the sketch they build, the poses they edit, the store
+they write, the motions they synthesize and show."""
+import numpy as np
+import pytest
+
+pytest.importorskip("ipywidgets")
+
+from sketchmotion import SketchError, load_sketch  # noqa: E402
+from sketchmotion.synthesis import resolve_sketch  # noqa: E402
+from sketchmotion.transitions import group_coms  # noqa: E402
+from widgets import KeyframeSketcher, MotionViewer, TransitionPoseWidget  # noqa: E402
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture(scope="module")
+def prior(tmp_path_factory):
+    """The seed prior in a store of its own (accepted poses must not reach the user's)."""
+    from sketchmotion.prior import default_prior
+    return default_prior(tmp_path_factory.mktemp("prior") / "seed.sqlite")
+
+
+def keys_of(sketch):
+    return {k.frame: dict(k.values) for k in sketch.keyframes}
+
+
+def test_sketcher_sets_and_removes_keys_through_its_controls():
+    s = KeyframeSketcher("broad-jump")
+    example = keys_of(resolve_sketch("broad-jump"))
+    assert keys_of(s.sketch) == example
+    s.frame.value, s.dof.value = 40, "pelvis:ty"
+    before = bytes(s.image.value)
+    assert s.value.value == pytest.approx(s.motion.q[40, s.character.dof_index("pelvis:ty")])
+    s.value.value = 1.3
+    s.key_button.click()
+    assert s.error is None and keys_of(s.sketch)[40] == {"pelvis:ty": 1.3}
+    assert s.motion.q[40, s.character.dof_index("pelvis:ty")] == pytest.approx(1.3)   # the curve passes it
+    assert bytes(s.image.value).startswith(PNG) and bytes(s.image.value) != bytes(before)                   # redrawn
+    assert "40" in s.key_list.value
+    s.remove_button.click()
+    assert keys_of(s.sketch) == example
+    s.remove_button.click()                            # nothing keyed there any more: said, not raised
+    assert "no pelvis:ty key at frame 40" in s.error and keys_of(s.sketch) == example
+
+
+def test_sketcher_refuses_bad_keys_and_keeps_its_keys():
+    s = KeyframeSketcher("broad-jump")
+    keys = keys_of(s.sketch)
+    for frame, dof, value, msg in [(60, "pelvis:ty", 1.0, "outside the motion"), (10, "pelvis:qw", 1.0, "not a DOF"),
+                                   (10, "knee", 1.0, "not a DOF"), (10, "pelvis:ty", float("nan"), "finite"),
+                                   (2.5, "pelvis:ty", 1.0, "whole number")]:
+        with pytest.raises(SketchError, match=msg):
+            s.set_key(frame, dof, value)
+        assert keys_of(s.sketch) == keys
+    with pytest.raises(SketchError, match="no key at frame 3"):
+        s.remove_key(3)
+
+
+def test_sketcher_starts_empty_and_saves_a_sketch_that_loads_back(tmp_path):
+    s = KeyframeSketcher(character="child", n_frames=30, fps=24.0, name="hop")
+    assert s.keys == {} and "none yet" in s.key_list.value
+    s.set_key(5, "pelvis:ty", 0.7)
+    s.set_key(5, "l_shank:rx", 0.4)
+    s.set_key(20, "pelvis:tz", 0.5)
+    s.save(tmp_path / "hop.json")
+    back = load_sketch(tmp_path / "hop.json")
+    assert back.character.name == "child" and back.n_frames == 30 and back.fps == 24.0
+    assert keys_of(back) == {5: {"pelvis:ty": 0.7, "l_shank:rx": 0.4}, 20: {"pelvis:tz": 0.5}}
+    s.remove_key(5)
+    assert keys_of(s.sketch) == {20: {"pelvis:tz": 0.5}}
+
+
+def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
+    s = KeyframeSketcher("broad-jump", prior=prior)
+    s.synth_button.click()
+    sol = s.solution
+    assert s.error is None and sol.report.status == "converged" and s.progress.value == 1.0
+    assert sol.quality()["flight_com_acceleration_error"] <= 1e-3
+    v = s.viewer
+    assert s.result.children == (v.widget,) and v.labels[0] == "sketch"
+    first = bytes(v.image.value)
+    v.frame.value = 30
+    assert bytes(v.image.value).startswith(PNG) and bytes(v.image.value) != bytes(first)
+
+
+def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
+    w = TransitionPoseWidget("broad-jump", prior=prior)
+    assert len(w.editors) == 1 and all(r.mass_point_error <= 0.01 for r in w.results.values())
+    ed = w.editor
+    assert ed.suggestion is not None and "examples" in w.info.value
+    before = ed.mass_points("takeoff").copy()
+    w.point.value = "lower_body"
+    w.delta[1].value = -5.0                                  # 5 cm lower, in the transition frame
+    w.move_button.click()
+    assert w.error is None and [d.value for d in w.delta] == [0.0, 0.0, 0.0]
+    after = ed.mass_points("takeoff")
+    assert np.linalg.norm(after - ed.targets[0], axis=1).max() <= 0.01          # IK meets the targets
+    assert ed.targets[0][0] - before[0] == pytest.approx([0.0, -0.05, 0.0])
+    assert np.allclose(ed.targets[0][1:], before[1:])                           # the other two stay
+    # the dots drawn are the pose's mass points in world coordinates
+    assert np.abs(ed.world_points("takeoff") - group_coms(w.motion.character, ed.poses[0][None])[0]).max() < 1e-12
+    n = len(prior)
+    w.accept_button.click()
+    assert w.error is None and len(prior) == n + 1 and "stored as example" in w.status.value
+    stored = prior.store.get(max(e.id for e in prior.store.examples()))
+    assert stored.source == "user" and np.allclose(stored.takeoff_pose, ed.poses[0])
+    w.similarity.value = 1e-3
+    assert w.error is None and ed.similarity == pytest.approx(1e-3)
+    w.synth_button.click()
+    sol = w.solution
+    assert w.error is None and sol.report.status == "converged"
+    assert set(sol.transition_poses) == set(ed.frames)
+    assert np.allclose(sol.transition_poses[ed.frames[0]], ed.poses[0])
+
+
+def test_transition_widget_reset_returns_to_the_suggestion(prior):
+    w = TransitionPoseWidget("broad-jump", prior=prior)
+    start = w.editor.targets[0].copy()
+    w.move("arms", [10.0, 0.0, 0.0])
+    assert not np.allclose(w.editor.targets[0], start)
+    w.reset_button.click()
+    assert np.allclose(w.editor.targets[0], start)
+    assert np.linalg.norm(w.editor.mass_points("takeoff") - start, axis=1).max() <= 0.01     # re-posed
+    with pytest.raises(ValueError, match="point must be one of"):
+        w.move("feet", [1.0, 0.0, 0.0])
+
+
+def test_viewer_shows_motions_side_by_side_and_checks_them():
+    sk = resolve_sketch("broad-jump")
+    m = sk.interpolate()
+    v = MotionViewer(m, m, labels=("a", "b"))
+    assert bytes(v.image.value).startswith(PNG) and v.frame.max == m.n_frames - 1
+    v.show(m.n_frames)                                        # past the end: said, not raised
+    assert "outside the motion" in v.error
+    with pytest.raises(ValueError, match="different lengths"):
+        MotionViewer(m, m.frames(0, 10))
+    with pytest.raises(ValueError, match="2 motions but 1 labels"):
+        MotionViewer(m, m, labels=("a",))
+    with pytest.raises(TypeError, match="Motion objects"):
+        MotionViewer(sk)

@@ -1,0 +1,43 @@
+"""What the widgets share: the ipywidgets box they show, a status line, and handlers that report
+a user's mistake there instead of raising into the notebook's log."""
+from __future__ import annotations
+
+import functools
+import html
+
+import ipywidgets as W
+
+from sketchmotion.errors import SketchmotionError
+
+# the mistakes a user can make in a widget (a bad value, an impossible sketch): shown, not raised
+USER_ERRORS = (SketchmotionError, ValueError, RuntimeError)
+
+
+class View:
+    """A widget made of ipywidgets: ``self.widget`` (set by the subclass) is what a notebook
+    shows when the object is the cell's value; ``self.status`` says what happened last."""
+
+    widget: W.Widget
+
+    def __init__(self):
+        self.status = W.HTML("")
+        self.error: str | None = None          # the last handler's error message, None after a success
+
+    def _repr_mimebundle_(self, **kwargs):
+        return self.widget._repr_mimebundle_(**kwargs)
+
+    def say(self, text: str, error: bool = False) -> None:
+        self.error = text if error else None
+        color = "#b00020" if error else "#2e7d32"
+        self.status.value = f'<span style="color:{color}">{html.escape(text)}</span>'
+
+
+def handler(fn):
+    """A widget callback (button click or value change) whose user errors go to the status line."""
+    @functools.wraps(fn)
+    def run(self, *args, **kwargs):
+        try:
+            return fn(self, *args, **kwargs)
+        except USER_ERRORS as e:
+            self.say(str(e), error=True)
+    return run

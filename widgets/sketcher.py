@@ -1,0 +1,203 @@
+"""The keyframe sketcher: a timeline with Play, a slider for the value of one scalar DOF at the
+current frame, keys set and removed there, the interpolated sketch drawn as a stick figure, and
+Synthesize with a progress bar (the result opens beside the sketch in a :class:`MotionViewer`).
+
+The sketch's state is plain data (``keys``: frame -> {DOF: value}); every change goes through
+:meth:`set_key` / :meth:`remove_key`, which check it as a :class:`~sketchmotion.Sketch` does and
+leave the keys unchanged when it is refused. Quaternion joints (ball joints) keep the keys a
+loaded sketch gave them; the sliders edit the root's translation and the Euler angles."""
+from __future__ import annotations
+
+import math
+import os
+
+import ipywidgets as W
+import numpy as np
+
+from sketchmotion.character import resolve_character
+from sketchmotion.errors import SketchError
+from sketchmotion.motion import Keyframe, Motion, Sketch
+from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
+from sketchmotion.synthesis import resolve_sketch
+
+from .base import View, handler
+from .viewer import MotionViewer
+
+TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root translation slider
+
+
+def scalar_dofs(ch) -> list[str]:
+    """The DOFs one slider can set: translations and Euler angles (not quaternion components)."""
+    return [n for n in ch.dof_names if n.split(":")[1][0] in "tr"]
+
+
+class KeyframeSketcher(View):
+    """``KeyframeSketcher("broad-jump")`` (an example, a sketch file or a Sketch) or
+    ``KeyframeSketcher(character="child", n_frames=60, fps=30)`` for an empty sketch."""
+
+    def __init__(self, sketch=None, *, character="adult-male", n_frames: int = 60, fps: float = 30.0,
+                 name: str = "sketch", prior="default"):
+        super().__init__()
+        sk = resolve_sketch(sketch) if sketch is not None else Sketch(resolve_character(character), n_frames, fps,
+                                                                     name=name)
+        self.character, self.n_frames, self.fps = sk.character, sk.n_frames, sk.fps
+        self.name, self.parts, self._ref = sk.name, sk.parts, sk.character_ref
+        self.keys: dict[int, dict] = {k.frame: dict(k.values) for k in sk.keyframes}
+        self.hard = {k.frame for k in sk.keyframes if k.hard}
+        self.prior = prior
+        self.solution = None
+        self.viewer: MotionViewer | None = None
+        self.dofs = scalar_dofs(self.character)
+        lo, hi = self.character.dof_bounds()
+        zero = self.character.default_q()
+        self._range = {}
+        for n in self.dofs:
+            i = self.character.dof_index(n)
+            a, b = (lo[i], hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i]) else \
+                (zero[i] - TRANSLATION_RANGE, zero[i] + TRANSLATION_RANGE)
+            self._range[n] = (float(a), float(b))
+        self._motion: Motion | None = None
+        self._cache: dict[int, bytes] = {}
+
+        T = self.n_frames
+        self.frame = W.IntSlider(value=0, min=0, max=T - 1, description="frame")
+        self.play = W.Play(value=0, min=0, max=T - 1, interval=max(int(1000 / self.fps), 100), description="play")
+        W.link((self.play, "value"), (self.frame, "value"))
+        first = next((n for n in ("pelvis:ty", "root:ty") if n in self.dofs), self.dofs[0])
+        self.dof = W.Dropdown(options=self.dofs, value=first, description="DOF")
+        self.value = W.FloatSlider(description="value", readout_format=".3f", step=0.005,
+                                   continuous_update=False, layout=W.Layout(width="420px"))
+        self.key_button = W.Button(description="Key this value", icon="key")
+        self.remove_button = W.Button(description="Remove key", icon="trash")
+        self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary")
+        self.progress = W.FloatProgress(value=0.0, min=0.0, max=1.0, description="solve")
+        self.key_list = W.HTML()
+        self.image = W.Image(format="png")
+        self.result = W.VBox()
+        self.frame.observe(lambda _: self._refresh(), "value")
+        self.dof.observe(lambda _: self._refresh(), "value")
+        self.key_button.on_click(lambda _: self._key_clicked())
+        self.remove_button.on_click(lambda _: self._remove_clicked())
+        self.synth_button.on_click(lambda _: self._synthesize_clicked())
+        self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]),
+                              W.HBox([self.key_button, self.remove_button, self.synth_button, self.progress]),
+                              self.key_list, self.image, self.status, self.result])
+        self._refresh()
+
+    # ----- the sketch as data ------------------------------------------------------------------
+    def _make(self, keys: dict, hard: set) -> Sketch:
+        kfs = tuple(Keyframe(f, dict(v), f in hard) for f, v in sorted(keys.items()) if v)
+        return Sketch(self.character, self.n_frames, self.fps, kfs, self.name, self.parts, self._ref)
+
+    @property
+    def sketch(self) -> Sketch:
+        """The current keys as a :class:`~sketchmotion.Sketch`."""
+        return self._make(self.keys, self.hard)
+
+    @property
+    def motion(self) -> Motion:
+        """The sketch interpolated (kept until the keys change)."""
+        if self._motion is None:
+            self._motion = self.sketch.interpolate()
+        return self._motion
+
+    def value_at(self, frame: int, dof: str) -> float:
+        return float(self.motion.q[frame, self.character.dof_index(dof)])
+
+    def set_key(self, frame: int, dof: str, value: float) -> None:
+        """Key ``dof`` at ``frame`` to ``value`` (m or rad); SketchError if the sketch refuses it."""
+        if dof not in self.dofs:
+            raise SketchError(f"{dof!r} is not a DOF a slider sets; these are: {', '.join(self.dofs)}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise SketchError(f"the value of {dof} must be a finite number, got {value!r}")
+        keys = {f: dict(v) for f, v in self.keys.items()}
+        keys.setdefault(frame, {})[dof] = float(value)
+        self._make(keys, self.hard)              # checks frame, DOF and value; raises unchanged
+        self._commit(keys)
+
+    def remove_key(self, frame: int, dof: str | None = None) -> None:
+        """Remove the key of ``dof`` at ``frame`` (every DOF's key there when None)."""
+        if frame not in self.keys or (dof is not None and dof not in self.keys[frame]):
+            what = f"{dof} " if dof else ""
+            raise SketchError(f"no {what}key at frame {frame} (keyed frames: {sorted(self.keys) or 'none'})")
+        keys = {f: dict(v) for f, v in self.keys.items()}
+        if dof is None:
+            del keys[frame]
+        else:
+            del keys[frame][dof]
+            if not keys[frame]:
+                del keys[frame]
+        self._commit(keys)
+
+    def _commit(self, keys: dict) -> None:
+        self.keys = keys
+        self.hard &= set(keys)
+        self._motion = None
+        self._cache.clear()
+        self._refresh()
+
+    def save(self, path: str | os.PathLike) -> None:
+        self.sketch.save(path)
+
+    def picture(self, frame: int) -> bytes:
+        """The PNG of the sketch's pose at ``frame``."""
+        if frame not in self._cache:
+            m = self.motion
+            axis = travel_axis(self.character, m.q)
+            keyed = " (key)" if frame in self.keys else ""
+            panel = Panel(self.character, m.q[frame], f"sketch, frame {frame}{keyed}",
+                          limits=limits_of(self.character, m.q, axis))
+            self._cache[frame] = png(stick_figure([panel], axis, width=5.0, height=3.8))
+        return self._cache[frame]
+
+    def synthesize(self, **kwargs):
+        """:func:`sketchmotion.synthesize` of the current sketch (the progress bar follows the
+        solver's iterations); the result is kept in ``self.solution`` and shown beside the sketch."""
+        import sketchmotion as sm
+        from sketchmotion.solve import SolveOptions
+        cap = (kwargs.get("options") or SolveOptions()).max_iterations
+        self.progress.value, self.progress.bar_style = 0.0, ""
+
+        def step(info):
+            self.progress.value = min(info["iteration"] / cap, 1.0)
+        kwargs.setdefault("prior", self.prior)
+        sol = sm.synthesize(self.sketch, progress=False, callback=step, **kwargs)
+        self.progress.value = 1.0
+        self.progress.bar_style = "success" if sol.report.status == "converged" else "warning"
+        self.solution = sol
+        self.viewer = MotionViewer(self.motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"))
+        self.result.children = (self.viewer.widget,)
+        return sol
+
+    # ----- the controls ------------------------------------------------------------------------
+    def _refresh(self) -> None:
+        f, dof = self.frame.value, self.dof.value
+        a, b = self._range[dof]
+        v = self.value_at(f, dof)
+        self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
+        self.value.min, self.value.max = a, b
+        self.value.value = float(np.clip(v, a, b))
+        self.image.value = self.picture(f)
+        rows = [f"<b>{k}</b>: {', '.join(sorted(v))}{' (hard)' if k in self.hard else ''}"
+                for k, v in sorted(self.keys.items())]
+        self.key_list.value = "keys: " + ("; ".join(rows) if rows else "none yet")
+
+    @handler
+    def _key_clicked(self) -> None:
+        f, dof, v = self.frame.value, self.dof.value, self.value.value
+        self.set_key(f, dof, v)
+        self.say(f"keyed {dof} = {v:.3f} at frame {f}")
+
+    @handler
+    def _remove_clicked(self) -> None:
+        f, dof = self.frame.value, self.dof.value
+        self.remove_key(f, dof)
+        self.say(f"removed the key of {dof} at frame {f}")
+
+    @handler
+    def _synthesize_clicked(self) -> None:
+        self.say("synthesizing ...")
+        sol = self.synthesize()
+        r = sol.report
+        self.say(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.3f}",
+                 error=r.status not in ("converged", "max_iterations"))

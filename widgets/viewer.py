@@ -1,0 +1,60 @@
+"""A viewer that plays one or more motions side by side (a sketch and its synthesized motion, say)
+as stick figures, with a frame slider and Play."""
+from __future__ import annotations
+
+import ipywidgets as W
+import numpy as np
+
+from sketchmotion.motion import Motion
+from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
+
+from .base import View, handler
+
+
+class MotionViewer(View):
+    """``MotionViewer(sketch_motion, result, labels=("sketch", "synthesized"))``: the motions
+    (same frame count) drawn at the slider's frame, one panel each, on one scale. Frames are
+    drawn once and kept, so Play is smooth the second time."""
+
+    def __init__(self, *motions: Motion, labels=None, axis: str | None = None):
+        super().__init__()
+        if not motions:
+            raise ValueError("MotionViewer needs at least one motion")
+        if any(not isinstance(m, Motion) for m in motions):
+            raise TypeError("MotionViewer shows Motion objects (a Solution's .motion, a Sketch's .interpolate())")
+        if len({m.n_frames for m in motions}) > 1:
+            raise ValueError(f"the motions have different lengths: {[m.n_frames for m in motions]} frames")
+        self.motions = motions
+        self.labels = list(labels) if labels is not None else [m.name or f"motion {i + 1}" for i, m in enumerate(motions)]
+        if len(self.labels) != len(motions):
+            raise ValueError(f"{len(motions)} motions but {len(self.labels)} labels")
+        first = motions[0]
+        self.axis = axis or travel_axis(first.character, first.q)
+        boxes = np.array([limits_of(m.character, m.q, self.axis) for m in motions])
+        self.limits = (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
+        self._cache: dict[int, bytes] = {}
+        T = first.n_frames
+        self.frame = W.IntSlider(value=0, min=0, max=T - 1, description="frame")
+        self.play = W.Play(value=0, min=0, max=T - 1, interval=max(int(1000 / first.fps), 100), description="play")
+        W.link((self.play, "value"), (self.frame, "value"))
+        self.time = W.Label()
+        self.image = W.Image(format="png")
+        self.frame.observe(lambda _: self.show(self.frame.value), "value")
+        self.widget = W.VBox([W.HBox([self.play, self.frame, self.time]), self.image, self.status])
+        self.show(0)
+
+    def picture(self, frame: int) -> bytes:
+        """The PNG of ``frame`` (every motion's panel)."""
+        if frame not in self._cache:
+            panels = [Panel(m.character, m.q[frame], label, limits=self.limits)
+                      for m, label in zip(self.motions, self.labels)]
+            self._cache[frame] = png(stick_figure(panels, self.axis, width=4.2, height=3.8))
+        return self._cache[frame]
+
+    @handler
+    def show(self, frame: int) -> None:
+        T = self.motions[0].n_frames
+        if not 0 <= int(frame) < T:
+            raise ValueError(f"frame {frame} is outside the motion (0..{T - 1})")
+        self.image.value = self.picture(int(frame))
+        self.time.value = f"t = {frame / self.motions[0].fps:.2f} s"
