@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import html
+import struct
 
 import ipywidgets as W
 
@@ -41,3 +42,10 @@ def handler(fn):
         except USER_ERRORS as e:
             self.say(str(e), error=True)
     return run
+
+
+def show_png(image: W.Image, data: bytes) -> None:
+    """Puts PNG ``data`` in ``image`` at its own pixel width (an Image widget otherwise stretches
+    to fill the cell, and a stick figure blurs)."""
+    image.value = data
+    image.width = str(struct.unpack(">I", data[16:20])[0])        # the IHDR chunk's width

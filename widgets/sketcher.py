@@ -20,7 +20,7 @@ from sketchmotion.motion import Keyframe, Motion, Sketch
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 from sketchmotion.synthesis import resolve_sketch
 
-from .base import View, handler
+from .base import View, handler, show_png
 from .viewer import MotionViewer
 
 TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root translation slider
@@ -177,7 +177,7 @@ class KeyframeSketcher(View):
         self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
         self.value.min, self.value.max = a, b
         self.value.value = float(np.clip(v, a, b))
-        self.image.value = self.picture(f)
+        show_png(self.image, self.picture(f))
         rows = [f"<b>{k}</b>: {', '.join(sorted(v))}{' (hard)' if k in self.hard else ''}"
                 for k, v in sorted(self.keys.items())]
         self.key_list.value = "keys: " + ("; ".join(rows) if rows else "none yet")

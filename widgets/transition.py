@@ -13,7 +13,7 @@ from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, trave
 from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contacts
 from sketchmotion.transitions import transitions
 
-from .base import View, handler
+from .base import View, handler, show_png
 from .viewer import MotionViewer
 
 POSES = ("takeoff", "landing")
@@ -120,7 +120,7 @@ class TransitionPoseWidget(View):
         self.info.value = (f"targets from {src}{used}; IK meets them to {1000 * res.mass_point_error:.1f} mm "
                            f"in {res.iterations} iterations. Dots: mass points, crosses: targets "
                            "(green lower body, orange upper body, purple arms).")
-        self.image.value = self.picture()
+        show_png(self.image, self.picture())
 
     @handler
     def _move_clicked(self) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 from sketchmotion.motion import Motion
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 
-from .base import View, handler
+from .base import View, handler, show_png
 
 
 class MotionViewer(View):
@@ -56,5 +56,5 @@ class MotionViewer(View):
         T = self.motions[0].n_frames
         if not 0 <= int(frame) < T:
             raise ValueError(f"frame {frame} is outside the motion (0..{T - 1})")
-        self.image.value = self.picture(int(frame))
+        show_png(self.image, self.picture(int(frame)))
         self.time.value = f"t = {frame / self.motions[0].fps:.2f} s"

@@ -125,7 +125,7 @@ def stick_figure(panels: list[Panel], axis: str | None = None, width: float = 4.
     return fig
 
 
-def png(fig: Figure, dpi: int = 80) -> bytes:
+def png(fig: Figure, dpi: int = 100) -> bytes:
     """The figure as PNG bytes (for an ipywidgets Image)."""
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)

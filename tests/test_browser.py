@@ -1,0 +1,126 @@
+"""End to end in a real browser: JupyterLab in headless Chromium (Playwright) runs a notebook
+with the keyframe sketcher, and clicks on its buttons travel to the kernel and back (the status
+line and key list the handlers write appear on the page). Needs Debian's chromium
+(/usr/bin/chromium; .ci/run installs it), Playwright and JupyterLab (the test extras)."""
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = [
+    pytest.mark.slow,
+    pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="no chromium at /usr/bin/chromium (Debian package chromium)"),
+]
+playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (test extras)")
+pytest.importorskip("jupyterlab", reason="jupyterlab is not installed (test extras)")
+
+CELL = 'from widgets import KeyframeSketcher\nsketcher = KeyframeSketcher("broad-jump")\nsketcher'
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def get_json(url: str):
+    with urllib.request.urlopen(url, timeout=5) as r:
+        return json.loads(r.read())
+
+
+def wait_for(what: str, test, timeout: float, proc=None):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc is not None and proc.poll() is not None:
+            raise AssertionError(f"the server exited ({proc.returncode}) while waiting for {what}")
+        try:
+            out = test()
+            if out:
+                return out
+        except OSError:
+            pass
+        time.sleep(0.5)
+    raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
+
+
+@pytest.fixture
+def lab(tmp_path):
+    """A JupyterLab server of our own on 127.0.0.1 (no token, no XSRF check, its settings,
+    workspaces and runtime files under tmp_path, the news toast off), stopped by its PID."""
+    root = tmp_path / "root"
+    root.mkdir()
+    nb = {"cells": [{"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [],
+                     "source": CELL}],
+          "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}},
+          "nbformat": 4, "nbformat_minor": 5}
+    (root / "sketch.ipynb").write_text(json.dumps(nb))
+    app_settings = tmp_path / "app-settings"
+    app_settings.mkdir()
+    (app_settings / "overrides.json").write_text(json.dumps(
+        {"@jupyterlab/apputils-extension:notification": {"fetchNews": "false", "checkForUpdates": False}}))
+    port = free_port()
+    env = {**os.environ, "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"), "JUPYTER_CONFIG_DIR": str(tmp_path / "config")}
+    cmd = [sys.executable, "-m", "jupyterlab", "--no-browser", "--ServerApp.ip=127.0.0.1", f"--ServerApp.port={port}",
+           "--allow-root", "--IdentityProvider.token=", "--ServerApp.password=", "--ServerApp.disable_check_xsrf=True",
+           f"--ServerApp.root_dir={root}", f"--LabApp.app_settings_dir={app_settings}",
+           f"--LabApp.user_settings_dir={tmp_path / 'user-settings'}",
+           f"--LabApp.workspaces_dir={tmp_path / 'workspaces'}"]
+    log = open(tmp_path / "lab.log", "w")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env, cwd=root)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        wait_for("the JupyterLab server", lambda: get_json(f"{base}/api/status"), 90, proc)
+        yield base, tmp_path
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()
+
+
+def test_sketcher_widget_round_trips_clicks_in_jupyterlab(lab):
+    base, tmp = lab
+    with playwright_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)   # a fresh profile of its own
+        page = browser.new_page(viewport={"width": 1400, "height": 1000})
+        try:
+            page.goto(f"{base}/lab/tree/sketch.ipynb", timeout=120_000)
+            page.wait_for_selector(".jp-Notebook .jp-Cell", timeout=120_000)
+            # the kernel started, idle, and the page connected to it, before the cell is run
+            wait_for("an idle, connected kernel", lambda: [k for k in get_json(f"{base}/api/kernels")
+                                                          if k["execution_state"] == "idle" and k["connections"] > 0], 120)
+            page.click(".jp-Notebook .jp-Cell .jp-InputArea-editor")
+            page.keyboard.press("Shift+Enter")
+            key = page.locator("button", has_text="Key this value")
+            key.wait_for(timeout=180_000)
+            img = page.locator(".jupyter-widgets img").first
+            img.wait_for(timeout=60_000)
+            assert img.evaluate("e => e.naturalWidth") > 100                   # the stick figure's PNG arrived
+            assert "25" in page.locator(".widget-html", has_text="keys:").inner_text()
+            # a click goes to the kernel, whose handler writes the status line back
+            page.locator("button", has_text="Remove key").click()
+            page.get_by_text("no pelvis:ty key at frame 0").wait_for(timeout=60_000)
+            key.click()
+            page.get_by_text("keyed pelvis:ty").wait_for(timeout=60_000)
+            keys = page.locator(".widget-html", has_text="keys:").inner_text()
+            assert keys.startswith("keys: 0:")                                     # the new key, first
+        except Exception:
+            page.screenshot(path=str(tmp / "failure.png"))
+            print(f"screenshot: {tmp / 'failure.png'}; server log: {tmp / 'lab.log'}")
+            raise
+        finally:
+            browser.close()
