@@ -20,7 +20,7 @@ setup: $(STAMP)
 
 demo: $(STAMP)
 	mkdir -p $(OUT)
-	# the main job: the paper's broad jump from a 3-DOF sketch -> motion.bvh, report.json, momentum.png, motion.mp4
+	# the main job: the paper's broad jump from a 3-DOF sketch -> motion.bvh, report.json, momentum.png, poses.png, motion.mp4
 	$(BIN)/sketchmotion synthesize broad-jump -o $(OUT) --render
 	# real data, when the shared mocap is present: physics and detected contacts of a CMU clip
 	@if [ -f "$(DEMO_CLIP)" ]; then \
@@ -28,7 +28,7 @@ demo: $(STAMP)
 	  $(BIN)/sketchmotion physics $(DEMO_CLIP) --json -o $(OUT)/mocap/physics.json --plot $(OUT)/mocap/momentum.png && \
 	  $(BIN)/sketchmotion detect $(DEMO_CLIP) --json $(OUT)/mocap/contacts.json --plot $(OUT)/mocap/stages.png; \
 	else echo "($(DEMO_CLIP) not found: skipping the mocap part)"; fi
-	@echo "demo written to $(OUT): motion.bvh, report.json, momentum.png, motion.mp4 (+ mocap/)"
+	@echo "demo written to $(OUT): motion.bvh, report.json, momentum.png, poses.png, motion.mp4 (+ mocap/)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -201,7 +201,7 @@ def cmd_detect(args) -> int:
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
     from .problem.build import REST_WEIGHT
-    from .render import plot_physics
+    from .render import plot_physics, save_figure
     from .solve import SolveOptions
     from .synthesis import synthesize
 
@@ -225,6 +225,7 @@ def cmd_synthesize(args) -> int:
     det = sol.detection
     plot_physics(sol.motion.physics(), sol.motion.fps, out / "momentum.png", title=f"{sol.motion.name} (synthesized)",
                  stages=det.stage_bands() if det is not None else ())
+    save_figure(sol.poses_figure(), out / "poses.png")
     r = sol.report
     print(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
           + (f" ({r.message})" if r.message else ""), file=sys.stderr)
@@ -233,7 +234,7 @@ def cmd_synthesize(args) -> int:
         markers = det.markers() if det is not None else ()
         imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
         save_frames(imgs, out / "motion.mp4", fps=sol.motion.fps)
-    print(f"wrote {out}: motion.bvh, report.json, momentum.png" + (", motion.mp4" if args.render else ""),
+    print(f"wrote {out}: motion.bvh, report.json, momentum.png, poses.png" + (", motion.mp4" if args.render else ""),
           file=sys.stderr)
     return 0 if r.status == "converged" or not r.violated else 3
 

@@ -76,3 +76,27 @@ def test_physics_plot(tmp_path):
     p = plot_physics(phys, 30.0, tmp_path / "p.png", title="test", stages=[("ground", 0, 10), ("flight", 10, 20)])
     img = iio.imread(p)
     assert img.shape[0] > 400 and img.shape[1] > 600 and img[..., :3].std() > 10
+
+
+def test_stick_figures_choose_the_frames_that_matter_and_draw_the_pose():
+    """key_frames: the crouch (lowest COM) and takeoff of a stage before a flight, the flight's
+    peak, the landing and the lowest point after it; a stick figure's bones end at the joints
+    forward kinematics puts them at."""
+    import torch
+
+    from sketchmotion.kinematics import forward_kinematics
+    from sketchmotion.render.stick import bones, horizontal, key_frames, stick_figure, Panel, png
+    y = np.ones(30)
+    y[5], y[14], y[24] = 0.6, 1.5, 0.7
+    stages = [("ground", 0, 9), ("flight", 10, 19), ("ground", 20, 29)]
+    assert key_frames(stages, y) == [0, 5, 9, 14, 20, 24]
+    assert len(key_frames(stages * 3, np.tile(y, 3), most=4)) == 4
+    ch = preset("adult-male")
+    q = ch.default_q()
+    q[ch.dof_index("l_shank:rx")] = 1.0
+    segs, sides = bones(ch, q)
+    p = forward_kinematics(ch, torch.as_tensor(q[None])).p.numpy()[0]
+    knee = ch.body_index("l_shank")
+    assert any(np.allclose(s[1], p[knee]) for s in segs[0]) and sides.count("left") == sides.count("right")
+    assert horizontal(np.array([0.0, 1.0, 2.0]), "z") == pytest.approx(2.0 * np.cos(np.radians(30)))
+    assert png(stick_figure([Panel(ch, q, "bent knee")])).startswith(b"\x89PNG")

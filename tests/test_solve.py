@@ -341,6 +341,7 @@ def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     doc = json.loads((out / "report.json").read_text())
     assert doc["frames"] == 12 and doc["max_violation"]["contact"] < 1e-5
     assert (out / "momentum.png").stat().st_size > 10_000
+    assert (out / "poses.png").read_bytes().startswith(b"\x89PNG")        # the sketch above the result
     clip = load_bvh(out / "motion.bvh", character=sk.character)
     assert clip.motion.n_frames == 12
     assert main(["synthesize", str(tmp_path / "missing.json"), "-o", str(out)]) == 2

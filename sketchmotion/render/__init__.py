@@ -1,5 +1,5 @@
 """Rendering: pyrender offscreen frames (EGL, OSMesa fallback), video/GIF/PNG, matplotlib plots."""
-from .plots import plot_physics
+from .plots import plot_physics, save_figure
 from .video import save_frames
 
 
@@ -9,4 +9,4 @@ def render_motion(*args, **kwargs):
     return _render(*args, **kwargs)
 
 
-__all__ = ["plot_physics", "render_motion", "save_frames"]
+__all__ = ["plot_physics", "render_motion", "save_figure", "save_frames"]

@@ -15,10 +15,15 @@ STAGE_COLORS = {"flight": "#fde0c5", "ground": "#d5e8d4", "hands": "#dae8fc", "b
 def plot_physics(physics: dict, fps: float, path: str | os.PathLike, title: str = "",
                  stages: Sequence[tuple[str, int, int]] = ()) -> Path:
     """:func:`physics_figure` written to ``path`` (PNG, or the format its suffix names)."""
-    fig = physics_figure(physics, fps, title, stages)
+    return save_figure(physics_figure(physics, fps, title, stages), path)
+
+
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
+    """Writes a matplotlib Figure (PNG, or the format the suffix names) atomically: to a
+    ``.partial`` file first, renamed when complete."""
     path = Path(path)
     tmp = path.with_name(path.stem + ".partial" + path.suffix)
-    fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
     os.replace(tmp, path)
     return path
 

@@ -130,3 +130,50 @@ def png(fig: Figure, dpi: int = 100) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=dpi)
     return buf.getvalue()
+
+
+def key_frames(stages, com_height: np.ndarray, most: int = 10) -> list[int]:
+    """The frames a strip of pictures should show, from the stages ((kind, first, last) ranges)
+    and the COM height (T,): the deepest crouch (lowest COM) of a stage before a flight and its
+    takeoff, the flight's peak (highest COM), the landing and the deepest point after it, after
+    the first frame; at most ``most``, evenly picked."""
+    y = np.asarray(com_height)
+    out = [0]
+    for i, (kind, a, b) in enumerate(stages):
+        nxt = stages[i + 1][0] if i + 1 < len(stages) else None
+        prv = stages[i - 1][0] if i > 0 else None
+        if kind == "flight":
+            out.append(a + int(np.argmax(y[a:b + 1])))
+            continue
+        if prv == "flight":
+            out += [a, a + int(np.argmin(y[a:b + 1]))]
+        if nxt == "flight":
+            lo = (a + b) // 2 if prv == "flight" else a          # after the landing's absorption
+            out += [lo + int(np.argmin(y[lo:b + 1])), b]
+    out = sorted(set(out))
+    if len(out) > most:
+        out = [out[int(round(k))] for k in np.linspace(0, len(out) - 1, most)]
+    return out
+
+
+def strip_figure(rows: list[tuple[str, object, np.ndarray]], frames: list[int], axis: str | None = None,
+                 size: float = 2.4) -> Figure:
+    """A grid of stick figures: one row per (label, character, q (T, n)), one column per frame,
+    every picture on one scale (sketch above, synthesized motion below, say)."""
+    if not rows or not frames:
+        raise ValueError("strip_figure needs at least one row and one frame")
+    axis = axis or travel_axis(rows[0][1], rows[0][2])
+    boxes = np.array([limits_of(ch, q, axis) for _, ch, q in rows])
+    lim = (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
+    aspect = (lim[3] - lim[2]) / (lim[1] - lim[0])
+    fig = Figure(figsize=(size * len(frames), size * aspect * len(rows) + 0.4))
+    FigureCanvasAgg(fig)
+    for r, (label, ch, q) in enumerate(rows):
+        for c, f in enumerate(frames):
+            ax = fig.add_subplot(len(rows), len(frames), r * len(frames) + c + 1)
+            draw(ax, Panel(ch, q[f], f"{label}, frame {f}", limits=lim), axis)
+            if c:
+                ax.set_ylabel("")
+            ax.set_xlabel("")
+    fig.tight_layout()
+    return fig

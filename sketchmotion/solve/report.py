@@ -62,6 +62,19 @@ class Solution:
     def quality(self) -> dict:
         return quality(self.problem, self.motion.q)
 
+    def poses_figure(self):
+        """A matplotlib Figure: the sketch (top row) and the synthesized motion (bottom) at the
+        frames that matter (:func:`~sketchmotion.render.stick.key_frames`: crouches, takeoffs,
+        peaks, landings), on one scale."""
+        import torch
+
+        from ..kinematics import center_of_mass
+        from ..render.stick import key_frames, strip_figure
+        pb, q = self.problem, self.motion.q
+        y = center_of_mass(pb.character, torch.tensor(q)).numpy()[:, 1]
+        return strip_figure([("sketch", pb.character, pb.q_sketch), ("synthesized", pb.character, q)],
+                            key_frames(pb.stages, y))
+
     def report_dict(self) -> dict:
         """The content of ``report.json``."""
         pb, r = self.problem, self.report
