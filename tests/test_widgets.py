@@ -82,6 +82,11 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     first = bytes(v.image.value)
     v.frame.value = 30
     assert bytes(v.image.value).startswith(PNG) and bytes(v.image.value) != bytes(first)
+    assert v.time.value == "t = 1.00 s, flight"                 # frame 30 of 26-40 in the air
+    s.poses_button.click()                                      # the transition-pose editor below
+    ed = s.poses_editor
+    assert s.error is None and s.result.children == (ed.widget,)
+    assert [e.frames for e in ed.editors] == [(25, 41)] and ed.prior is prior
 
 
 def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):

@@ -47,6 +47,7 @@ class KeyframeSketcher(View):
         self.prior = prior
         self.solution = None
         self.viewer: MotionViewer | None = None
+        self.poses_editor = None
         self.dofs = scalar_dofs(self.character)
         lo, hi = self.character.dof_bounds()
         zero = self.character.default_q()
@@ -70,6 +71,7 @@ class KeyframeSketcher(View):
         self.key_button = W.Button(description="Key this value", icon="key")
         self.remove_button = W.Button(description="Remove key", icon="trash")
         self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary")
+        self.poses_button = W.Button(description="Transition poses", icon="user")
         self.progress = W.FloatProgress(value=0.0, min=0.0, max=1.0, description="solve")
         self.key_list = W.HTML()
         self.image = W.Image(format="png")
@@ -79,8 +81,10 @@ class KeyframeSketcher(View):
         self.key_button.on_click(lambda _: self._key_clicked())
         self.remove_button.on_click(lambda _: self._remove_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
+        self.poses_button.on_click(lambda _: self._poses_clicked())
         self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]),
-                              W.HBox([self.key_button, self.remove_button, self.synth_button, self.progress]),
+                              W.HBox([self.key_button, self.remove_button, self.synth_button, self.poses_button,
+                                      self.progress]),
                               self.key_list, self.image, self.status, self.result])
         self._refresh()
 
@@ -165,9 +169,19 @@ class KeyframeSketcher(View):
         self.progress.value = 1.0
         self.progress.bar_style = "success" if sol.report.status == "converged" else "warning"
         self.solution = sol
-        self.viewer = MotionViewer(self.motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"))
+        self.viewer = MotionViewer(self.motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"),
+                                   stages=sol.problem.stages)
         self.result.children = (self.viewer.widget,)
         return sol
+
+    def transition_poses(self):
+        """A :class:`~widgets.transition.TransitionPoseWidget` of the current sketch (its takeoffs
+        and landings as the prior suggests them), shown below; its Synthesize uses the poses as
+        edited there."""
+        from .transition import TransitionPoseWidget
+        self.poses_editor = TransitionPoseWidget(self.sketch, prior=self.prior)
+        self.result.children = (self.poses_editor.widget,)
+        return self.poses_editor
 
     # ----- the controls ------------------------------------------------------------------------
     def _refresh(self) -> None:
@@ -193,6 +207,11 @@ class KeyframeSketcher(View):
         f, dof = self.frame.value, self.dof.value
         self.remove_key(f, dof)
         self.say(f"removed the key of {dof} at frame {f}")
+
+    @handler
+    def _poses_clicked(self) -> None:
+        ed = self.transition_poses()
+        self.say(f"{len(ed.editors)} transition(s) posed by the prior: edit them below")
 
     @handler
     def _synthesize_clicked(self) -> None:

@@ -99,7 +99,8 @@ class TransitionPoseWidget(View):
         kwargs.setdefault("prior", self.prior)
         self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, **kwargs)
         self.viewer = MotionViewer(self.motion, self.solution.motion,
-                                   labels=("sketch", f"synthesized ({self.solution.report.status})"))
+                                   labels=("sketch", f"synthesized ({self.solution.report.status})"),
+                                   stages=self.solution.problem.stages)
         self.result.children = (self.viewer.widget,)
         return self.solution
 

@@ -13,10 +13,11 @@ from .base import View, handler, show_png
 
 class MotionViewer(View):
     """``MotionViewer(sketch_motion, result, labels=("sketch", "synthesized"))``: the motions
-    (same frame count) drawn at the slider's frame, one panel each, on one scale. Frames are
-    drawn once and kept, so Play is smooth the second time."""
+    (same frame count) drawn at the slider's frame, one panel each, on one scale; with
+    ``stages`` ((kind, first, last) ranges, a Solution's ``problem.stages``) the frame's stage is
+    named beside the time. Frames are drawn once and kept, so Play is smooth the second time."""
 
-    def __init__(self, *motions: Motion, labels=None, axis: str | None = None):
+    def __init__(self, *motions: Motion, labels=None, axis: str | None = None, stages=()):
         super().__init__()
         if not motions:
             raise ValueError("MotionViewer needs at least one motion")
@@ -25,6 +26,7 @@ class MotionViewer(View):
         if len({m.n_frames for m in motions}) > 1:
             raise ValueError(f"the motions have different lengths: {[m.n_frames for m in motions]} frames")
         self.motions = motions
+        self.stages = [tuple(s) for s in stages]
         self.labels = list(labels) if labels is not None else [m.name or f"motion {i + 1}" for i, m in enumerate(motions)]
         if len(self.labels) != len(motions):
             raise ValueError(f"{len(motions)} motions but {len(self.labels)} labels")
@@ -57,4 +59,5 @@ class MotionViewer(View):
         if not 0 <= int(frame) < T:
             raise ValueError(f"frame {frame} is outside the motion (0..{T - 1})")
         show_png(self.image, self.picture(int(frame)))
-        self.time.value = f"t = {frame / self.motions[0].fps:.2f} s"
+        kind = next((k for k, a, b in self.stages if a <= frame <= b), None)
+        self.time.value = f"t = {frame / self.motions[0].fps:.2f} s" + (f", {kind}" if kind else "")
