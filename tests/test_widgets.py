@@ -144,3 +144,18 @@ def test_viewer_shows_motions_side_by_side_and_checks_them():
         MotionViewer(m, m, labels=("a",))
     with pytest.raises(TypeError, match="Motion objects"):
         MotionViewer(sk)
+
+
+def test_widgets_refuse_bad_input_where_it_enters(tmp_path):
+    from sketchmotion import CharacterError
+    with pytest.raises(SketchError, match="neither a sketch file nor an example"):
+        KeyframeSketcher("no-such-example")
+    with pytest.raises(CharacterError):
+        KeyframeSketcher(character="giraffe")
+    with pytest.raises(SketchError, match="positive whole number of frames"):
+        KeyframeSketcher(n_frames=0)
+    with pytest.raises(ValueError, match="no such store file"):
+        TransitionPoseWidget("broad-jump", prior=tmp_path / "missing.sqlite")
+    standing = KeyframeSketcher(n_frames=20).sketch               # on the ground throughout: no flight
+    with pytest.raises(ValueError, match="no takeoff and landing"):
+        TransitionPoseWidget(standing, prior=None)
