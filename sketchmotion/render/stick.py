@@ -5,7 +5,7 @@ and, optionally, mass points and their targets."""
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -67,7 +67,6 @@ class Panel:
     points: np.ndarray | None = None
     targets: np.ndarray | None = None
     limits: tuple | None = None          # (h0, h1, y0, y1) metres; default: around the pose
-    extra: dict = field(default_factory=dict)
 
 
 def horizontal(points: np.ndarray, axis: str) -> np.ndarray:
@@ -91,7 +90,7 @@ def draw(ax, panel: Panel, axis: str) -> None:
     lines = np.stack([horizontal(s[0], axis), s[0, ..., 1]], axis=-1)          # (S, 2, 2)
     ax.add_collection(LineCollection(lines, colors=[SIDE_COLORS[x] for x in sides], linewidths=2.2,
                                      capstyle="round"))
-    for k, pts, marker in ((0, panel.points, "o"), (1, panel.targets, "x")):
+    for pts, marker in ((panel.points, "o"), (panel.targets, "x")):
         if pts is None:
             continue
         for i, p in enumerate(np.atleast_2d(pts)):
