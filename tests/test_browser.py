@@ -1,6 +1,6 @@
 """End to end in a real browser: JupyterLab in headless Chromium (Playwright) runs a notebook
-with the keyframe sketcher, and clicks on its buttons travel to the kernel and back (the status
-line and key list the handlers write appear on the page). Needs Debian's chromium
+with the keyframe sketcher and the transition-pose editor, and clicks on their buttons travel to
+the kernel and back (the status lines and key list the handlers write appear on the page). Needs Debian's chromium
 (/usr/bin/chromium; .ci/run installs it), Playwright and JupyterLab (the test extras)."""
 import json
 import os
@@ -25,7 +25,8 @@ pytestmark = [
 playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (test extras)")
 pytest.importorskip("jupyterlab", reason="jupyterlab is not installed (test extras)")
 
-CELL = 'from widgets import KeyframeSketcher\nsketcher = KeyframeSketcher("broad-jump")\nsketcher'
+CELLS = ['from widgets import KeyframeSketcher\nsketcher = KeyframeSketcher("broad-jump")\nsketcher',
+         'from widgets import TransitionPoseWidget\nposes = TransitionPoseWidget("broad-jump")\nposes']
 
 
 def free_port() -> int:
@@ -60,8 +61,8 @@ def lab(tmp_path):
     workspaces and runtime files under tmp_path, the news toast off), stopped by its PID."""
     root = tmp_path / "root"
     root.mkdir()
-    nb = {"cells": [{"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [],
-                     "source": CELL}],
+    nb = {"cells": [{"cell_type": "code", "execution_count": None, "metadata": {}, "outputs": [], "source": c}
+                    for c in CELLS],
           "metadata": {"kernelspec": {"name": "python3", "display_name": "Python 3", "language": "python"}},
           "nbformat": 4, "nbformat_minor": 5}
     (root / "sketch.ipynb").write_text(json.dumps(nb))
@@ -92,7 +93,7 @@ def lab(tmp_path):
         log.close()
 
 
-def test_sketcher_widget_round_trips_clicks_in_jupyterlab(lab):
+def test_widgets_round_trip_clicks_in_jupyterlab(lab):
     base, tmp = lab
     with playwright_api.sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)   # a fresh profile of its own
@@ -104,6 +105,7 @@ def test_sketcher_widget_round_trips_clicks_in_jupyterlab(lab):
             wait_for("an idle, connected kernel", lambda: [k for k in get_json(f"{base}/api/kernels")
                                                           if k["execution_state"] == "idle" and k["connections"] > 0], 120)
             page.click(".jp-Notebook .jp-Cell .jp-InputArea-editor")
+            page.keyboard.press("Shift+Enter")                # runs the first cell, moves to the second
             page.keyboard.press("Shift+Enter")
             key = page.locator("button", has_text="Key this value")
             key.wait_for(timeout=180_000)
@@ -118,6 +120,14 @@ def test_sketcher_widget_round_trips_clicks_in_jupyterlab(lab):
             page.get_by_text("keyed pelvis:ty").wait_for(timeout=60_000)
             keys = page.locator(".widget-html", has_text="keys:").inner_text()
             assert keys.startswith("keys: 0:")                                     # the new key, first
+            # the transition-pose editor: the prior's takeoff pose, re-posed by IK on a click
+            move = page.locator("button[title=Move]")
+            move.wait_for(timeout=180_000)
+            assert "IK meets them to" in page.locator(".widget-html", has_text="targets from").inner_text()
+            move.click()
+            page.get_by_text("moved lower_body by [0.0, 0.0, 0.0] cm").wait_for(timeout=60_000)
+            page.locator("button", has_text="Reset to suggestion").click()
+            page.get_by_text("back to the suggestion").wait_for(timeout=60_000)
         except Exception:
             page.screenshot(path=str(tmp / "failure.png"))
             print(f"screenshot: {tmp / 'failure.png'}; server log: {tmp / 'lab.log'}")
