@@ -159,3 +159,30 @@ def test_widgets_refuse_bad_input_where_it_enters(tmp_path):
     standing = KeyframeSketcher(n_frames=20).sketch               # on the ground throughout: no flight
     with pytest.raises(ValueError, match="no takeoff and landing"):
         TransitionPoseWidget(standing, prior=None)
+
+
+def test_sketcher_keys_ball_joints_as_rotation_vectors():
+    """The twist jumps key the pelvis' quaternion: the sketcher shows it as a rotation vector
+    (90 deg about y after the first turn) and keys a new one from its three sliders."""
+    s = KeyframeSketcher("twist-jumps")
+    assert "pelvis:quat" in s.dof.options and "l_thigh:quat" in s.dof.options
+    s.frame.value, s.dof.value = 26, "pelvis:quat"
+    assert s.value.layout.display == "none" and s.rotation_box.layout.display is None
+    assert [sl.value for sl in s.rotation] == pytest.approx([0.0, 90.0, 0.0], abs=1e-6)
+    s.frame.value = 35
+    for sl, v in zip(s.rotation, (0.0, 45.0, 0.0)):
+        sl.value = v
+    s.key_button.click()
+    assert s.error is None
+    half = np.radians(22.5)
+    assert keys_of(s.sketch)[35]["pelvis:quat"] == pytest.approx((np.cos(half), 0.0, np.sin(half), 0.0))
+    ch = s.character
+    i = ch.q_start[ch.body_index("pelvis")] + 3
+    assert s.motion.q[35, i:i + 4] == pytest.approx([np.cos(half), 0.0, np.sin(half), 0.0])
+    s.dof.value = "pelvis:ty"                                   # back to one slider
+    assert s.value.layout.display is None and s.rotation_box.layout.display == "none"
+    for bad, msg in (([0.0, 0.0, 0.0, 0.0], "zero quaternion"), (["a", "b", "c", "d"], "4 finite numbers"),
+                     ([1.0, 0.0], "4 finite numbers")):
+        with pytest.raises(SketchError, match=msg):
+            s.set_key(10, "pelvis:quat", bad)
+    assert 10 not in s.keys

@@ -4,8 +4,9 @@ Synthesize with a progress bar (the result opens beside the sketch in a :class:`
 
 The sketch's state is plain data (``keys``: frame -> {DOF: value}); every change goes through
 :meth:`set_key` / :meth:`remove_key`, which check it as a :class:`~sketchmotion.Sketch` does and
-leave the keys unchanged when it is refused. Quaternion joints (ball joints) keep the keys a
-loaded sketch gave them; the sliders edit the root's translation and the Euler angles."""
+leave the keys unchanged when it is refused. A scalar DOF (a translation, an Euler angle) has
+one slider; a ball joint ('body:quat', a whole quaternion as sketches key it) has three, its
+rotation vector in degrees (the axis times the angle, in the parent's frame)."""
 from __future__ import annotations
 
 import math
@@ -13,6 +14,7 @@ import os
 
 import ipywidgets as W
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from sketchmotion.character import resolve_character
 from sketchmotion.errors import SketchError
@@ -29,6 +31,21 @@ TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root transla
 def scalar_dofs(ch) -> list[str]:
     """The DOFs one slider can set: translations and Euler angles (not quaternion components)."""
     return [n for n in ch.dof_names if n.split(":")[1][0] in "tr"]
+
+
+def joint_keys(ch) -> list[str]:
+    """The quaternion joints, as sketches key them: 'body:quat' -> [w, x, y, z]."""
+    return [f"{b.name}:quat" for b in ch.bodies if b.joint.type in ("ball", "free")]
+
+
+def rotation_vector(quat) -> np.ndarray:
+    """The rotation vector (3,) in degrees of a quaternion (w, x, y, z)."""
+    return np.degrees(Rotation.from_quat(np.asarray(quat, float), scalar_first=True).as_rotvec())
+
+
+def quaternion(rotvec_deg) -> list[float]:
+    """The quaternion (w, x, y, z) of a rotation vector in degrees."""
+    return [float(x) for x in Rotation.from_rotvec(np.radians(rotvec_deg)).as_quat(scalar_first=True)]
 
 
 class KeyframeSketcher(View):
@@ -49,6 +66,7 @@ class KeyframeSketcher(View):
         self.viewer: MotionViewer | None = None
         self.poses_editor = None
         self.dofs = scalar_dofs(self.character)
+        self.joints = joint_keys(self.character)
         lo, hi = self.character.dof_bounds()
         zero = self.character.default_q()
         self._range = {}
@@ -65,9 +83,12 @@ class KeyframeSketcher(View):
         self.play = W.Play(value=0, min=0, max=T - 1, interval=max(int(1000 / self.fps), 100), description="play")
         W.link((self.play, "value"), (self.frame, "value"))
         first = next((n for n in ("pelvis:ty", "root:ty") if n in self.dofs), self.dofs[0])
-        self.dof = W.Dropdown(options=self.dofs, value=first, description="DOF")
+        self.dof = W.Dropdown(options=self.dofs + self.joints, value=first, description="DOF")
         self.value = W.FloatSlider(description="value", readout_format=".3f", step=0.005,
                                    continuous_update=False, layout=W.Layout(width="420px"))
+        self.rotation = [W.FloatSlider(value=0.0, min=-180.0, max=180.0, step=1.0, description=f"r{a} (deg)",
+                                       continuous_update=False) for a in "xyz"]
+        self.rotation_box = W.HBox(self.rotation)
         self.key_button = W.Button(description="Key this value", icon="key")
         self.remove_button = W.Button(description="Remove key", icon="trash")
         self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary")
@@ -82,7 +103,7 @@ class KeyframeSketcher(View):
         self.remove_button.on_click(lambda _: self._remove_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
         self.poses_button.on_click(lambda _: self._poses_clicked())
-        self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]),
+        self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]), self.rotation_box,
                               W.HBox([self.key_button, self.remove_button, self.synth_button, self.poses_button,
                                       self.progress]),
                               self.key_list, self.image, self.status, self.result])
@@ -105,19 +126,26 @@ class KeyframeSketcher(View):
             self._motion = self.sketch.interpolate()
         return self._motion
 
-    def value_at(self, frame: int, dof: str) -> float:
-        return float(self.motion.q[frame, self.character.dof_index(dof)])
+    def value_at(self, frame: int, dof: str):
+        """The sketch's value of ``dof`` at ``frame``: a number, or for 'body:quat' the quaternion (4,)."""
+        ch = self.character
+        if dof in self.joints:
+            body = dof[:-5]
+            s = ch.q_start[ch.body_index(body)] + (3 if ch.body(body).joint.type == "free" else 0)
+            return self.motion.q[frame, s:s + 4].copy()
+        return float(self.motion.q[frame, ch.dof_index(dof)])
 
-    def set_key(self, frame: int, dof: str, value: float) -> None:
-        """Key ``dof`` at ``frame`` to ``value`` (m or rad); SketchError if the sketch refuses it."""
-        if dof not in self.dofs:
-            raise SketchError(f"{dof!r} is not a DOF a slider sets; these are: {', '.join(self.dofs)}")
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+    def set_key(self, frame: int, dof: str, value) -> None:
+        """Key ``dof`` at ``frame`` to ``value`` (m or rad; for 'body:quat' a quaternion [w, x, y, z]);
+        SketchError if the sketch refuses it."""
+        if dof not in self.dofs and dof not in self.joints:
+            raise SketchError(f"{dof!r} is not a DOF the sketcher sets; these are: {', '.join(self.dofs + self.joints)}")
+        if dof in self.dofs and (isinstance(value, bool) or not isinstance(value, (int, float))
+                                 or not math.isfinite(value)):
             raise SketchError(f"the value of {dof} must be a finite number, got {value!r}")
         keys = {f: dict(v) for f, v in self.keys.items()}
-        keys.setdefault(frame, {})[dof] = float(value)
-        self._make(keys, self.hard)              # checks frame, DOF and value; raises unchanged
-        self._commit(keys)
+        keys.setdefault(frame, {})[dof] = value
+        self._commit(self._make(keys, self.hard))    # checked as a Sketch checks it; raises unchanged
 
     def remove_key(self, frame: int, dof: str | None = None) -> None:
         """Remove the key of ``dof`` at ``frame`` (every DOF's key there when None)."""
@@ -129,13 +157,12 @@ class KeyframeSketcher(View):
             del keys[frame]
         else:
             del keys[frame][dof]
-            if not keys[frame]:
-                del keys[frame]
-        self._commit(keys)
+        self._commit(self._make(keys, self.hard))
 
-    def _commit(self, keys: dict) -> None:
-        self.keys = keys
-        self.hard &= set(keys)
+    def _commit(self, sk: Sketch) -> None:
+        """The keys of ``sk`` (the values as the Sketch checked them: floats, quaternion tuples)."""
+        self.keys = {k.frame: dict(k.values) for k in sk.keyframes}
+        self.hard &= set(self.keys)
         self._motion = None
         self._cache.clear()
         self._refresh()
@@ -186,11 +213,17 @@ class KeyframeSketcher(View):
     # ----- the controls ------------------------------------------------------------------------
     def _refresh(self) -> None:
         f, dof = self.frame.value, self.dof.value
-        a, b = self._range[dof]
-        v = self.value_at(f, dof)
-        self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
-        self.value.min, self.value.max = a, b
-        self.value.value = float(np.clip(v, a, b))
+        joint = dof in self.joints
+        self.value.layout.display = "none" if joint else None
+        self.rotation_box.layout.display = None if joint else "none"
+        if joint:
+            for sl, x in zip(self.rotation, rotation_vector(self.value_at(f, dof))):
+                sl.value = float(np.clip(x, -180.0, 180.0))
+        else:
+            a, b = self._range[dof]
+            self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
+            self.value.min, self.value.max = a, b
+            self.value.value = float(np.clip(self.value_at(f, dof), a, b))
         show_png(self.image, self.picture(f))
         rows = [f"<b>{k}</b>: {', '.join(sorted(v))}{' (hard)' if k in self.hard else ''}"
                 for k, v in sorted(self.keys.items())]
@@ -198,9 +231,14 @@ class KeyframeSketcher(View):
 
     @handler
     def _key_clicked(self) -> None:
-        f, dof, v = self.frame.value, self.dof.value, self.value.value
-        self.set_key(f, dof, v)
-        self.say(f"keyed {dof} = {v:.3f} at frame {f}")
+        f, dof = self.frame.value, self.dof.value
+        if dof in self.joints:
+            rv = [sl.value for sl in self.rotation]
+            self.set_key(f, dof, quaternion(rv))
+            self.say(f"keyed {dof} to the rotation {rv} deg at frame {f}")
+        else:
+            self.set_key(f, dof, self.value.value)
+            self.say(f"keyed {dof} = {self.value.value:.3f} at frame {f}")
 
     @handler
     def _remove_clicked(self) -> None:
