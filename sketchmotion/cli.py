@@ -12,11 +12,25 @@ from .errors import SketchmotionError
 
 
 def _load_motion(path: str, character: str | None = None, scale: float | None = None):
-    """(Motion, import report or None) from a BVH file, or a sketch file or example's name (its
+    """(Motion, import report or None) from a BVH file, a DeepMimic clip (a .txt file, or
+    'deepmimic:NAME' for one that pybullet ships), or a sketch file or example's name (its
     interpolated motion: look at a sketch, or at its stages, before synthesizing it), with an
     optional character spec (a sketch's root keys then follow its stance)."""
     from .character import resolve_character
 
+    if _names_deepmimic(path):
+        if character or scale is not None:
+            raise SketchmotionError("--character and --scale apply to BVH files and sketches; a DeepMimic clip "
+                                    "has its own humanoid, in metres")
+        from .io.deepmimic import clip_paths, load_deepmimic
+        if path.startswith("deepmimic:"):
+            clips = clip_paths()
+            name = path.split(":", 1)[1]
+            if name not in clips:
+                raise SketchmotionError(f"{path!r}: no such DeepMimic clip; pybullet ships: "
+                                        + ", ".join(f"deepmimic:{n}" for n in clips))
+            path = str(clips[name])
+        return load_deepmimic(path), None
     ch = resolve_character(character) if character else None
     if _names_sketch(path):
         from .retarget import retarget_sketch
@@ -30,7 +44,13 @@ def _load_motion(path: str, character: str | None = None, scale: float | None = 
     return imp.motion, imp.report
 
 
-MOTION_HELP = "a .bvh file, or a sketch file (.json/.toml) or example's name: its interpolated motion"
+MOTION_HELP = ("a .bvh file, a DeepMimic clip (.txt, or deepmimic:NAME: jump, run, ... as pybullet ships them), "
+               "or a sketch file (.json/.toml) or example's name: its interpolated motion")
+
+
+def _names_deepmimic(target: str) -> bool:
+    """Whether ``target`` names a DeepMimic clip: 'deepmimic:NAME' or a .txt file."""
+    return target.startswith("deepmimic:") or target.lower().endswith(".txt")
 
 
 def _frame_range(spec: str | None, n: int) -> range:
@@ -51,11 +71,12 @@ def cmd_info(args) -> int:
     from .character import PRESETS, resolve_character
 
     target = args.target
-    if target.lower().endswith(".bvh"):
+    if target.lower().endswith(".bvh") or _names_deepmimic(target):
         motion, report = _load_motion(target, args.character, args.scale)
         info = {"file": target, "frames": motion.n_frames, "fps": motion.fps,
-                "duration_s": motion.duration, "character": motion.character.summary(),
-                "import": report.to_dict()}
+                "duration_s": motion.duration, "character": motion.character.summary()}
+        if report is not None:
+            info["import"] = report.to_dict()
     elif _names_sketch(target):
         from .synthesis import resolve_sketch
         sk = resolve_sketch(target)
@@ -320,7 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
 
     s = sub.add_parser("info", help="summary of a preset, character file, sketch or BVH motion")
-    s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, example, or .bvh")
+    s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, example, .bvh, "
+                   "or a DeepMimic clip (.txt or deepmimic:NAME)")
     s.add_argument("--json", action="store_true")
     motion_opts(s)
     s.set_defaults(func=cmd_info)

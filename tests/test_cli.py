@@ -143,3 +143,22 @@ def test_motion_commands_take_a_sketch_or_an_example(capsys, tmp_path):
 def test_module_entry_point():
     r = subprocess.run([sys.executable, "-m", "sketchmotion", "info", "stiff-knee"], capture_output=True, text=True)
     assert r.returncode == 0 and "50 DOFs" in r.stdout
+
+
+def test_motion_commands_read_deepmimic_clips(tmp_path, capsys):
+    """The DeepMimic clips pybullet ships, by name ('deepmimic:jump') or as a .txt file: the
+    jump's one flight between two ground stages; a wrong name lists the clips there are."""
+    rc, out, _ = run(["detect", "deepmimic:jump", "--json", str(tmp_path / "c.json")], capsys)
+    doc = json.loads((tmp_path / "c.json").read_text())
+    assert rc == 0 and [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]
+    from sketchmotion.io.deepmimic import clip_paths
+    rc, out, _ = run(["info", str(clip_paths()["run"]), "--json"], capsys)
+    info = json.loads(out)
+    assert rc == 0 and info["character"]["dofs"] == 43 and "import" not in info
+    rc, _, err = run(["physics", "deepmimic:moonwalk"], capsys)
+    assert rc == 2 and "no such DeepMimic clip" in err and "deepmimic:cartwheel" in err
+    rc, _, err = run(["detect", "deepmimic:jump", "--character", "child"], capsys)
+    assert rc == 2 and "has its own humanoid" in err
+    (tmp_path / "notes.txt").write_text("hello")
+    rc, _, err = run(["detect", str(tmp_path / "notes.txt")], capsys)
+    assert rc == 2 and "not a DeepMimic clip" in err
