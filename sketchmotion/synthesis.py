@@ -16,7 +16,7 @@ from .errors import SketchError
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
 from .problem.build import check_weights
-from .problem.initial import crouch_start
+from .problem.initial import crouch_start, with_transition_poses
 from .solve import Solution, SolveOptions, solve_torch
 
 
@@ -67,7 +67,8 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
 def synthesize(sketch, character=None, *, backend: str = "torch", prior="default", use_prior: bool = True,
                transition_poses=None,
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
-               warm_start: Solution | None = None, progress: bool = True, callback=None) -> Solution:
+               warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
+               callback=None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
@@ -77,11 +78,16 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     transition poses unless given; the examples used are in ``report.prior_examples``; ``transition_poses``
     (frame -> pose) replaces the prior's suggestions; ``warm_start`` (a previous Solution of the
     same sketch) starts from its motion and continuation state, and keeps its transition poses
-    when the stages are unchanged (pass ``transition_poses`` to override). ``options`` tune the solver
+    when the stages are unchanged (pass ``transition_poses`` to override). Without one, ``start``
+    is 'crouch' (the sketch with the countermovement and landing crouches a jump needs,
+    :func:`~sketchmotion.problem.initial.crouch_start`, and the transition poses blended in) or
+    'sketch' (the sketch as it is, with the transition poses blended in). ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True."""
     if backend not in ("torch", "casadi"):
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+    if start not in ("crouch", "sketch"):
+        raise ValueError(f"start must be 'crouch' or 'sketch', got {start!r}")
     check_weights(weights)
     if prior is not None and use_prior:
         _check_prior(prior)
@@ -107,7 +113,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         transition_poses = suggest_transition_poses(motion, detection, resolve_prior(prior), used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses)
     if warm_start is None:
-        q0, p0, state = crouch_start(pb), None, None
+        q0 = crouch_start(pb) if start == "crouch" else with_transition_poses(pb, pb.q_sketch)
+        p0 = state = None
     elif warm_start.motion.q.shape != pb.q_sketch.shape or len(warm_start.params) != pb.n_params:
         raise ValueError("warm_start is a solution of a different problem (frames, DOFs or stages differ)")
     else:

@@ -512,3 +512,18 @@ def test_the_cyclic_gc_pauses_during_the_solve_and_comes_back(short_problem):
         assert not gc.isenabled()
     finally:
         gc.enable()
+
+
+def test_the_crouch_comes_from_the_crouched_start(broad_jump):
+    """From the sketch as it is (start='sketch', the prior's transition poses blended in) the
+    broad jump still converges and flies on its parabola, but barely crouches: the
+    countermovement is the start heuristic's basin (knee 22 against 99 deg here); an unknown
+    start is refused."""
+    from sketchmotion.transitions import leg_flexion
+    flat = sm.synthesize("broad-jump", start="sketch", progress=False)
+    assert flat.report.status == "converged" and flat.quality()["flight_com_acceleration_error"] <= 1e-3
+    b = broad_jump.problem.stages[0][2]                     # the takeoff frame
+    knee = lambda sol: leg_flexion(sol.problem.character, sol.motion.q)[0][:b + 1].max()  # noqa: E731
+    assert knee(broad_jump) - knee(flat) > 40
+    with pytest.raises(ValueError, match="start must be 'crouch' or 'sketch'"):
+        sm.synthesize("broad-jump", start="standing")

@@ -1,6 +1,8 @@
-"""Experiment (about 40 s): the broad jump with the pose prior's transition poses against without
+"""Experiment (about 50 s): the broad jump with the pose prior's transition poses against without
 them (the crouched start alone), with the sketch's own poses in their place, and with the rest
-poses (weights['rest']), set beside real standing jumps.
+poses (weights['rest']), set beside real standing jumps; and, with and without the prior, from
+the sketch as it is (start='sketch') instead of the crouched start: which of the two makes the
+crouch.
 
 Per motion: the deepest knee and hip flexion before takeoff (and the frame), the angles at the
 takeoff frame, the lowest COM before takeoff and the COM at the first frame, both as fractions
@@ -56,7 +58,9 @@ def main():
     # the last row: the sketch's own poses (straight legs) as the transition poses, at the frames
     # the prior's are given, with the prior's weight: the suggestion an animator without a prior has
     runs = [("prior", lambda first: {}), ("prior, rest poses", lambda first: {"weights": {"rest": REST_WEIGHT}}),
+            ("prior, sketch start", lambda first: {"start": "sketch"}),
             ("no prior (heuristic)", lambda first: {"use_prior": False}),
+            ("no prior, sketch start", lambda first: {"use_prior": False, "start": "sketch"}),
             ("sketch's poses", lambda first: {"transition_poses": {
                 f: first.problem.q_sketch[f].copy() for f in first.transition_poses}})]
     first = None
