@@ -240,7 +240,8 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
-                     weights={"rest": REST_WEIGHT} if args.rest_poses else None, progress=not args.quiet)
+                     weights={"rest": REST_WEIGHT} if args.rest_poses else None, start=args.start,
+                     progress=not args.quiet)
     write_bvh(sol.motion, out / "motion.bvh")
     sol.save_report(out / "report.json")
     det = sol.detection
@@ -399,6 +400,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--backend", choices=["torch", "casadi"], default="torch")
     s.add_argument("--render", action="store_true", help="also write motion.mp4")
     s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
+    s.add_argument("--start", choices=("crouch", "sketch"), default="crouch",
+                   help="the solve's starting point: the sketch with the crouches a jump needs (default), or as it is")
     s.add_argument("--rest-poses", action="store_true",
                    help="begin and end in the sketch's pose where the motion is at rest (weighted like the transition poses)")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
