@@ -3,10 +3,12 @@ import numpy as np
 import pytest
 import torch
 
-from sketchmotion import load_sketch
+from sketchmotion import load_sketch, preset
 from sketchmotion.examples import example_names, example_path
 from sketchmotion.kinematics import mass_displacement
-from sketchmotion.problem import (ContactPoint, FlightAngularMomentum, FlightCOM, Keyframe, Objective, Problem, build_problem, curve, evaluate)
+from sketchmotion.motion import Keyframe as SketchKey, Sketch
+from sketchmotion.problem import (ContactPoint, FlightAngularMomentum, FlightCOM, GroundClearance, Keyframe, Objective,
+                                  Problem, build_problem, curve, evaluate)
 from test_transitions_prior import FPS, ballistic_jump
 
 
@@ -116,11 +118,44 @@ def test_cli_lists_examples(capsys):
     assert "broad-jump" in out and "twist-jumps" in out and "pelvis:tx" in out
 
 
-@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps"])
+def one_foot_hop():
+    """A two-footed jump onto the right foot, a hop on it, a two-footed landing: the left knee is
+    keyed bent from the first flight to the second, so the left foot is lifted through the
+    one-footed ground stage (frames 32-50)."""
+    ch = preset("adult-male")
+    y0 = ch.default_q()[1]
+    keys = {f: {"pelvis:tx": 0.0, "pelvis:ty": y0 + dy, "pelvis:tz": z}
+            for f, dy, z in ((20, 0.0, 0.0), (26, 0.3, 0.3), (32, 0.0, 0.6), (50, 0.0, 0.6), (55, 0.25, 0.85),
+                             (61, 0.0, 1.1))}
+    for f, knee in ((20, 0.0), (26, 1.4), (55, 1.4), (61, 0.0)):
+        keys[f]["l_shank:rx"] = knee
+    return Sketch(ch, 80, 30.0, tuple(SketchKey(f, v) for f, v in sorted(keys.items())), "hop",
+                  ("l_foot", "l_toes", "r_foot", "r_toes"))
+
+
+def test_a_foot_the_sketch_lifts_in_a_ground_stage_keeps_clear_of_the_floor():
+    """The hop's left foot and toes get SWING_CLEARANCE on the one-footed stage's frames where the
+    sketch holds them that high twice over, nowhere else; the right foot, and the examples'
+    feet (always planted on the ground), get none."""
+    from sketchmotion.problem.build import SWING_CLEARANCE
+    pb = build_problem(one_foot_hop())
+    assert [s[0] for s in pb.stages] == ["ground", "flight", "ground", "flight", "ground"]
+    margin = {t.name: np.asarray(t.margin) for t in pb.inequalities if isinstance(t, GroundClearance)}
+    for name in ("clearance:l_foot", "clearance:l_toes"):
+        on = np.flatnonzero(margin[name])
+        assert set(margin[name][on]) == {SWING_CLEARANCE} and 32 <= on[0] and on[-1] <= 50 and len(on) >= 15
+    assert len(margin["clearance:r_foot"]) == 0 and len(margin["clearance:r_toes"]) == 0
+    for name in ("broad-jump", "twist-jumps"):
+        assert not any(t.margin for t in build_problem(load_sketch(example_path(name))).inequalities
+                       if isinstance(t, GroundClearance))
+
+
+@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps", "one-foot hop"])
 def test_torch_and_casadi_evaluate_the_same_problem(name):
-    """At random points x, every residual, inequality and the objective agree to 1e-9."""
+    """At random points x, every residual, inequality (the hop's swing margins among them) and
+    the objective agree to 1e-9."""
     from sketchmotion.problem.casadi_eval import casadi_problem_function
-    pb = build_problem(load_sketch(example_path(name)))
+    pb = build_problem(one_foot_hop() if name == "one-foot hop" else load_sketch(example_path(name)))
     F = casadi_problem_function(pb)
     rng = np.random.default_rng(7)
     for _ in range(3):

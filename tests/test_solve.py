@@ -527,3 +527,21 @@ def test_the_crouch_comes_from_the_crouched_start(broad_jump):
     assert knee(broad_jump) - knee(flat) > 40
     with pytest.raises(ValueError, match="start must be 'crouch' or 'sketch'"):
         sm.synthesize("broad-jump", start="standing")
+
+
+def test_a_lifted_foot_stays_lifted_through_a_one_footed_stage():
+    """The hop (tests/test_problem.py) solved without the prior: converged and physical, and the
+    left foot, which no contact holds in the one-footed stage, stays at least SWING_CLEARANCE
+    above the floor on its margin frames (by the kinematics module); without the margin the
+    solve rested its toes on the floor there for 12 frames (a contact with no force)."""
+    from sketchmotion.problem import GroundClearance
+    from sketchmotion.problem.build import SWING_CLEARANCE
+    from test_problem import one_foot_hop
+    sol = sm.synthesize(one_foot_hop(), use_prior=False, progress=False)
+    assert sol.report.status == "converged" and sol.quality()["flight_com_acceleration_error"] <= 1e-3
+    ch, qt = sol.problem.character, torch.tensor(sol.motion.q)
+    for t in sol.problem.inequalities:
+        if isinstance(t, GroundClearance) and t.margin:
+            on = np.flatnonzero(t.margin)
+            y = body_points(ch, qt[on], t.body, t.points)[..., 1].numpy()
+            assert y.min() >= SWING_CLEARANCE - 1e-6

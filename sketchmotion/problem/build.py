@@ -23,6 +23,7 @@ DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.0
 # weights['rest'] that makes a motion begin and end in the sketch's pose (the transition poses'
 # weight; off by default, see build_problem)
 REST_WEIGHT = 10.0
+SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
 
 
 # Knot times (fractions of a ground stage) of figure 6's curve. A takeoff from rest stores
@@ -88,6 +89,28 @@ def check_weights(weights: dict | None) -> None:
            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v < 0]
     if bad:
         raise ValueError(f"weight {bad[0][0]!r} must be a finite number >= 0, got {bad[0][1]!r}")
+
+
+def _swing_margin(ch, b, contacts, stages, R, p, soles) -> tuple[float, ...]:
+    """Per frame, how far above the floor foot or toes body ``b`` must stay: SWING_CLEARANCE on
+    the frames of a ground stage where its leg (the foot and its toes) has no supporting contact
+    and the sketch holds it at least twice that high (the lifted foot of a hop: without it the
+    solve may rest that foot on the floor, a contact with no force); () when there is none."""
+    body = ch.bodies[b]
+    leg = {body.name} | {c.name for c in ch.children(body.name) if c.segment == "toes"}
+    if body.segment == "toes" and body.parent is not None:
+        leg.add(body.parent)
+    T = len(p)
+    held = np.zeros(T, bool)
+    for c in contacts:
+        if c.support and c.body in leg:
+            held[c.first:c.last + 1] = True
+    ground = np.zeros(T, bool)
+    for kind, a, z in stages:
+        ground[a:z + 1] = kind != "flight"
+    height = (np.einsum("tj,kj->tk", R[:, b, 1], soles) + p[:, b, 1:2]).min(axis=1)
+    swing = ground & ~held & (height >= 2 * SWING_CLEARANCE)
+    return tuple(float(x) for x in np.where(swing, SWING_CLEARANCE, 0.0)) if swing.any() else ()
 
 
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
@@ -225,8 +248,9 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                       weight=w["transition"]))
     for name in ch.bodies_of("foot", "toes"):
         b = ch.body_index(name)
-        pb.inequalities.append(GroundClearance(f"clearance:{name}", b,
-                                               tuple(tuple(map(float, x)) for x in sole_points(ch.bodies[b]))))
+        soles = sole_points(ch.bodies[b])
+        pb.inequalities.append(GroundClearance(f"clearance:{name}", b, tuple(tuple(map(float, x)) for x in soles),
+                                               margin=_swing_margin(ch, b, contacts, pb.stages, R, p, soles)))
     # objective (section 7)
     all_dofs = tuple(range(ch.n_dofs))
     pb.objectives += [Objective("mass_displacement", "mass_displacement", w["mass_displacement"]),

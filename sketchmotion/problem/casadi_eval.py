@@ -107,7 +107,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
     for t in pb.inequalities:
         if isinstance(t, GroundClearance):
             ys = ca.vertcat(*[_body_point(R9, p3, t.body, x)[1, :] for x in t.points])   # (K, T)
-            ineqs.append(ca.vec(ys - t.floor))
+            low = t.lowest()
+            ineqs.append(ca.vec(ys - (float(low) if low.ndim == 0 else ca.repmat(ca.DM(low[:, 0]).T, len(t.points), 1))))
         elif isinstance(t, BallLimit):
             a, b = t.coefficients()
             w = Q[list(t.cols), :]                                         # (J, T)

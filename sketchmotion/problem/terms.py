@@ -141,11 +141,20 @@ class BallLimit:
 
 @dataclass(frozen=True)
 class GroundClearance:
-    """Sole points (body frame, (K, 3)) stay above the floor y = ``floor`` at every frame."""
+    """Sole points (body frame, (K, 3)) stay above the floor y = ``floor`` at every frame, and
+    ``margin[t]`` above it where a margin is given (one per frame: the clearance of a foot the
+    sketch swings through a ground stage, ``build.SWING_CLEARANCE``)."""
     name: str
     body: int
     points: tuple[tuple[float, float, float], ...]
     floor: float = 0.0
+    margin: tuple[float, ...] = ()
+
+    def lowest(self) -> np.ndarray:
+        """The lowest height allowed, broadcasting against heights (T, K): () or (T, 1)."""
+        if not self.margin:
+            return np.asarray(self.floor, dtype=np.float64)
+        return self.floor + np.asarray(self.margin, dtype=np.float64)[:, None]
 
 
 @dataclass(frozen=True)

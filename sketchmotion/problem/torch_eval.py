@@ -252,7 +252,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         if isinstance(t, GroundClearance):
             pts = _constants(t, lambda: homogeneous(_f64(t.points).reshape(-1, 3)))
             y = (pts @ X[1, :, int(pos[t.body])]).T                                  # (T, K) heights
-            ineq[t.name] = (y - constant(t.floor, q)).reshape(-1)
+            ineq[t.name] = (y - constant(t.lowest(), q)).reshape(-1)
         elif isinstance(t, BallLimit):
             cols, a, b = _constants(t, lambda: (_long(t.cols), *map(_f64, t.coefficients())))
             ineq[t.name] = (constant(a, q) * q[:, cols] ** 2 - constant(b, q)).reshape(-1)
