@@ -27,6 +27,12 @@ class View:
     def _repr_mimebundle_(self, **kwargs):
         return self.widget._repr_mimebundle_(**kwargs)
 
+    def say_solved(self, report) -> None:
+        """The status line after a synthesis: its status, steps, time and objective."""
+        r = report
+        self.say(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.3f}",
+                 error=r.status not in ("converged", "max_iterations"))
+
     def say(self, text: str, error: bool = False) -> None:
         self.error = text if error else None
         color = "#b00020" if error else "#2e7d32"

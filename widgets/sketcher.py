@@ -23,7 +23,7 @@ from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, trave
 from sketchmotion.synthesis import resolve_sketch
 
 from .base import View, handler, show_png
-from .viewer import MotionViewer
+from .viewer import MotionViewer, solution_viewer
 
 TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root translation slider
 
@@ -196,8 +196,7 @@ class KeyframeSketcher(View):
         self.progress.value = 1.0
         self.progress.bar_style = "success" if sol.report.status == "converged" else "warning"
         self.solution = sol
-        self.viewer = MotionViewer(self.motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"),
-                                   stages=sol.problem.stages)
+        self.viewer = solution_viewer(self.motion, sol)
         self.result.children = (self.viewer.widget,)
         return sol
 
@@ -254,7 +253,4 @@ class KeyframeSketcher(View):
     @handler
     def _synthesize_clicked(self) -> None:
         self.say("synthesizing ...")
-        sol = self.synthesize()
-        r = sol.report
-        self.say(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.3f}",
-                 error=r.status not in ("converged", "max_iterations"))
+        self.say_solved(self.synthesize().report)

@@ -14,7 +14,7 @@ from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contact
 from sketchmotion.transitions import transitions
 
 from .base import View, handler, show_png
-from .viewer import MotionViewer
+from .viewer import MotionViewer, solution_viewer
 
 POSES = ("takeoff", "landing")
 
@@ -98,9 +98,7 @@ class TransitionPoseWidget(View):
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
         self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, **kwargs)
-        self.viewer = MotionViewer(self.motion, self.solution.motion,
-                                   labels=("sketch", f"synthesized ({self.solution.report.status})"),
-                                   stages=self.solution.problem.stages)
+        self.viewer = solution_viewer(self.motion, self.solution)
         self.result.children = (self.viewer.widget,)
         return self.solution
 
@@ -153,6 +151,4 @@ class TransitionPoseWidget(View):
     @handler
     def _synthesize_clicked(self) -> None:
         self.say("synthesizing ...")
-        r = self.synthesize().report
-        self.say(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.3f}",
-                 error=r.status not in ("converged", "max_iterations"))
+        self.say_solved(self.synthesize().report)

@@ -61,3 +61,9 @@ class MotionViewer(View):
         show_png(self.image, self.picture(int(frame)))
         kind = next((k for k, a, b in self.stages if a <= frame <= b), None)
         self.time.value = f"t = {frame / self.motions[0].fps:.2f} s" + (f", {kind}" if kind else "")
+
+
+def solution_viewer(sketch_motion: Motion, sol) -> MotionViewer:
+    """The viewer of a synthesis: the sketch beside the Solution's motion, its stages named."""
+    return MotionViewer(sketch_motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"),
+                        stages=sol.problem.stages)
