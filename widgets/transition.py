@@ -8,7 +8,7 @@ from __future__ import annotations
 import ipywidgets as W
 import numpy as np
 
-from sketchmotion.posing import MASS_POINTS, TransitionEditor, apply_suggestions
+from sketchmotion.posing import MASS_POINTS, POSE_INDEX, TransitionEditor, apply_suggestions
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contacts
 from sketchmotion.transitions import transitions
@@ -16,7 +16,7 @@ from sketchmotion.transitions import transitions
 from .base import View, handler, show_png
 from .viewer import MotionViewer, solution_viewer
 
-POSES = ("takeoff", "landing")
+POSES = tuple(POSE_INDEX)          # takeoff, landing
 
 
 class TransitionPoseWidget(View):
