@@ -8,16 +8,22 @@ raised to 4x the measured jitter), plus the detection time, and how well the ref
 itself: the lowest F1 of the reference against its variants with the height threshold at 2 or 4 cm
 (3 cm) and the speed threshold at 0.3 or 0.8 m/s (0.5). Where that is low (flights of a few frames,
 a toe that leaves the floor slowly), a frame-level F1 of the detector cannot be read more finely.
+A summary line counts the jump and run clips (issue 3's target set, by name) at F1 >= 0.9 and
+gives F1 pooled over all their frames.
 """
 from __future__ import annotations
 
+import re
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 MOCAP = ROOT.parent / "shared" / "mocap"
+JUMP_OR_RUN = re.compile(r"jump|jete|run|dash|jog", re.IGNORECASE)    # issue 3's "jump and run clips"
 
 from flight_reference import count_runs, f1_score, reference_flight  # noqa: E402
 
@@ -36,6 +42,7 @@ def main():
             + f" {'ref self-F1':>11} {'time s':>7}")
     print(head)
     print("-" * len(head))
+    pooled, per_clip = np.zeros(3), []           # the jump and run clips: (TP, FP, FN) frames, F1 per clip
     for f in files:
         imp = load_bvh(f)
         m = imp.motion.frames(1, imp.motion.n_frames) if f.name.startswith("cmu_01_01") else imp.motion
@@ -45,9 +52,12 @@ def main():
             t = time.perf_counter()
             det = detect(m, **kw)
             dt = time.perf_counter() - t
+            fl = det.in_flight()
             if name == "default":
                 t_default = dt
-            fl = det.in_flight()
+                if JUMP_OR_RUN.search(f.stem):
+                    pooled += [np.sum(fl & ref), np.sum(fl & ~ref), np.sum(~fl & ref)]
+                    per_clip.append(f1_score(fl, ref))
             cells.append(f"{f1_score(fl, ref):.3f} / {count_runs(fl):3d}")
             if name == "default":
                 cells.append(f"{f1_score(fl, ref, collar=2):.3f}")
@@ -55,6 +65,10 @@ def main():
                       for h, v in ((0.02, 0.5), (0.04, 0.5), (0.03, 0.3), (0.03, 0.8)))
         print(f"{f.stem[:44]:<44} {m.n_frames:6d} {count_runs(ref):6d} " + " ".join(f"{c:>16}" for c in cells)
               + f" {self_f1:11.3f} {t_default:7.2f}")
+    tp, fp, fn = pooled
+    print(f"\njump and run clips ({len(per_clip)}: names with jump, jete, run, dash, jog): F1 >= 0.9 on "
+          f"{sum(x >= 0.9 for x in per_clip)}; pooled over their frames {2 * tp / (2 * tp + fp + fn):.3f} "
+          f"({tp:.0f} flight frames agreed, {fp:.0f} extra, {fn:.0f} missed)")
     print()
     clip = MOCAP / "cmu_01_01_forward_jumps.bvh"
     if clip.exists():
