@@ -219,7 +219,7 @@ def test_rest_poses_begin_and_end_the_broad_jump_standing():
     sol = sm.synthesize("broad-jump", weights={"rest": REST_WEIGHT}, progress=False)
     ch = sol.problem.character
     stand = center_of_mass(ch, torch.as_tensor(ch.default_q()[None])).numpy()[0, 1]
-    y = center_of_mass(ch, torch.as_tensor(sol.motion.q)).numpy()[:, 1] / stand
+    y = center_of_mass(ch, sol.motion.tensor()).numpy()[:, 1] / stand
     assert sol.report.status == "converged" and y[0] >= 0.95 and y[-1] >= 0.95, (sol.report.status, y[0], y[-1])
     knee, _ = leg_flexion(ch, sol.motion.q)
     assert knee[0] < 5 and knee[-1] < 5
