@@ -60,6 +60,12 @@ def test_sketcher_refuses_bad_keys_and_keeps_its_keys():
 def test_sketcher_starts_empty_and_saves_a_sketch_that_loads_back(tmp_path):
     s = KeyframeSketcher(character="child", n_frames=30, fps=24.0, name="hop")
     assert s.keys == {} and "none yet" in s.key_list.value
+    s.frame.value, s.dof.value = 12, "l_shank:rx"             # an Euler angle: the slider in degrees
+    assert s.value.description == "value (deg)"
+    s.value.value = 45.0
+    s.key_button.click()
+    assert s.keys == {12: {"l_shank:rx": pytest.approx(np.radians(45.0))}}       # keyed in radians
+    s.remove_key(12)
     s.set_key(5, "pelvis:ty", 0.7)
     s.set_key(5, "l_shank:rx", 0.4)
     s.set_key(20, "pelvis:tz", 0.5)

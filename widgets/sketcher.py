@@ -1,6 +1,7 @@
 """The keyframe sketcher: a timeline with Play, a slider for the value of one scalar DOF at the
-current frame, keys set and removed there, the interpolated sketch drawn as a stick figure, and
-Synthesize with a progress bar (the result opens beside the sketch in a :class:`MotionViewer`).
+current frame (metres, or degrees for an Euler angle), keys set and removed there, the
+interpolated sketch drawn as a stick figure, and Synthesize with a progress bar (the result
+opens beside the sketch in a :class:`MotionViewer`).
 
 The sketch's state is plain data (``keys``: frame -> {DOF: value}); every change goes through
 :meth:`set_key` / :meth:`remove_key`, which check it as a :class:`~sketchmotion.Sketch` does and
@@ -31,6 +32,11 @@ TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root transla
 def scalar_dofs(ch) -> list[str]:
     """The DOFs one slider can set: translations and Euler angles (not quaternion components)."""
     return [n for n in ch.dof_names if n.split(":")[1][0] in "tr"]
+
+
+def _shown(dof: str) -> float:
+    """Slider units per DOF unit: degrees for an Euler angle (keyed in radians), metres as they are."""
+    return float(np.degrees(1.0)) if dof.split(":")[1].startswith("r") else 1.0
 
 
 def joint_keys(ch) -> list[str]:
@@ -74,7 +80,8 @@ class KeyframeSketcher(View):
             i = self.character.dof_index(n)
             a, b = (lo[i], hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i]) else \
                 (zero[i] - TRANSLATION_RANGE, zero[i] + TRANSLATION_RANGE)
-            self._range[n] = (float(a), float(b))
+            k = _shown(n)
+            self._range[n] = (float(a) * k, float(b) * k)        # in the slider's units
         self._motion: Motion | None = None
         self._cache: dict[int, bytes] = {}
 
@@ -220,9 +227,12 @@ class KeyframeSketcher(View):
                 sl.value = float(np.clip(x, -180.0, 180.0))
         else:
             a, b = self._range[dof]
+            k = _shown(dof)
+            self.value.description = "value (deg)" if k != 1.0 else "value (m)"
+            self.value.step = 0.5 if k != 1.0 else 0.005
             self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
             self.value.min, self.value.max = a, b
-            self.value.value = float(np.clip(self.value_at(f, dof), a, b))
+            self.value.value = float(np.clip(self.value_at(f, dof) * k, a, b))
         show_png(self.image, self.picture(f))
         rows = [f"<b>{k}</b>: {', '.join(sorted(v))}{' (hard)' if k in self.hard else ''}"
                 for k, v in sorted(self.keys.items())]
@@ -236,8 +246,9 @@ class KeyframeSketcher(View):
             self.set_key(f, dof, quaternion(rv))
             self.say(f"keyed {dof} to the rotation {rv} deg at frame {f}")
         else:
-            self.set_key(f, dof, self.value.value)
-            self.say(f"keyed {dof} = {self.value.value:.3f} at frame {f}")
+            self.set_key(f, dof, self.value.value / _shown(dof))
+            unit = "deg" if _shown(dof) != 1.0 else "m"
+            self.say(f"keyed {dof} = {self.value.value:.3f} {unit} at frame {f}")
 
     @handler
     def _remove_clicked(self) -> None:
