@@ -7,7 +7,7 @@ OUT    ?= out/demo
 MOCAP  ?= ../shared/mocap
 DEMO_CLIP ?= $(MOCAP)/cmu_01_01_forward_jumps.bvh
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench lab clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,11 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
+
+lab: $(STAMP)
+	# the notebooks' extras (torch stays pinned), then JupyterLab on the tutorials
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[notebooks]'
+	$(BIN)/jupyter lab tutorials/
 
 bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
