@@ -89,6 +89,8 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     v.frame.value = 30
     assert bytes(v.image.value).startswith(PNG) and bytes(v.image.value) != bytes(first)
     assert v.time.value == "t = 1.00 s, flight"                 # frame 30 of 26-40 in the air
+    active = lambda f: [c for c in v.contacts if c.first <= f <= c.last]       # noqa: E731  the squares drawn
+    assert v.contacts == sol.detection.contacts and not active(30) and {c.body for c in active(10)} >= {"l_foot", "r_foot"}
     s.poses_button.click()                                      # the transition-pose editor below
     ed = s.poses_editor
     assert s.error is None and s.result.children == (ed.widget,)

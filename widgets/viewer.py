@@ -15,9 +15,11 @@ class MotionViewer(View):
     """``MotionViewer(sketch_motion, result, labels=("sketch", "synthesized"))``: the motions
     (same frame count) drawn at the slider's frame, one panel each, on one scale; with
     ``stages`` ((kind, first, last) ranges, a Solution's ``problem.stages``) the frame's stage is
-    named beside the time. Frames are drawn once and kept, so Play is smooth the second time."""
+    named beside the time; with a ``detection`` (a Solution's) its contacts active at the frame are
+    drawn as squares (green positional, orange sliding, as in the video). Frames are drawn once
+    and kept, so Play is smooth the second time."""
 
-    def __init__(self, *motions: Motion, labels=None, axis: str | None = None, stages=()):
+    def __init__(self, *motions: Motion, labels=None, axis: str | None = None, stages=(), detection=None):
         super().__init__()
         if not motions:
             raise ValueError("MotionViewer needs at least one motion")
@@ -27,6 +29,7 @@ class MotionViewer(View):
             raise ValueError(f"the motions have different lengths: {[m.n_frames for m in motions]} frames")
         self.motions = motions
         self.stages = [tuple(s) for s in stages]
+        self.contacts = tuple(detection.contacts) if detection is not None else ()
         self.labels = list(labels) if labels is not None else [m.name or f"motion {i + 1}" for i, m in enumerate(motions)]
         if len(self.labels) != len(motions):
             raise ValueError(f"{len(motions)} motions but {len(self.labels)} labels")
@@ -48,7 +51,8 @@ class MotionViewer(View):
     def picture(self, frame: int) -> bytes:
         """The PNG of ``frame`` (every motion's panel)."""
         if frame not in self._cache:
-            panels = [Panel(m.character, m.q[frame], label, limits=self.limits)
+            on = tuple(c for c in self.contacts if c.first <= frame <= c.last)
+            panels = [Panel(m.character, m.q[frame], label, limits=self.limits, contacts=on)
                       for m, label in zip(self.motions, self.labels)]
             self._cache[frame] = png(stick_figure(panels, self.axis, width=4.2, height=3.8))
         return self._cache[frame]
@@ -66,4 +70,4 @@ class MotionViewer(View):
 def solution_viewer(sketch_motion: Motion, sol) -> MotionViewer:
     """The viewer of a synthesis: the sketch beside the Solution's motion, its stages named."""
     return MotionViewer(sketch_motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"),
-                        stages=sol.problem.stages)
+                        stages=sol.problem.stages, detection=sol.detection)

@@ -19,6 +19,7 @@ AXES = {"x": 0, "z": 2}
 TURN = np.radians(30.0)      # the view turned from the side so that both legs show
 SIDE_COLORS = {"left": "tab:blue", "right": "tab:red", "centre": "0.25"}
 POINT_COLORS = ("tab:green", "tab:orange", "tab:purple")     # lower body, upper body, arms
+CONTACT_COLORS = {"positional": (0.1, 0.8, 0.2), "sliding": (0.95, 0.6, 0.1)}   # as the video's markers
 
 
 def _side(name: str) -> str:
@@ -67,6 +68,7 @@ class Panel:
     points: np.ndarray | None = None
     targets: np.ndarray | None = None
     limits: tuple | None = None          # (h0, h1, y0, y1) metres; default: around the pose
+    contacts: tuple = ()                 # detected contacts active here (Contact objects): squares
 
 
 def horizontal(points: np.ndarray, axis: str) -> np.ndarray:
@@ -96,6 +98,9 @@ def draw(ax, panel: Panel, axis: str) -> None:
         for i, p in enumerate(np.atleast_2d(pts)):
             ax.plot(horizontal(p, axis), p[1], marker, color=POINT_COLORS[i % 3], ms=9 if marker == "o" else 11,
                     mew=2.5, zorder=5)
+    for c in panel.contacts:
+        p = np.asarray(c.world_point)
+        ax.plot(horizontal(p, axis), p[1], "s", color=CONTACT_COLORS[c.category], ms=6, zorder=4)
     lim = panel.limits or limits_of(panel.character, panel.q, axis)
     ax.axhline(0.0, color="0.55", lw=1)
     ax.set_xlim(lim[0], lim[1])
