@@ -160,7 +160,7 @@ class Sketch:
             else:
                 q[:, col] = PchipInterpolator(f, v)(np.clip(frames, f[0], f[-1]))
         for body, keys in quats.items():
-            s = ch.q_start[ch.body_index(body)] + (3 if ch.body(body).joint.type == "free" else 0)
+            s = ch.dof_index(f"{body}:qw")
             f = np.array([a for a, _ in keys], float)
             Q = np.array([b / np.linalg.norm(b) for _, b in keys])
             if len(f) == 1:

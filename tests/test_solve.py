@@ -337,7 +337,7 @@ def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     sk = load_sketch(example_path("broad-jump"))
     Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),), "crouch", sk.parts).save(tmp_path / "s.json")
     out = tmp_path / "out"
-    assert main(["synthesize", str(tmp_path / "s.json"), "-o", str(out), "--no-prior", "--start", "sketch", "--quiet"]) == 0
+    assert main(["synthesize", str(tmp_path / "s.json"), "-o", str(out), "--no-prior", "--quiet"]) == 0
     doc = json.loads((out / "report.json").read_text())
     assert doc["frames"] == 12 and doc["max_violation"]["contact"] < 1e-5
     assert (out / "momentum.png").stat().st_size > 10_000

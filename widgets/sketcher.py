@@ -84,6 +84,7 @@ class KeyframeSketcher(View):
             self._range[n] = (float(a) * k, float(b) * k)        # in the slider's units
         self._motion: Motion | None = None
         self._cache: dict[int, bytes] = {}
+        self._scale: tuple | None = None           # (axis, limits) of the current sketch's pictures
 
         T = self.n_frames
         self.frame = W.IntSlider(value=0, min=0, max=T - 1, description="frame")
@@ -137,8 +138,7 @@ class KeyframeSketcher(View):
         """The sketch's value of ``dof`` at ``frame``: a number, or for 'body:quat' the quaternion (4,)."""
         ch = self.character
         if dof in self.joints:
-            body = dof[:-5]
-            s = ch.q_start[ch.body_index(body)] + (3 if ch.body(body).joint.type == "free" else 0)
+            s = ch.dof_index(f"{dof[:-5]}:qw")             # the joint's (w, x, y, z) come in a row
             return self.motion.q[frame, s:s + 4].copy()
         return float(self.motion.q[frame, ch.dof_index(dof)])
 
@@ -172,19 +172,26 @@ class KeyframeSketcher(View):
         self.hard &= set(self.keys)
         self._motion = None
         self._cache.clear()
+        self._scale = None
         self._refresh()
 
     def save(self, path: str | os.PathLike) -> None:
         self.sketch.save(path)
 
+    def _view(self) -> tuple[str, tuple]:
+        """(axis, limits) of the pictures: one scale for every frame of the current sketch,
+        worked out once per change of the keys."""
+        if self._scale is None:
+            axis = travel_axis(self.character, self.motion.q)
+            self._scale = (axis, limits_of(self.character, self.motion.q, axis))
+        return self._scale
+
     def picture(self, frame: int) -> bytes:
         """The PNG of the sketch's pose at ``frame``."""
         if frame not in self._cache:
-            m = self.motion
-            axis = travel_axis(self.character, m.q)
+            axis, limits = self._view()
             keyed = " (key)" if frame in self.keys else ""
-            panel = Panel(self.character, m.q[frame], f"sketch, frame {frame}{keyed}",
-                          limits=limits_of(self.character, m.q, axis))
+            panel = Panel(self.character, self.motion.q[frame], f"sketch, frame {frame}{keyed}", limits=limits)
             self._cache[frame] = png(stick_figure([panel], axis, width=5.0, height=3.8))
         return self._cache[frame]
 

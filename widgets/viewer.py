@@ -3,10 +3,9 @@ as stick figures, with a frame slider and Play."""
 from __future__ import annotations
 
 import ipywidgets as W
-import numpy as np
 
 from sketchmotion.motion import Motion
-from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
+from sketchmotion.render.stick import Panel, png, shared_limits, stick_figure, travel_axis
 
 from .base import View, handler, show_png
 
@@ -35,8 +34,7 @@ class MotionViewer(View):
             raise ValueError(f"{len(motions)} motions but {len(self.labels)} labels")
         first = motions[0]
         self.axis = axis or travel_axis(first.character, first.q)
-        boxes = np.array([limits_of(m.character, m.q, self.axis) for m in motions])
-        self.limits = (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
+        self.limits = shared_limits([(m.character, m.q) for m in motions], self.axis)
         self._cache: dict[int, bytes] = {}
         T = first.n_frames
         self.frame = W.IntSlider(value=0, min=0, max=T - 1, description="frame")

@@ -147,7 +147,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         for name, v in k.values.items():
             if name.endswith(":quat"):
                 b = name[:-5]
-                s = ch.q_start[ch.body_index(b)] + (3 if ch.body(b).joint.type == "free" else 0)
+                s = ch.dof_index(f"{b}:qw")
                 dofs += list(range(s, s + 4))
                 vals += list(motion.q[k.frame, s:s + 4])
             else:

@@ -86,6 +86,12 @@ def limits_of(ch, q: np.ndarray, axis: str, margin: float = 0.15) -> tuple[float
             float(y.max()) + margin)
 
 
+def shared_limits(pairs, axis: str) -> tuple[float, float, float, float]:
+    """One view (:func:`limits_of`) that holds every pose of every (character, q (T, n)) pair."""
+    boxes = np.array([limits_of(ch, q, axis) for ch, q in pairs])
+    return (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
+
+
 def draw(ax, panel: Panel, axis: str) -> None:
     """Draws ``panel`` on a matplotlib Axes, horizontal ``axis`` 'x' or 'z', y up."""
     s, sides = bones(panel.character, panel.q)
@@ -167,8 +173,7 @@ def strip_figure(rows: list[tuple[str, object, np.ndarray]], frames: list[int], 
     if not rows or not frames:
         raise ValueError("strip_figure needs at least one row and one frame")
     axis = axis or travel_axis(rows[0][1], rows[0][2])
-    boxes = np.array([limits_of(ch, q, axis) for _, ch, q in rows])
-    lim = (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
+    lim = shared_limits([(ch, q) for _, ch, q in rows], axis)
     aspect = (lim[3] - lim[2]) / (lim[1] - lim[0])
     fig = Figure(figsize=(size * len(frames), size * aspect * len(rows) + 0.4))
     FigureCanvasAgg(fig)
