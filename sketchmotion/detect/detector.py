@@ -131,9 +131,11 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     hold = max(n, int(round(min_hold * motion.fps)))
     low = _lowest(R, p, samples)
     lows = [float(np.median(low[c.first:c.last + 1, parts.index(c.body)])) for c in contacts]
+    heights = [_held_height(c, R, p, samples[parts.index(c.body)], parts.index(c.body), e_used, lo)
+               for c, lo in zip(contacts, lows)]
     if ground == "auto":
-        floor = _contact_floor(contacts, lows, bodies, floor)
-    elevated = [floor is not None and h - floor > support_tol for h in lows]
+        floor = _contact_floor(contacts, heights, bodies, floor)
+    elevated = [floor is not None and h - floor > support_tol for h in heights]
     contacts = [_with_support(c, bodies, up, hold) for c, up in zip(contacts, elevated)]
     order = sorted(range(len(contacts)), key=lambda i: (contacts[i].first, contacts[i].body))
     contacts, elevated = [contacts[i] for i in order], [elevated[i] for i in order]
@@ -268,6 +270,23 @@ def _stages(contacts, elevated, bodies, T) -> list[Stage]:
             stages.append(Stage(k, s, t - 1, tuple(bodies_in)))
             s = t
     return stages
+
+
+def _held_height(c: Contact, R, p, samples, k: int, e: float, fallback: float) -> float:
+    """Height of what a positional contact holds still: the median over its frames of the lowest
+    of the body's surface samples that stay within 2e of their first place (the body's lowest
+    point stands for a foot whose lowest point is what rests; a pointed foot pausing at the top of
+    a small hop keeps a point near the ankle still while its toes, the body's lowest geometry,
+    hang within a few cm of the floor). A sliding point's height is its own (on the floor by
+    construction); ``fallback`` when no sample stays still."""
+    if c.category != "positional":
+        return float(c.world_point[1])
+    f = slice(c.first, c.last + 1)
+    world = np.einsum("tij,pj->tpi", R[f, k], samples) + p[f, k, None]          # (F, K, 3)
+    still = np.linalg.norm(world - world[:1], axis=-1).max(axis=0) <= 2.0 * e
+    if not still.any():
+        return fallback
+    return float(np.median(world[:, still, 1].min(axis=1)))
 
 
 def _lowest(R, p, samples) -> np.ndarray:
