@@ -164,6 +164,48 @@ def test_free_flight_has_no_constraint():
     assert det.transitions == []
 
 
+def lowest_point(ch, q, body=0):
+    """Height of the lowest surface sample of a body at pose q."""
+    import torch
+    from sketchmotion.detect.geometry import surface_samples
+    from sketchmotion.kinematics import forward_kinematics
+    fk = forward_kinematics(ch, torch.as_tensor(q[None]))
+    R, p = fk.R[0].numpy(), fk.p[0].numpy()
+    return float((surface_samples(ch.bodies[body]) @ R[body].T + p[body])[:, 1].min())
+
+
+def test_a_foot_pausing_in_the_air_does_not_support():
+    """A pointed foot at the top of a small hop: its ankle holds still for 5 frames while the
+    foot wobbles about it, its lowest point 3 cm over the floor. That point is within the
+    support tolerance (5 cm), but what the contact holds still (the ankle, higher up) is not:
+    the hop stays one flight."""
+    ch = foot_character()
+    p0, R0 = np.array(ch.default_q()[:3]), np.eye(3)
+    pitch = Rotation.from_euler("x", 1.0).as_matrix()             # toes down
+    top = np.array([0.0, 0.0, 0.25])
+    top[1] = 0.03 - lowest_point(ch, pose(ch, pitch, np.zeros(3)))  # the lowest point 3 cm up
+    qs = [pose(ch, R0, p0) for _ in range(10)]                       # flat on the floor
+    for k in range(1, 6):                                           # up and forward, toes turning down
+        a = k / 5
+        qs.append(pose(ch, Rotation.from_euler("x", a).as_matrix(), p0 + a * (top - p0)))
+    for k in range(5):                                              # the pause: a wobble about the ankle
+        R = Rotation.from_euler("xz", [0.15 * np.sin(k), 0.15 * np.cos(k)]).as_matrix() @ pitch
+        qs.append(pose(ch, R, top))
+    land = p0 + np.array([0.0, 0.0, 0.5])
+    for k in range(1, 6):                                           # down and forward, flattening
+        a = k / 5
+        qs.append(pose(ch, Rotation.from_euler("x", 1.0 - a).as_matrix(), top + a * (land - top)))
+    qs += [pose(ch, R0, land) for _ in range(10)]
+    motion = Motion(ch, np.array(qs), FPS)
+    assert lowest_point(ch, qs[17]) == pytest.approx(0.03, abs=0.005)
+    det = detect(motion, parts=["foot"], n=4, ground=0.0)
+    paused = [c for c in find(det, "foot") if c.first >= 14 and c.last <= 20]
+    assert paused and not any(c.support for c in paused), find(det, "foot")
+    assert [s.kind for s in det.stages] == ["ground", "flight", "ground"], det.stages
+    flight = det.stages[1]
+    assert flight.first <= 15 and flight.last >= 19
+
+
 def test_standing_still_constrains_every_body_and_parts_filter():
     ch = preset("adult-male")
     m = Motion(ch, np.tile(ch.default_q(), (12, 1)), FPS)
