@@ -1,6 +1,7 @@
 """Experiment (about 50 s): the broad jump with the pose prior's transition poses against without
 them (the crouched start alone), with the sketch's own poses in their place, and with the rest
-poses (weights['rest']), set beside real standing jumps; and, with and without the prior, from
+poses (weights['rest']), with a prior seeded from the shared mocap too (real standing jumps
+among its examples), set beside real standing jumps; and, with and without the prior, from
 the sketch as it is (start='sketch') instead of the crouched start: which of the two makes the
 crouch.
 
@@ -60,9 +61,21 @@ def main():
     runs = [("prior", lambda first: {}), ("prior, rest poses", lambda first: {"weights": {"rest": REST_WEIGHT}}),
             ("prior, sketch start", lambda first: {"start": "sketch"}),
             ("no prior (heuristic)", lambda first: {"use_prior": False}),
+            ("no prior, rest poses", lambda first: {"use_prior": False, "weights": {"rest": REST_WEIGHT}}),
             ("no prior, sketch start", lambda first: {"use_prior": False, "start": "sketch"}),
             ("sketch's poses", lambda first: {"transition_poses": {
                 f: first.problem.q_sketch[f].copy() for f in first.transition_poses}})]
+    if MOCAP.is_dir():
+        # the paper's setting: a prior that holds real standing jumps (seeded from the DeepMimic
+        # clips and the shared mocap; the default seed has one jump)
+        import tempfile
+        from pose_prior import PoseStore
+        from sketchmotion.prior import DEEPMIMIC, build_seed, default_prior
+        path = Path(tempfile.mkdtemp()) / "seed.sqlite"
+        with PoseStore(path) as st:
+            build_seed([DEEPMIMIC, str(MOCAP)], st, progress=False)
+        mocap_prior = default_prior(path)
+        runs.insert(1, ("prior, mocap seed", lambda first: {"prior": mocap_prior}))
     first = None
     for label, kw in runs:
         sol = sm.synthesize("broad-jump", progress=False, **kw(first))
@@ -70,8 +83,9 @@ def main():
         ch, q = sol.problem.character, sol.motion.q
         (_, a0, b0), _, (_, a2, b2) = sol.problem.stages
         m = measures(ch, q, a0, b0)
+        k0, h0 = (x[a0] for x in leg_flexion(ch, q))
         print(f"{'broad jump, ' + label:<34} {m[0]:14.0f} {m[1]:14.0f} "
-              f"{m[2]:14.0f} {m[3]:14.0f} {m[4]:17.2f} {m[5]:17.2f}")
+              f"{m[2]:14.0f} {m[3]:14.0f} {m[4]:17.2f} {m[5]:17.2f}   (first frame: knee {k0:.0f}, hip {h0:.0f})")
         knee_dof = np.degrees(q[:, ch.dof_index("l_shank:rx")])
         i = ch.q_start[ch.body_index("l_thigh")]
         hip_dof = np.degrees(2 * np.arcsin(np.clip(-q[:, i + 1], -1, 1)))
