@@ -131,8 +131,10 @@ class SolveOptions:
 
 
 # coordinates held beyond a factorization's own through its capacitance matrix (one solve each)
-# before factorizing again: a factorization costs about 25 solves on the broad jump
-HELD_MAX = 16
+# before factorizing again: a factorization costs about 25 solves on the broad jump. The same
+# iterates either way; at 32 instead of 16 the broad jump factorizes 50 times instead of 58
+# (median of 6 alternating runs 1.90 s against 1.93; twist jumps 4.35 against 4.46)
+HELD_MAX = 32
 
 
 class _Solver:
