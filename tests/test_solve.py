@@ -489,6 +489,9 @@ def test_a_warm_start_with_multipliers_of_other_rows_starts_them_afresh(short_pr
                                    multipliers={"lambda": np.ones(3), "nu": np.ones(2), "mu": 1e5})
     me, mi = rep.rows["equality_rows"], rep.rows["inequality_rows"]
     assert len(state["lambda"]) == me and len(state["nu"]) == mi and state["mu"] < 1e5
+    # stopped at its cap but projected: the report says so, and how the objective was moving
+    assert rep.status == "max_iterations" and not rep.violated
+    assert "meets every constraint" in rep.message and "over the last 2 steps" in rep.message
 
 
 def test_the_cyclic_gc_pauses_during_the_solve_and_comes_back(short_problem):

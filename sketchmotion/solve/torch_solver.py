@@ -281,6 +281,16 @@ def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions |
         return _solve_torch(problem, q0, params0, options, multipliers)
 
 
+def _trend(objs: list, last: int = 10) -> str:
+    """How the objective moved over the last steps (for a solve stopped at its cap: whether more
+    iterations, SolveOptions(max_iterations=...), would still gain)."""
+    if len(objs) < 2:
+        return ""
+    a, b = objs[-min(last, len(objs) - 1) - 1], objs[-1]
+    steps = min(last, len(objs) - 1)
+    return f"; the objective moved {100 * (b - a) / max(abs(a), 1e-12):+.2f}% over the last {steps} steps"
+
+
 @contextlib.contextmanager
 def _cyclic_gc_paused():
     """Python's cyclic garbage collector off for the solve (reference counting still frees
@@ -416,7 +426,8 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
     kinds = ev.max_violation()
     bad = violated(kinds, tol)
     if status == "max_iterations" and not message:
-        message = f"stopped after {it} iterations" + (f"; above tolerance: {', '.join(bad)}" if bad else "")
+        message = f"stopped after {it} iterations" + (f"; above tolerance: {', '.join(bad)}" if bad else
+                                                      "; the motion meets every constraint" + _trend(objs))
     report = SolveReport(backend="torch", status=status, iterations=it, seconds=time.perf_counter() - t_start,
                          objective=float(ev.objective), objective_terms={k: float(v) for k, v in ev.objectives.items()},
                          violations=kinds, violated=bad, tolerances=tol,
