@@ -729,6 +729,7 @@ class Linearization:
         # [c; g; r], m for padding; G (T, n_t, K))
         self.separable = list(separable)
         self._J = self._Jp = None
+        self._gn = None         # the last Gauss-Newton matrix's (weights, curvature, blocks, pattern)
 
     @property
     def J(self) -> sp.csr_matrix:
@@ -794,33 +795,32 @@ class Linearization:
             g[R.space.nqt:] += gp[R.space.nqt:]
         return g.reshape(-1) if v.ndim == 1 else g
 
-    def gauss_newton(self, weights: np.ndarray, curvature: torch.Tensor | None = None) -> sp.csc_matrix:
-        """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
-        the coupled q-q part from dense window blocks (batched products, in chunks) plus the separable
-        terms' frame blocks (G_t^T W G_t and, for pair terms, -G_t^T W G_{t+1}), the parameter
-        parts from outer products of the few rows that touch parameters; plus ``curvature``
-        (T, n_t, n_t) on the frames' diagonal blocks (:meth:`Residuals.curvature`)."""
+    def matvec(self, d: np.ndarray) -> np.ndarray:
+        """J d (m,): the rows' first-order change along the step d (N_t,), the transpose of
+        :meth:`rmatvec` (coupled rows from the compressed columns, separable ones from their G)."""
         R = self.res
-        T, n = R.T, R.space.nt
-        weights = np.asarray(weights, dtype=np.float64)
-        wc = weights[R._c_rows]
-        sw = torch.as_tensor(np.sqrt(wc))
-        # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
-        # columns of the (3n, mc) layout instead was the slowest part of the assembly)
-        A = torch.cat([self.JV[:WINDOW * n].T * sw[:, None], torch.zeros(1, WINDOW * n, dtype=torch.float64)])
-        # the q-q blocks, then the parameter-q and parameter blocks, in one flat buffer: the
-        # pattern's ``take`` gathers from it directly
-        npairs, nblocks, pmax = R._h_sizes if R.space.n_params else (0, 0, 0)
-        sizes = [T * (2 * WINDOW - 1) * n * n, npairs * pmax * n, nblocks * pmax * pmax]
-        flat = torch.zeros(sum(sizes), dtype=torch.float64)
-        store = flat[:sizes[0]].view(T * (2 * WINDOW - 1), n * n)
-        # slots (windows) in chunks, so that the products stay in cache (16x: 0.41 s a call at once)
-        for s0 in range(0, len(R._pad), FRAME_CHUNK):
-            Ac = A[R._pad[s0:s0 + FRAME_CHUNK]]                      # (slots, width, 3n)
-            G = (Ac.transpose(1, 2) @ Ac).reshape(-1, WINDOW, n, WINDOW, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
-            store.index_add_(0, R._blk[WINDOW ** 2 * s0:WINDOW ** 2 * (s0 + FRAME_CHUNK)], G)
-        blocks = store.view(T, 2 * WINDOW - 1, n, n)                  # (frame, frame offset + W - 1)
-        c = WINDOW - 1                                                # the diagonal blocks
+        T, nt, nqt = R.T, R.space.nt, R.space.nqt
+        d = np.asarray(d, dtype=np.float64)
+        D = torch.as_tensor(d[:nqt]).reshape(T, nt)
+        JV = self.JV[:WINDOW * nt].reshape(WINDOW, nt, R.mc)
+        jc = sum((JV[w].T * D[R._frames_t[:, w]]).sum(1) for w in range(WINDOW)).numpy()
+        if len(R._param_rows):
+            dp = np.concatenate([np.zeros(nqt), d[nqt:]])
+            jc[R._param_rows] += self.J_params @ dp
+        out = np.zeros(R.m + 1)                                            # (the padding row: m)
+        out[R._c_rows] = jc
+        for kind, table, G in self.separable:
+            v = torch.einsum("tnk,tn->tk", G, D)
+            if kind == "pair":
+                v = v[1:] - v[:-1]
+            out[table.numpy().reshape(-1)] = v.numpy().reshape(-1)
+        return out[:R.m]
+
+    def _add_separable(self, blocks: torch.Tensor, weights: np.ndarray) -> None:
+        """Adds the separable terms' frame blocks, weighted by ``weights`` (rows of [c; g; r]),
+        into ``blocks`` (T, 2 WINDOW - 1, n_t, n_t): G_t^T W G_t on the diagonal and, for pair
+        terms, -G_t^T W G_{t+1} beside it."""
+        T, c = self.res.T, WINDOW - 1                                  # c: the diagonal blocks
         w_ext = np.append(weights, 0.0)                               # the padding rows: 0
         for kind, table, F in self.separable:
             w = w_ext[table.numpy()]
@@ -845,6 +845,41 @@ class Linearization:
                         U = (F[a:e] * (-w[a:e, None, :])) @ F[a + 1:e + 1].transpose(1, 2)
                     blocks[a:e, c + 1] += U
                     blocks[a + 1:e + 1, c - 1] += U.transpose(1, 2)
+
+    def gauss_newton(self, weights: np.ndarray, curvature: torch.Tensor | None = None) -> sp.csc_matrix:
+        """J^T diag(weights) J (N_t, N_t) on the fixed pattern of :meth:`Residuals._h_pattern`:
+        the coupled q-q part from dense window blocks (batched products, in chunks) plus the separable
+        terms' frame blocks (G_t^T W G_t and, for pair terms, -G_t^T W G_{t+1}), the parameter
+        parts from outer products of the few rows that touch parameters; plus ``curvature``
+        (T, n_t, n_t) on the frames' diagonal blocks (:meth:`Residuals.curvature`). Where the
+        weights differ from the previous call's on separable rows only (the solver's model with a
+        few more inequality rows active), the previous matrix is updated by those rows' blocks."""
+        R = self.res
+        T, n = R.T, R.space.nt
+        weights = np.asarray(weights, dtype=np.float64)
+        if self._gn is not None:
+            updated = self._gauss_newton_update(weights, curvature)
+            if updated is not None:
+                return updated
+        wc = weights[R._c_rows]
+        sw = torch.as_tensor(np.sqrt(wc))
+        # rows (mc + 1, 3n), then each window's rows gathered as contiguous rows (gathering
+        # columns of the (3n, mc) layout instead was the slowest part of the assembly)
+        A = torch.cat([self.JV[:WINDOW * n].T * sw[:, None], torch.zeros(1, WINDOW * n, dtype=torch.float64)])
+        # the q-q blocks, then the parameter-q and parameter blocks, in one flat buffer: the
+        # pattern's ``take`` gathers from it directly
+        npairs, nblocks, pmax = R._h_sizes if R.space.n_params else (0, 0, 0)
+        sizes = [T * (2 * WINDOW - 1) * n * n, npairs * pmax * n, nblocks * pmax * pmax]
+        flat = torch.zeros(sum(sizes), dtype=torch.float64)
+        store = flat[:sizes[0]].view(T * (2 * WINDOW - 1), n * n)
+        # slots (windows) in chunks, so that the products stay in cache (16x: 0.41 s a call at once)
+        for s0 in range(0, len(R._pad), FRAME_CHUNK):
+            Ac = A[R._pad[s0:s0 + FRAME_CHUNK]]                      # (slots, width, 3n)
+            G = (Ac.transpose(1, 2) @ Ac).reshape(-1, WINDOW, n, WINDOW, n).permute(0, 1, 3, 2, 4).reshape(-1, n * n)
+            store.index_add_(0, R._blk[WINDOW ** 2 * s0:WINDOW ** 2 * (s0 + FRAME_CHUNK)], G)
+        blocks = store.view(T, 2 * WINDOW - 1, n, n)                  # (frame, frame offset + W - 1)
+        c = WINDOW - 1                                                # the diagonal blocks
+        self._add_separable(blocks, weights)
         if curvature is not None:
             blocks[:, c] += curvature
         if R.space.n_params:
@@ -869,8 +904,28 @@ class Linearization:
             indices, indptr, take = R._h_pattern(live)
         else:
             indices, indptr, take = R._h_pattern(np.zeros((0, 0), bool))
+        self._gn = (weights.copy(), curvature, flat, (indices, indptr, take))
         data = flat.numpy()[take]
         return sp.csc_matrix((data, indices, indptr), shape=(R.space.Nt, R.space.Nt))
+
+    def _gauss_newton_update(self, weights: np.ndarray, curvature) -> sp.csc_matrix | None:
+        """The previous :meth:`gauss_newton` matrix with the weights of separable rows changed to
+        ``weights`` (and ``curvature`` for the previous one), or None when coupled rows changed
+        (whose products are not kept)."""
+        R = self.res
+        w0, curv0, flat0, (indices, indptr, take) = self._gn
+        dw = weights - w0
+        if dw[R._c_rows].any():
+            return None
+        T, n = R.T, R.space.nt
+        flat = flat0.clone()
+        blocks = flat[:T * (2 * WINDOW - 1) * n * n].view(T, 2 * WINDOW - 1, n, n)
+        self._add_separable(blocks, dw)
+        for k, sign in ((curvature, 1.0), (curv0, -1.0)):
+            if k is not None:
+                blocks[:, WINDOW - 1] += sign * k
+        self._gn = (weights.copy(), curvature, flat, (indices, indptr, take))
+        return sp.csc_matrix((flat.numpy()[take], indices, indptr), shape=(R.space.Nt, R.space.Nt))
 
 
 def _on_frames(kind: str, u: torch.Tensor, sign: float) -> torch.Tensor:

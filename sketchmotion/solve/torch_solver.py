@@ -10,7 +10,8 @@ minimizes, for a continuation stage with multipliers lambda (equalities c = 0), 
 a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the block-banded
 Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters,
 :mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
-predicted decrease. When a subproblem has settled (at most a few steps, ended early when the
+predicted decrease (a trial refused because its step activated inequality rows the model
+lacked is solved again with them, :class:`_Remodel`). When a subproblem has settled (at most a few steps, ended early when the
 merit stops falling) the multipliers are updated (first order) if the violation fell by 4x,
 else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
@@ -107,6 +108,13 @@ class SolveOptions:
     # default continuation stops on any small change: at mu = 1e5 its damping rarely comes back
     # below 1e-3.
     settle_undamped: bool = False
+    # A trial refused because its step carried inactive inequality rows (ball limits, sole
+    # clearances) across their bounds is solved again at the same damping with those rows in the
+    # model (:class:`_Remodel`), instead of damped tenfold. On the broad jump 23 steps to
+    # objective 23.74 instead of 29 to 32.16, twist jumps 29 to 26.68 instead of 52 to 28.67,
+    # the child's and the three-legged creature's broad jumps 33 and 34 steps (8.01, 21.66)
+    # where they crawled to the 60-step cap (21.90, 31.83).
+    remodel: bool = True
     progress: bool = True
     callback: Callable | None = None
 
@@ -166,13 +174,17 @@ class _Solver:
         down, up = self.space.box(z)
         return ((down >= -1e-15) & (grad > 0)) | ((up <= 1e-15) & (grad < 0))
 
-    def damped_step(self, H, grad, z, delta, merit, phi0, accel=None, refusal: float = 10.0):
+    def damped_step(self, H, grad, z, delta, merit, phi0, accel=None, refusal: float = 10.0, refine=None):
         """Levenberg-Marquardt trials: solve, retract, accept when the actual decrease of
         ``merit`` is at least 1e-4 of the model's; each refusal multiplies delta by ``refusal``.
         With ``accel`` = (values at z, row weights of the model) each trial also tries the step
-        bent by its geodesic acceleration and keeps the better of the two.
+        bent by its geodesic acceleration and keeps the better of the two. With ``refine``
+        (:class:`_Remodel`) a refused trial whose step the linearization says makes inactive
+        inequality rows active is solved again, at the same damping, with them in the model
+        (:data:`REMODELS` times at most per step).
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
         system = BandedSystem(H, self.frame, self.ldl)
+        remodels = 0
         for _ in range(10):
             d, factor = self.solve_step(system, grad, z, delta)
             zt = self.space.retract(z, d)
@@ -185,10 +197,17 @@ class _Solver:
                 za, va, phia = self.accelerated(factor, accel, z, d, vt, vm.numpy(), merit)
                 if phia < phi1:
                     zt, vt, phi1 = za, va, phia
-            pred = -(grad @ d + 0.5 * d @ (H @ d))
+            pred = -(grad @ d + 0.5 * d @ (H @ d)) - (refine.overcount(d) if refine is not None else 0.0)
             ratio = (phi0 - phi1) / pred if pred > 0 else -1.0
             if ratio > 1e-4 and np.isfinite(phi1):
                 return True, zt, vt, ratio, delta
+            better = refine(d) if refine is not None and remodels < REMODELS else None
+            if better is not None:              # the step activated rows the model lacked: the
+                remodels += 1                   # same damping again with them in the model
+                H, grad, wc = better
+                accel = (accel[0], wc) if accel is not None else None
+                system = BandedSystem(H, self.frame, self.ldl)
+                continue
             delta = max(delta * refusal, 1e-8)
         return False, z, None, -1.0, delta
 
@@ -272,6 +291,52 @@ class _Solver:
         return z, lin
 
 
+# refused trials of one step retried at the same damping with the rows they activated
+REMODELS = 2
+
+
+class _Remodel:
+    """The PHR term mu/2 |min(0, g - nu/mu)|^2 is quadratic only on the rows active at z; a step
+    that carries inactive rows across their bound meets a penalty the model did not have, and a
+    trial refused for it only raised the damping (on the child's broad jump each of the 26
+    refused trials of its first 60 steps was refused so, mostly for ball-limit rows: the
+    damping then sawed between 1e-3 and 1e-1 and the steps crawled). So, semismooth-Newton-like,
+    the rows with g - nu/mu + (J d) < 0 under the refused step d join the model (weight mu, as
+    the active ones) and the step is solved again. A joined row's quadratic counts
+    mu/2 (g - nu/mu)^2 at d = 0 where Phi has nothing: :meth:`overcount` is what the predicted
+    decrease must lose for it. The joined rows change only separable blocks, so the new
+    Gauss-Newton matrix is the old one updated (:meth:`.residuals.Linearization.gauss_newton`)."""
+
+    def __init__(self, lin, me, mi, ge, act, mu, model):
+        self.lin, self.me, self.mi, self.ge, self.act0, self.mu = lin, me, mi, ge, act, mu
+        self.act, self.model = act.copy(), model
+
+    def _jd(self, d):
+        return self.lin.matvec(d)[self.me:self.me + self.mi]
+
+    def __call__(self, d):
+        """(H, grad, Gauss-Newton weights) of the model whose active rows are those active at z
+        and those the step d carries across their bound (a row joined for an earlier step that
+        this one leaves inside is dropped again: held in the model it would be pulled onto its
+        bound like an equality), or None when that is the model d came from."""
+        lin_g = self.ge + self._jd(d)
+        # (a joined row that d leaves on its bound, lin_g ~ 0, stays: a tolerance of a tenth of
+        # its way there keeps it from flipping in and out between rounds)
+        act = self.act0 | (lin_g < 0) | (self.act & (lin_g < 0.1 * self.ge))
+        if np.array_equal(act, self.act):
+            return None
+        self.act = act
+        _, grad, wc, H = self.model(act)
+        return H, grad, wc
+
+    def overcount(self, d) -> float:
+        added = self.act & ~self.act0
+        if not added.any():
+            return 0.0
+        ge, lin_g = self.ge[added], self.ge[added] + self._jd(d)[added]
+        return 0.5 * self.mu * float(np.sum(ge ** 2) - np.sum(np.maximum(0.0, lin_g) ** 2))
+
+
 def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions | None = None,
                 multipliers=None):
     """Solve ``problem`` from q0 (default: the sketch) and params0 (default: fitted to the
@@ -351,20 +416,27 @@ def _solve_torch(problem: Problem, q0, params0, options: SolveOptions | None, mu
                 objs.append(float(r @ r))
             ge = g - nu / mu
             act = ge < 0
-            w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
-            e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
-            # the gradients of the penalty's objective part and of Phi, in one product
-            both = lin.rmatvec(np.stack([w * e, w * e + np.concatenate([lam + mu * c, np.zeros(len(w) - me)])], 1))
-            grad_f, grad = both[:, 0], both[:, 1]
+
+            def model(act):
+                """Phi's Gauss-Newton model with the inequality rows ``act`` active: the row
+                weights and residuals, the gradients of its objective part and of Phi (one
+                product), the weights of the Gauss-Newton matrix (the equality rows' mu joins
+                the banded product) and the matrix."""
+                w = np.concatenate([np.zeros(me), np.where(act, mu, 0.0), np.ones(len(r))])
+                e = np.concatenate([np.zeros(me), np.where(act, ge, 0.0), r])
+                both = lin.rmatvec(np.stack([w * e, w * e + np.concatenate([lam + mu * c, np.zeros(len(w) - me)])], 1))
+                wc = w.copy()
+                wc[:me] = mu
+                return both[:, 0], both[:, 1], wc, lin.gauss_newton(wc, res.curvature(z, w * e))
+
+            grad_f, grad, wc, H = model(act)
             stat = float(np.abs(np.where(S.pushed_out(z, grad), 0.0, grad)).max(initial=0.0)) / \
                 (1.0 + float(np.abs(grad_f).max(initial=0.0)))
-            # Gauss-Newton Hessian of Phi: the equality rows weighted by mu join the banded product
-            wc = w.copy()
-            wc[:me] = mu
-            H = lin.gauss_newton(wc, res.curvature(z, w * e))
             phi0 = merit(lin.values)
+            refine = _Remodel(lin, me, mi, ge, act, mu, model) if opt.remodel else None
             accepted, zt, _, ratio, delta = S.damped_step(H, grad, z, delta, merit, phi0,
-                                                          (lin, wc) if opt.geodesic else None, opt.refusal_factor)
+                                                          (lin, wc) if opt.geodesic else None, opt.refusal_factor,
+                                                          refine)
             settled = False
             if accepted:
                 delta = max(delta / 4, 1e-12) if ratio > 0.75 else delta * 4 if ratio < 0.25 else delta
