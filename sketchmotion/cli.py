@@ -221,7 +221,6 @@ def cmd_detect(args) -> int:
 
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
-    from .problem.build import REST_WEIGHT
     from .render import plot_physics, save_figure
     from .solve import SolveOptions
     from .synthesis import synthesize
@@ -240,7 +239,7 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
-                     weights={"rest": REST_WEIGHT} if args.rest_poses else None, start=args.start,
+                     weights={"rest": 0.0} if args.free_ends else None, start=args.start,
                      progress=not args.quiet)
     write_bvh(sol.motion, out / "motion.bvh")
     sol.save_report(out / "report.json")
@@ -402,8 +401,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-prior", action="store_true", help="no transition poses from the pose prior")
     s.add_argument("--start", choices=("crouch", "sketch"), default="crouch",
                    help="the solve's starting point: the sketch with the crouches a jump needs (default), or as it is")
-    s.add_argument("--rest-poses", action="store_true",
-                   help="begin and end in the sketch's pose where the motion is at rest (weighted like the transition poses)")
+    s.add_argument("--free-ends", action="store_true",
+                   help="no pull towards the sketch's pose at the first and last frame (by default the motion "
+                        "begins and ends in it where it is at rest there)")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
     s.add_argument("--max-iterations", type=int, help="solver iterations (default: the backend's)")
     s.add_argument("--quiet", action="store_true")

@@ -13,7 +13,10 @@ from sketchmotion.solve.casadi_solver import IpoptOptions, kkt_residual, solve_c
 @pytest.fixture(scope="module")
 def short():
     sk = load_sketch(example_path("broad-jump"))
-    return build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),), parts=sk.parts))
+    # free ends (no rest poses): pinned to standing at frames 0 and 11 around a squat at frame 5
+    # the problem has two minima 20% apart, which the two solvers reach one each
+    return build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),), parts=sk.parts),
+                         weights={"rest": 0.0})
 
 
 def test_ipopt_runs_on_the_same_problem_and_reports_like_torch(short):

@@ -19,10 +19,9 @@ from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, Flig
 # Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
 # angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0,
-                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 0.0}
-# weights['rest'] that makes a motion begin and end in the sketch's pose (the transition poses'
-# weight; off by default, see build_problem)
-REST_WEIGHT = 10.0
+                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0}
+# the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
+REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
 
 
@@ -122,8 +121,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     ``transition_poses`` maps frame -> pose (n,) (section 5: from the pose prior and IK, or the
     user): the joints below the root follow it at that frame, weighted by ``weights['transition']``
     per rad^2 (the root's place and heading stay the contacts' and momentum's to decide).
-    With ``weights['rest']`` > 0 (:data:`REST_WEIGHT`: the CLI's ``--rest-poses``) the joints
-    follow the sketch's pose at the first and last frame where the motion is at rest there.
+    With ``weights['rest']`` > 0 (the default, :data:`REST_WEIGHT`; 0: the CLI's ``--free-ends``)
+    the joints follow the sketch's pose at the first and last frame where the motion is at rest there.
     ``shape`` says whether the curves' shape conditions are 'hard' inequalities or 'soft'
     penalties (the default: with knots at fixed times the conditions can exclude every motion a
     planted foot can make, while the momentum equalities themselves stay hard)."""
@@ -223,12 +222,12 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         pb.inequalities.append(BallLimit("ball_limit", tuple(map(int, cols)), tuple(map(float, limits))))
     joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
     # the sketch's pose where the motion begins and ends at rest (weights['rest'] per rad^2):
-    # nothing in the physics or the objective picks a pose to stand in (before the ball joints
-    # were limited the broad jump began and ended squatting, COM at 65% of its standing height,
-    # trunk folded 145 deg onto the thighs; now it begins at 99% and ends at 93%, knees bent
-    # 50 deg). Off by default: at REST_WEIGHT
-    # the take-off's sagittal angular momentum loses figure 6's dip (with the prior p2 ends 0.09
-    # above p1 = 0)
+    # nothing in the physics or the rest of the objective picks a pose to stand in, and a solver
+    # that gets closer to the minimum finds that staying in a squat costs least: without it the
+    # broad jump begins with knee / hip 71 / 135 deg (COM at 65% of its standing height) and
+    # ends at 110 / 130, the twist jumps end at 81 / 100. At 3 it begins at 2 / 32 and ends at
+    # 2 / 18 (97% / 99%); stiffer pins cost figure 6's dip: the takeoff's sagittal p1 - p2 is
+    # 5.0 kg m^2/s without, 3.3 at 3, 0.2 at 10 and -0.1 at 30 (broad jump, with the prior).
     for i, f in ((0, 0), (len(st) - 1, T - 1)):
         if st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
             pb.objectives.append(Keyframe(f"rest:{f}", (f,) * len(joint_dofs), tuple(joint_dofs),
