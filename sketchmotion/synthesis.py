@@ -125,7 +125,19 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         # 31.11 solved cold; 2.0 s against 4.1 s and 22 s)
         opt = options or (SolveOptions(max_iterations=1) if warm_start is not None else SolveOptions())
         opt = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
-        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=state)
+        multipliers = state
+        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=multipliers)
+        if report.status == "infeasible" and opt.remodel:
+            # the remodelled trials take bolder steps, which can end in a basin the projection
+            # cannot leave (the stiff-knee adult's broad jump with the prior); the damped trials'
+            # continuation is the fallback, its result kept when it is feasible
+            again = solve_torch(pb, q0, p0, replace(opt, remodel=False), multipliers=multipliers)
+            if again[2].status != "infeasible":
+                spent = report.seconds
+                q, params, report, state = again
+                report.seconds += spent
+                report.message = ("the remodelled solve ended infeasible; solved again with damped trials"
+                                  + (f": {report.message}" if report.message else ""))
     else:
         from .solve.casadi_solver import solve_casadi
         q, params, report = solve_casadi(pb, q0, p0, options)

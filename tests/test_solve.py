@@ -429,6 +429,29 @@ def test_refused_trials_remodelled_with_the_limits_they_activate():
         assert not sol.report.violated and sol.quality()["flight_com_acceleration_error"] <= 1e-3
 
 
+def test_an_infeasible_remodelled_solve_falls_back_on_damped_trials(monkeypatch):
+    """Where the remodelled continuation ends infeasible (the stiff-knee adult's broad jump with
+    the prior), synthesize solves again with damped trials and keeps that result when it is
+    feasible, saying so in the report. Here the first solve is made to report infeasible."""
+    import sketchmotion.synthesis as synthesis
+    calls = []
+    real = synthesis.solve_torch
+
+    def solve(pb, q0, p0, opt, multipliers=None):
+        calls.append(opt.remodel)
+        first = len(calls) == 1                     # (kept short: its result is thrown away)
+        q, p, rep, st = real(pb, q0, p0, replace(opt, max_iterations=3) if first else opt, multipliers=multipliers)
+        if first:
+            rep.status = "infeasible"
+        return q, p, rep, st
+    from dataclasses import replace
+    monkeypatch.setattr(synthesis, "solve_torch", solve)
+    sol = sm.synthesize("broad-jump", progress=False)
+    assert calls == [True, False]
+    assert sol.report.status == "converged" and not sol.report.violated
+    assert sol.report.message.startswith("the remodelled solve ended infeasible; solved again with damped trials")
+
+
 def test_warm_start_after_changing_one_keyframe(broad_jump):
     """The peak keyframe 3 cm higher, re-solved from the previous solution: feasible again, in a
     few steps, and in the previous motion's basin (an animator's edit should not jump to another
