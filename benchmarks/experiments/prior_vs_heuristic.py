@@ -1,6 +1,6 @@
 """Experiment (about 50 s): the broad jump with the pose prior's transition poses against without
-them (the crouched start alone), with the sketch's own poses in their place, and with the rest
-poses (weights['rest']), with a prior seeded from the shared mocap too (real standing jumps
+them (the crouched start alone), with the sketch's own poses in their place, and with free
+ends (weights['rest'] = 0: no rest poses), with a prior seeded from the shared mocap too (real standing jumps
 among its examples), set beside real standing jumps; and, with and without the prior, from
 the sketch as it is (start='sketch') instead of the crouched start: which of the two makes the
 crouch.
@@ -25,7 +25,6 @@ import torch
 import sketchmotion as sm
 from sketchmotion.detect import detect
 from sketchmotion.kinematics import center_of_mass
-from sketchmotion.problem.build import REST_WEIGHT
 from sketchmotion.transitions import leg_flexion
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
@@ -58,10 +57,10 @@ def main():
     print("-" * len(head))
     # the last row: the sketch's own poses (straight legs) as the transition poses, at the frames
     # the prior's are given, with the prior's weight: the suggestion an animator without a prior has
-    runs = [("prior", lambda first: {}), ("prior, rest poses", lambda first: {"weights": {"rest": REST_WEIGHT}}),
+    runs = [("prior", lambda first: {}), ("prior, free ends", lambda first: {"weights": {"rest": 0.0}}),
             ("prior, sketch start", lambda first: {"start": "sketch"}),
             ("no prior (heuristic)", lambda first: {"use_prior": False}),
-            ("no prior, rest poses", lambda first: {"use_prior": False, "weights": {"rest": REST_WEIGHT}}),
+            ("no prior, free ends", lambda first: {"use_prior": False, "weights": {"rest": 0.0}}),
             ("no prior, sketch start", lambda first: {"use_prior": False, "start": "sketch"}),
             ("sketch's poses", lambda first: {"transition_poses": {
                 f: first.problem.q_sketch[f].copy() for f in first.transition_poses}})]
