@@ -584,9 +584,9 @@ def test_the_cyclic_gc_pauses_during_the_solve_and_comes_back(short_problem):
 def test_the_crouch_comes_from_the_crouched_start(broad_jump):
     """From the sketch as it is (start='sketch', the prior's transition poses blended in) the
     broad jump still converges and flies on its parabola, and crouches less deeply: the depth
-    of the countermovement is largely the start heuristic's basin (knee 60 against 99 deg here;
-    22 before trials refused for newly active limits were remodelled instead of damped); an
-    unknown start is refused."""
+    of the countermovement is largely the start heuristic's basin (knee 43 against 96 deg here;
+    22 against 99 before trials refused for newly active limits were remodelled and the rest
+    poses were the default); an unknown start is refused."""
     from sketchmotion.transitions import leg_flexion
     flat = sm.synthesize("broad-jump", start="sketch", progress=False)
     assert flat.report.status == "converged" and flat.quality()["flight_com_acceleration_error"] <= 1e-3
