@@ -257,8 +257,8 @@ def test_the_prior_extends_at_takeoff_where_the_heuristic_stays_bent(broad_jump)
     broad jump goes from a deep crouch to the extended legs of a real takeoff (the DeepMimic
     jump the seed holds: knee 32, hip 7 deg at its takeoff frame; CMU's and SFU's standing jumps
     21-39 and 4-40), where the crouched start alone leaves the knees and hips bent. Angles from
-    joint positions (:func:`~sketchmotion.transitions.leg_flexion`). Measured: deepest knee 99
-    deg, at the takeoff frame knee / hip 29 / 19 against 53 / 70 without the prior."""
+    joint positions (:func:`~sketchmotion.transitions.leg_flexion`). Measured: deepest knee 96
+    deg, at the takeoff frame knee / hip 30 / 31 against 53 / 73 without the prior."""
     from sketchmotion.transitions import leg_flexion
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character

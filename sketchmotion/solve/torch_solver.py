@@ -11,9 +11,9 @@ a sum of squares: each step solves (J^T W J + delta D) dz = -J^T W e with the bl
 Gauss-Newton matrix (banded Cholesky and a Schur complement for the stage parameters,
 :mod:`.linear`); delta is the Levenberg-Marquardt damping, adapted by the ratio of actual to
 predicted decrease (a trial refused because its step activated inequality rows the model
-lacked is solved again with them, :class:`_Remodel`). When a subproblem has settled (at most a few steps, ended early when the
-merit stops falling) the multipliers are updated (first order) if the violation fell by 4x,
-else mu grows tenfold. Gauss-Newton ignores the constraints'
+lacked is solved again with them, :class:`_Remodel`). When a subproblem has settled (at most a
+few steps, ended early when the merit stops falling) the multipliers are updated (first order)
+if the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
 phase 2 therefore projects the iterate onto the constraints again (Levenberg-Marquardt on
 |c|^2 + |min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to
@@ -110,10 +110,13 @@ class SolveOptions:
     settle_undamped: bool = False
     # A trial refused because its step carried inactive inequality rows (ball limits, sole
     # clearances) across their bounds is solved again at the same damping with those rows in the
-    # model (:class:`_Remodel`), instead of damped tenfold. On the broad jump 23 steps to
-    # objective 23.74 instead of 29 to 32.16, twist jumps 29 to 26.68 instead of 52 to 28.67,
-    # the child's and the three-legged creature's broad jumps 33 and 34 steps (8.01, 21.66)
-    # where they crawled to the 60-step cap (21.90, 31.83).
+    # model (:class:`_Remodel`), instead of damped tenfold. With free ends (weights['rest'] = 0,
+    # as when it came): broad jump 23 steps to objective 23.74 instead of 29 to 32.16, twist
+    # jumps 29 to 26.68 instead of 52 to 28.67, the child's and the three-legged creature's broad
+    # jumps 33 and 34 steps (8.01, 21.66) where they crawled to the 60-step cap (21.90, 31.83).
+    # With the rest poses (the default since): broad jump 21 steps against 25, twist jumps 20
+    # against the cap, the one-footed hop 36 against the cap; the stiff-knee adult ends
+    # infeasible, where synthesize falls back on damped trials (feasible at the cap).
     remodel: bool = True
     progress: bool = True
     callback: Callable | None = None
