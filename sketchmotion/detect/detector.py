@@ -300,13 +300,13 @@ def _floor(R, p, samples) -> float:
     return float(np.percentile(_lowest(R, p, samples).min(axis=1), 2))
 
 
-def _contact_floor(contacts, lows, bodies, fallback: float) -> float:
-    """Floor height from where the feet rest: the duration-weighted 25th percentile of the lowest
-    geometry point of the foot contacts. Geometry alone misleads on real rigs: a pointed foot's
+def _contact_floor(contacts, heights, bodies, fallback: float) -> float:
+    """Floor height from where the feet rest: the duration-weighted 25th percentile of the foot
+    contacts' held heights (:func:`_held_height`). Geometry alone misleads on real rigs: a pointed foot's
     capsule dips below the floor that a flat foot stands on (ballet relevés put the 2nd percentile
     of the lowest point 5-7 cm under the stance height of CMU's Character Creator rigs)."""
     seg = {b.name: b.segment for b in bodies}
-    h = np.array([lo for c, lo in zip(contacts, lows) if seg[c.body] in ("foot", "toes")])
+    h = np.array([lo for c, lo in zip(contacts, heights) if seg[c.body] in ("foot", "toes")])
     w = np.array([c.last - c.first + 1 for c in contacts if seg[c.body] in ("foot", "toes")], float)
     if not len(h):
         return fallback

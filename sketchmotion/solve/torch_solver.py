@@ -313,9 +313,14 @@ class _Remodel:
     def __init__(self, lin, me, mi, ge, act, mu, model):
         self.lin, self.me, self.mi, self.ge, self.act0, self.mu = lin, me, mi, ge, act, mu
         self.act, self.model = act.copy(), model
+        self._last = (None, None)
 
     def _jd(self, d):
-        return self.lin.matvec(d)[self.me:self.me + self.mi]
+        """J d on the inequality rows (kept for the last d: a refused trial's predicted decrease
+        and its remodel read the same step)."""
+        if self._last[0] is not d:
+            self._last = (d, self.lin.matvec(d)[self.me:self.me + self.mi])
+        return self._last[1]
 
     def __call__(self, d):
         """(H, grad, Gauss-Newton weights) of the model whose active rows are those active at z
