@@ -265,3 +265,56 @@ def test_kinematics_take_numpy_poses_and_refuse_a_frame_rate_that_is_not_one(rng
             with pytest.raises(ValueError, match="fps must be a positive number"):
                 f(ch, torch.as_tensor(q), fps)
         f(ch, torch.as_tensor(q), np.int64(30))
+
+
+def test_centre_of_pressure_agrees_with_mujoco_inverse_dynamics(rng):
+    """The centre of pressure that the momentum's change needs (kinematics/pressure.py, from the
+    interval momenta's second differences) is where MuJoCo's inverse dynamics puts the line of
+    the external force: mj_inverse gives the wrench on the free root (qfrc_inverse[:6], gravity
+    accounted for) that the motion needs, and the floor point about which it has no horizontal
+    moment is the centre of pressure. The motion moves the root's place and every Euler joint
+    quadratically in time (exact velocities and accelerations for MuJoCo), sampled at 2000 fps
+    (the differences' error is O(h^2))."""
+    from sketchmotion.kinematics.pressure import pressure_centre
+    from sketchmotion.io.mjcf import character_to_mjcf
+    ch = preset("adult-male")
+    model = mujoco.MjModel.from_xml_string(character_to_mjcf(ch, floor=False))
+    model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONSTRAINT      # no joint-limit forces either
+    data = mujoco.MjData(model)
+    moving = [0, 1, 2] + [i for i, name in enumerate(ch.dof_names) if name.split(":")[1].startswith("r")]
+    q0, v, a = ch.default_q(), np.zeros(ch.n_dofs), np.zeros(ch.n_dofs)
+    q0[moving[3:]] += rng.uniform(-0.3, 0.3, len(moving) - 3)
+    v[moving], a[moving] = rng.normal(scale=0.5, size=len(moving)), rng.normal(scale=20.0, size=len(moving))
+    v[:3], a[:3] = (0.3, 0.2, 1.0), (0.5, 3.0, -2.0)          # the root: forward, braking, pushed up
+    fps = 2000.0
+    t = (np.arange(5) - 2) / fps
+    q = q0 + t[:, None] * v + 0.5 * t[:, None] ** 2 * a
+    cop, F = pressure_centre(ch, q, fps, floor=0.0)
+    data.qpos[:], data.qvel[:] = to_mujoco(ch, model, q0, v)
+    data.qacc[:] = to_mujoco(ch, model, q0, a)[1]
+    mujoco.mj_inverse(model, data)
+    f, tau = data.qfrc_inverse[:3], data.qfrc_inverse[3:6]   # the root's rotation is the identity: world axes
+    p = data.qpos[:3]
+    assert np.abs(F[2] - f).max() < 1e-6 * np.abs(f).max()               # measured 1e-7
+    dz, dx = (tau[0] + p[1] * f[2]) / f[1], (p[1] * f[0] - tau[2]) / f[1]
+    assert np.abs(cop[2] - [p[0] - dx, 0.0, p[2] - dz]).max() < 1e-6          # m (2e-8; the torque moves it 2.7 cm)
+    assert np.isnan(cop[[0, -1]]).all()                                      # no difference at the ends
+
+
+def test_pressure_outside_the_supporting_soles():
+    """Standing still, the centre of pressure is under the COM: inside the feet (0), and as far
+    behind a box of the toes alone as the COM is behind the toes' nearest point."""
+    from sketchmotion.kinematics.pressure import pressure_outside
+    from sketchmotion.problem import sole_points
+    ch = preset("adult-male")
+    q = np.tile(ch.default_q(), (5, 1))
+    feet = [(ch.body_index(b), sole_points(ch.bodies[ch.body_index(b)]), range(5)) for b in ch.bodies_of("foot", "toes")]
+    out = pressure_outside(ch, q, 30.0, feet)
+    assert np.isnan(out[[0, -1]]).all() and np.all(out[1:-1] == 0.0)
+    toes = [h for h in feet if ch.bodies[h[0]].segment == "toes"]
+    fk = forward_kinematics(ch, torch.tensor(q))
+    front = min(float((sole_points(ch.bodies[b]) @ fk.R[0, b].numpy().T + fk.p[0, b].numpy())[:, 2].min()) for b, _, _ in toes)
+    C = center_of_mass(ch, torch.tensor(q)).numpy()
+    assert front > C[0, 2] + 0.05
+    np.testing.assert_allclose(pressure_outside(ch, q, 30.0, toes)[1:-1], front - C[0, 2], atol=1e-9)
+    assert np.isnan(pressure_outside(ch, q, 30.0, [])).all()                 # nothing supports

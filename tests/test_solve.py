@@ -275,7 +275,7 @@ def test_report_json_has_the_documented_fields(broad_jump, tmp_path):
     doc = json.loads(path.read_text())
     for key in ("frames", "fps", "dofs", "variables", "constraints", "stages", "solve_seconds", "iterations",
                 "status", "objective", "objective_terms", "max_violation", "flight_com_acceleration_error",
-                "flight_angular_momentum_drift", "contact_slide", "penetration"):
+                "flight_angular_momentum_drift", "contact_slide", "penetration", "pressure_outside_support"):
         assert key in doc, key
     assert doc["frames"] == 60 and doc["dofs"] == 51 and doc["character"] == "adult-male"
     assert [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]

@@ -10,8 +10,9 @@ import numpy as np
 import torch
 
 from ..kinematics import forward_kinematics, motion_momentum
+from ..kinematics.pressure import pressure_outside
 from ..motion import Motion
-from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem
+from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem, sole_points
 from ..rotations import quat_angle
 
 # statuses: converged | max_iterations | infeasible | interrupted | stopped (by a callback)
@@ -102,8 +103,10 @@ def quality(pb: Problem, q) -> dict:
     """Physical checks of poses q (T, n) against the problem, from the kinematics module:
     flight COM acceleration error (m/s^2, second differences inside flights), angular momentum drift
     (relative to its mean magnitude, absolute in kg m^2/s when that is below 1), foot slide
-    during positional contacts (m), penetration of the sole points below the floor (m), and
-    the worst joint-limit excess (rad or m)."""
+    during positional contacts (m), penetration of the sole points below the floor (m), the
+    worst joint-limit excess (rad or m), and how far the centre of pressure that the motion's
+    momentum needs lies outside the soles the contacts hold, at worst over the ground stages'
+    inner frames (m, :func:`~..kinematics.pressure.pressure_outside`)."""
     ch = pb.character
     qt = torch.as_tensor(np.array(q, dtype=np.float64))
     with torch.no_grad():
@@ -140,5 +143,12 @@ def quality(pb: Problem, q) -> dict:
     ball = quat_angle(u / np.linalg.norm(u, axis=-1, keepdims=True), [1.0, 0.0, 0.0, 0.0]) - max_angles \
         if len(cols) else np.zeros(1)
     limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max(), ball.max()))
+    # the centre of pressure against the soles of the bodies the contacts hold (not a constraint:
+    # the momentum rules do not place it; see benchmarks/experiments/centre_of_pressure.py)
+    holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
+    out = pressure_outside(ch, qn, pb.fps, holds) if holds else np.full(len(qn), np.nan)
+    inner = np.concatenate([np.arange(a + 1, b) for kind, a, b in pb.stages if kind != "flight"] or [np.zeros(0, int)])
+    worst = out[inner.astype(int)]
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
-            "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit}
+            "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit,
+            "pressure_outside_support": float(np.nanmax(worst)) if np.isfinite(worst).any() else 0.0}

@@ -1,0 +1,90 @@
+"""Experiment (about 30 s): where the floor would have to push. For synthesized motions and for
+real clips, the centre of pressure that each ground frame's change of momentum needs
+(:func:`sketchmotion.kinematics.pressure.pressure_centre`), measured against the box of the
+soles that support the body at that frame (:func:`~sketchmotion.kinematics.pressure.pressure_outside`):
+per motion the share of ground frames where it lies more than 5 cm outside, and the median,
+90th percentile and largest distance outside (cm).
+
+Synthesized motions: the problem's contacts hold the soles. Real clips (../shared/mocap,
+pybullet's DeepMimic jump): the detector's supporting foot contacts, the floor it estimates,
+every frame subsampled to 30 fps like the examples (a force is a second difference: at 120 fps
+the capture's jitter is four times louder), the character's mass model de Leva's (not the
+performer's). The momentum rules of the paper's section 6 do not place the centre of pressure, so the
+synthesized rows show what they leave; the real rows how far the same measurement strays on
+motion a floor did hold up.
+
+    .venv/bin/python benchmarks/experiments/centre_of_pressure.py
+"""
+from pathlib import Path
+
+import numpy as np
+
+import sketchmotion as sm
+from sketchmotion.detect import detect
+from sketchmotion.kinematics.pressure import pressure_outside
+from sketchmotion.problem import ContactPoint, sole_points
+
+MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
+CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001", "sfu_0005_JumpRope001", "sfu_0005_Jogging001",
+         "bandai2_run_normal_001")
+
+
+def row(label, d):
+    d = d[np.isfinite(d)]
+    if not len(d):
+        return
+    print(f"{label:<40} {len(d):7d} {np.mean(d > 0.05):9.2f} {100 * np.median(d):8.1f} "
+          f"{100 * np.percentile(d, 90):8.1f} {100 * d.max():8.1f}")
+
+
+def synthesized(label, **kw):
+    sol = sm.synthesize(progress=False, **kw)
+    pb = sol.problem
+    ch = pb.character
+    holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
+    inner = np.concatenate([np.arange(a + 1, b) for k, a, b in pb.stages if k != "flight"])
+    for name, q in (("sketch", pb.q_sketch), ("synthesized", sol.motion.q)):
+        if name == "sketch" and kw.get("use_prior") is False:
+            continue
+        row(f"{label}, {name}", pressure_outside(ch, q, pb.fps, holds)[inner])
+
+
+def real(label, motion):
+    det = detect(motion)
+    step = max(1, int(round(motion.fps / 30)))
+    ch = motion.character
+    holds = []
+    for c in det.contacts:
+        if c.support and ch.bodies[ch.body_index(c.body)].segment in ("foot", "toes"):
+            k = ch.body_index(c.body)
+            holds.append((k, sole_points(ch.bodies[k]), [f // step for f in c.frames if f % step == 0]))
+    d = pressure_outside(ch, motion.q[::step], motion.fps / step, holds, floor=float(det.params["ground"]))
+    held = np.zeros(len(d), bool)
+    for _, _, f in holds:
+        held[f] = True
+    inner = held & np.r_[False, held[:-1]] & np.r_[held[1:], False]       # a held frame between held ones
+    row(label, d[inner])
+
+
+def main():
+    head = f"{'motion':<40} {'frames':>7} {'> 5 cm':>9} {'median':>8} {'90%':>8} {'max':>8}"
+    print(head)
+    print("-" * len(head))
+    synthesized("broad jump", sketch="broad-jump")
+    synthesized("broad jump, no prior", sketch="broad-jump", use_prior=False)
+    synthesized("twist jumps", sketch="twist-jumps")
+    if MOCAP.is_dir():
+        from sketchmotion.io.bvh import load_bvh
+        for c in CLIPS:
+            if (MOCAP / f"{c}.bvh").exists():
+                real(c, load_bvh(MOCAP / f"{c}.bvh").motion)
+    try:
+        from sketchmotion.io.deepmimic import clip_paths, load_deepmimic
+        real("deepmimic jump", load_deepmimic(clip_paths()["jump"]))
+    except Exception as e:                    # pybullet not installed: no DeepMimic clips
+        print(f"(DeepMimic jump skipped: {e})")
+    print("cm outside the box of the supporting soles; ground frames between two ground frames")
+
+
+if __name__ == "__main__":
+    main()
