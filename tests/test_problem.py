@@ -150,12 +150,21 @@ def test_a_foot_the_sketch_lifts_in_a_ground_stage_keeps_clear_of_the_floor():
                        if isinstance(t, GroundClearance))
 
 
-@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps", "one-foot hop"])
+@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps", "one-foot hop", "twist-jumps, pressure"])
 def test_torch_and_casadi_evaluate_the_same_problem(name):
     """At random points x, every residual, inequality (the hop's swing margins among them) and
-    the objective agree to 1e-9."""
+    the objective agree to 1e-9; with weights['pressure'] the centre-of-pressure terms too, as
+    objectives and as inequalities."""
+    from dataclasses import replace
+
+    from sketchmotion.problem import CenterOfPressure
     from sketchmotion.problem.casadi_eval import casadi_problem_function
-    pb = build_problem(one_foot_hop() if name == "one-foot hop" else load_sketch(example_path(name)))
+    sk = one_foot_hop() if name == "one-foot hop" else load_sketch(example_path(name.split(",")[0]))
+    pb = build_problem(sk, weights={"pressure": 10.0} if "pressure" in name else None)
+    if "pressure" in name:
+        cops = [o for o in pb.objectives if isinstance(o, CenterOfPressure)]
+        assert len(cops) == 3                                   # every ground stage
+        pb.inequalities.append(replace(cops[1], name="pressure:hard"))
     F = casadi_problem_function(pb)
     rng = np.random.default_rng(7)
     for _ in range(3):
@@ -239,3 +248,21 @@ def test_ball_limit_rows_measure_the_rotation_angle_against_each_joints_range():
     g = g.reshape(3, len(cols))
     assert g[:, j] == pytest.approx([0.01, 0.0, -0.01], abs=2e-4)
     assert np.all(g[:, np.arange(len(cols)) != j] > 0)                 # the others sit at their zero pose
+
+
+def test_the_curve_derivative_map_is_the_curves_time_derivative():
+    """curve_basis(derivative=True) (the centre-of-pressure term's ground force and torque) is the
+    time derivative of the curve it maps to, C1 across the inner knots; checked against central
+    differences of the curve itself."""
+    from sketchmotion.problem.terms import curve_basis
+    rng = np.random.default_rng(11)
+    knots, fr = rng.normal(size=(4, 3)), (0.0, 0.6, 0.93, 1.0)
+    s_in, s_out = rng.normal(size=3), rng.normal(size=3)
+    t = np.linspace(0.0, 0.8, 57)[1:-1]
+
+    def S(tt, derivative=False):
+        H, h_in, h_out = curve_basis(tt, 0.0, 0.8, fr, derivative=derivative)
+        return H.T @ knots + h_in[:, None] * s_in + h_out[:, None] * s_out
+    h = 1e-6
+    np.testing.assert_allclose(S(t, True), (S(t + h) - S(t - h)) / (2 * h), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(S(np.array([0.0, 0.8]), True), np.stack([s_in, s_out]), atol=1e-12)   # the end slopes

@@ -15,20 +15,29 @@ from sketchmotion.problem import ContactPoint, GroundClearance, GroundMomentum, 
 from sketchmotion.solve import Residuals, SolveOptions, quality
 
 
+def _short(weights=None):
+    sk = load_sketch(example_path("broad-jump"))
+    short = Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.9}),), parts=sk.parts)
+    return build_problem(short, weights=weights)
+
+
 @pytest.fixture(scope="module")
 def short_problem():
     """The broad jump's problem cut to its first 12 frames (small enough for a dense Jacobian)."""
-    sk = load_sketch(example_path("broad-jump"))
-    short = Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.9}),), parts=sk.parts)
-    return build_problem(short)
+    return _short()
 
 
-@pytest.mark.parametrize("chunk", [64, 5])
-def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, monkeypatch):
+@pytest.mark.parametrize("chunk, pressure", [(64, False), (5, False), (64, True)])
+def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, pressure, monkeypatch):
     """Coupled rows from the coloured products, separable ones (mass displacement, DOF velocity,
-    sketch) from the per-frame derivatives; the Gauss-Newton products in one chunk or several."""
+    sketch) from the per-frame derivatives; the Gauss-Newton products in one chunk or several.
+    With weights['pressure'] the centre-of-pressure rows read both curves of their stage (one
+    parameter block of 24 for the colours and the Gauss-Newton matrix)."""
     from sketchmotion.solve import residuals
     monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
+    if pressure:
+        short_problem = _short({"pressure": 10.0})
+        assert any(type(o).__name__ == "CenterOfPressure" for o in short_problem.objectives)
     R = Residuals(short_problem)
     rng = np.random.default_rng(3)
     z = R.join(short_problem.q_sketch + rng.normal(scale=0.05, size=short_problem.q_sketch.shape),
@@ -613,3 +622,34 @@ def test_a_lifted_foot_stays_lifted_through_a_one_footed_stage():
             on = np.flatnonzero(t.margin)
             y = body_points(ch, qt[on], t.body, t.points)[..., 1].numpy()
             assert y.min() >= SWING_CLEARANCE - 1e-6
+
+
+def test_the_centre_of_pressure_weight_keeps_the_push_over_the_feet(broad_jump):
+    """weights['pressure'] (off by default) penalizes the centre of pressure that the ground
+    curves imply outside the supporting soles. At 10 the broad jump meets every tolerance, its
+    push stays over the feet on more ground frames by the kinematics' own measure
+    (kinematics/pressure.py: the share of frames more than 5 cm outside 0.17 against 0.51), and
+    it crouches as the captured jumps do instead of folding at the hips (measured: deepest knee /
+    hip 70 / 75 deg, COM 0.83 of standing; by default 96 / 138, 0.60; CMU 01_01's takeoffs 79 /
+    66, 0.81)."""
+    from sketchmotion.kinematics.pressure import pressure_outside
+    from sketchmotion.problem import sole_points
+    from sketchmotion.transitions import leg_flexion
+    sol = sm.synthesize("broad-jump", weights={"pressure": 10.0}, progress=False)
+    assert sol.report.status == "converged" and not sol.report.violated
+    assert sol.quality()["flight_com_acceleration_error"] <= 1e-3 and "pressure:0" in sol.report.objective_terms
+
+    def share_out(s):
+        pb = s.problem
+        holds = [(t.body, sole_points(pb.character.bodies[t.body]), t.frames) for t in pb.equalities
+                 if isinstance(t, ContactPoint)]
+        inner = np.concatenate([np.arange(a + 1, b) for k, a, b in pb.stages if k != "flight"])
+        d = pressure_outside(pb.character, s.motion.q, pb.fps, holds)[inner]
+        return np.mean(d[np.isfinite(d)] > 0.05)
+    assert share_out(sol) < 0.5 * share_out(broad_jump)
+    (_, a, b) = sol.problem.stages[0]
+    knee, hip = leg_flexion(sol.problem.character, sol.motion.q)
+    assert knee[a:b + 1].max() <= 85 and hip[a:b + 1].max() <= 90
+    y = center_of_mass(sol.problem.character, torch.tensor(sol.motion.q)).numpy()[:, 1]
+    y0 = center_of_mass(sol.problem.character, torch.tensor(sol.problem.character.default_q()[None])).numpy()[0, 1]
+    assert y[a:b + 1].min() >= 0.75 * y0

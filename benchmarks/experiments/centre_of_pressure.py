@@ -15,38 +15,55 @@ motion a floor did hold up.
 
     .venv/bin/python benchmarks/experiments/centre_of_pressure.py
 """
+import time
 from pathlib import Path
 
 import numpy as np
+import torch
 
 import sketchmotion as sm
 from sketchmotion.detect import detect
+from sketchmotion.kinematics import center_of_mass
 from sketchmotion.kinematics.pressure import pressure_outside
 from sketchmotion.problem import ContactPoint, sole_points
+from sketchmotion.transitions import leg_flexion
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
 CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001", "sfu_0005_JumpRope001", "sfu_0005_Jogging001",
          "bandai2_run_normal_001")
 
 
-def row(label, d):
+def row(label, d, extra=""):
     d = d[np.isfinite(d)]
     if not len(d):
         return
-    print(f"{label:<40} {len(d):7d} {np.mean(d > 0.05):9.2f} {100 * np.median(d):8.1f} "
-          f"{100 * np.percentile(d, 90):8.1f} {100 * d.max():8.1f}")
+    print(f"{label:<46} {len(d):7d} {np.mean(d > 0.05):9.2f} {100 * np.median(d):8.1f} "
+          f"{100 * np.percentile(d, 90):8.1f} {100 * d.max():8.1f}   {extra}")
+
+
+def _crouch(sol) -> str:
+    """The first ground stage's deepest knee / hip flexion (deg) and lowest COM (fraction of standing)."""
+    ch, q = sol.problem.character, sol.motion.q
+    (_, a, b) = sol.problem.stages[0]
+    knee, hip = leg_flexion(ch, q)
+    y = center_of_mass(ch, torch.as_tensor(np.array(q))).numpy()[:, 1]
+    y0 = center_of_mass(ch, torch.as_tensor(ch.default_q()[None])).numpy()[0, 1]
+    return f"crouch {knee[a:b + 1].max():.0f} / {hip[a:b + 1].max():.0f} deg, COM {y[a:b + 1].min() / y0:.2f}"
 
 
 def synthesized(label, **kw):
+    t = time.perf_counter()
     sol = sm.synthesize(progress=False, **kw)
+    seconds = time.perf_counter() - t
     pb = sol.problem
     ch = pb.character
     holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
     inner = np.concatenate([np.arange(a + 1, b) for k, a, b in pb.stages if k != "flight"])
     for name, q in (("sketch", pb.q_sketch), ("synthesized", sol.motion.q)):
-        if name == "sketch" and kw.get("use_prior") is False:
+        if name == "sketch" and (kw.get("use_prior") is False or "weights" in kw):
             continue
-        row(f"{label}, {name}", pressure_outside(ch, q, pb.fps, holds)[inner])
+        row(f"{label}, {name}", pressure_outside(ch, q, pb.fps, holds)[inner],
+            "" if name == "sketch" else _crouch(sol) + f"; {sol.report.iterations} steps, {seconds:.1f} s")
 
 
 def real(label, motion):
@@ -67,12 +84,16 @@ def real(label, motion):
 
 
 def main():
-    head = f"{'motion':<40} {'frames':>7} {'> 5 cm':>9} {'median':>8} {'90%':>8} {'max':>8}"
+    head = f"{'motion':<46} {'frames':>7} {'> 5 cm':>9} {'median':>8} {'90%':>8} {'max':>8}"
     print(head)
     print("-" * len(head))
     synthesized("broad jump", sketch="broad-jump")
     synthesized("broad jump, no prior", sketch="broad-jump", use_prior=False)
     synthesized("twist jumps", sketch="twist-jumps")
+    for w in (1.0, 10.0):
+        synthesized(f"broad jump, pressure {w:g}", sketch="broad-jump", weights={"pressure": w})
+        synthesized(f"broad jump, no prior, pressure {w:g}", sketch="broad-jump", use_prior=False, weights={"pressure": w})
+    synthesized("twist jumps, pressure 10", sketch="twist-jumps", weights={"pressure": 10.0})
     if MOCAP.is_dir():
         from sketchmotion.io.bvh import load_bvh
         for c in CLIPS:

@@ -11,7 +11,7 @@ from ..detect import Detection, detect
 from ..detect.geometry import surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
-from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
+from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
                     FlightMomentum, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
 
 # objective weights: kg m^2 (mass displacement) and per-DOF squares (rad^2, m^2), per frame pair;
@@ -19,7 +19,13 @@ from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, Flig
 # Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
 # angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.001, "static_balance": 10.0,
-                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0}
+                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0}
+# weights['pressure'] (per m^2 of the centre of pressure's distance outside the supporting soles,
+# times F_y / M g, per interval of a ground stage: :class:`CenterOfPressure`) is off by default:
+# at 10 the broad jump crouches like the captured jumps (knee / hip 70 / 75 deg, COM 0.83 of
+# standing) in 31 steps, 5.0 s instead of 2; at 1, 3 and 30 the solves fall into the folded
+# crouch of the default (97-104 / 138-150) or stop at the cap: which basin is chaotic in the weight
+# (benchmarks/experiments/centre_of_pressure.py).
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
@@ -88,6 +94,30 @@ def check_weights(weights: dict | None) -> None:
            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not np.isfinite(v) or v < 0]
     if bad:
         raise ValueError(f"weight {bad[0][0]!r} must be a finite number >= 0, got {bad[0][1]!r}")
+
+
+def _pressure_term(ch, i, intervals, contacts, R, p, fps, knots, slope_in, slope_out, weight):
+    """Ground stage ``i``'s soft :class:`CenterOfPressure` term: per interval, the box of the
+    sole points of the bodies that support at either of its frames, posed as the sketch poses
+    them (the contacts hold those bodies where the sketch has them); intervals with no support
+    at either frame are left out (a touch-down's first). None when no interval has support."""
+    kept, boxes = [], []
+    for a in intervals:
+        pts = []
+        for c in contacts:
+            if c.support:
+                b = ch.body_index(c.body)
+                pts += [R[f, b] @ sole_points(ch.bodies[b]).T + p[f, b][:, None] for f in (a, a + 1) if c.first <= f <= c.last]
+        if pts:
+            x = np.concatenate(pts, axis=1)
+            kept.append(a)
+            boxes.append((float(x[0].min()), float(x[0].max()), float(x[2].min()), float(x[2].max())))
+    if not kept:
+        return None
+    mid = (np.asarray(intervals) + 0.5) / fps
+    return CenterOfPressure(f"pressure:{i}", tuple(kept), f"ground{i}.linear", f"ground{i}.angular", tuple(boxes),
+                            (float(mid[0]), float(mid[-1])), tuple(map(float, knots)), tuple(map(float, slope_in)),
+                            tuple(map(float, slope_out)), weight=float(weight))
 
 
 def _swing_margin(ch, b, contacts, stages, R, p, soles) -> tuple[float, ...]:
@@ -216,6 +246,11 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                     term = CurveShape(f"curve_shape:{i}:{qty}", name, scale=M if qty == "linear" else 0.1 * M,
                                       weight=w["curve_shape"])
                     (pb.inequalities if shape == "hard" else pb.objectives).append(term)
+            if w["pressure"] > 0:              # off by default: see DEFAULT_WEIGHTS
+                cop = _pressure_term(ch, i, intervals, contacts, R, p, fps, knots, M * GRAVITY if flight_in else np.zeros(3),
+                                     M * GRAVITY if flight_out else np.zeros(3), w["pressure"])
+                if cop is not None:
+                    pb.objectives.append(cop)
     pb.equalities.append(QuaternionNorm("quaternion_norm"))
     cols, limits = ch.ball_limits()
     if len(cols):

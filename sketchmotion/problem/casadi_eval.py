@@ -16,9 +16,9 @@ import numpy as np
 
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
-from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, rows_at)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, pressure_rows, rows_at)
 
 
 def _frame_functions(ch):
@@ -115,6 +115,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             ineqs.append(ca.vec(_dm(np.repeat(a[:, None], T, 1)) * w ** 2 - _dm(np.repeat(b[:, None], T, 1))))
         elif isinstance(t, CurveShape):
             ineqs.append(_curve_shape(par(t.param)))
+        elif isinstance(t, CenterOfPressure):
+            ineqs.append(_pressure(t, pb, par, C, M))
         else:
             raise NotImplementedError(f"the CasADi backend does not support the inequality term {type(t).__name__}")
     obj = 0
@@ -125,6 +127,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             v = ca.sumsqr(ca.vertcat(*[Q[d, fr] - val for fr, d, val in zip(o.frames, o.dofs, o.values)]))
         elif isinstance(o, CurveShape):
             v = ca.sumsqr(ca.fmin(_curve_shape(par(o.param)) / _dm(o.units()), 0))
+        elif isinstance(o, CenterOfPressure):
+            v = ca.sumsqr(ca.fmin(_pressure(o, pb, par, C, M), 0))
         elif o.kind == "mass_displacement":
             v = ca.sum2(md.map(T - 1)(Q[:, 1:], Q[:, :-1]))
         elif o.kind == "dof_velocity":
@@ -142,6 +146,19 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
     return ca.Function("problem", [Q, P], [ca.vertcat(*eqs) if eqs else ca.MX(0, 1),
                                           ca.vertcat(*ineqs) if ineqs else ca.MX(0, 1), obj],
                        ["q", "params"], ["equalities", "inequalities", "objective"])
+
+
+def _pressure(t: CenterOfPressure, pb: Problem, par, C, M: float):
+    """The term's rows, interval after interval (its five rows each), as the torch evaluator's."""
+    f = list(t.intervals)
+    Hd, ramp = t.tables(pb.fps)
+    dlin = ca.reshape(par(t.linear), 3, 4) @ _dm(Hd) + _dm(ramp.T)          # (3, F): columns p1..p4
+    tau = ca.reshape(par(t.angular), 3, 4) @ _dm(Hd)
+    c = 0.5 * (C[:, f] + C[:, [k + 1 for k in f]])
+    box = _dm(np.asarray(t.bounds).T)                                       # (4, F)
+    rows = pressure_rows([c[k, :] for k in range(3)], [dlin[k, :] for k in range(3)], [tau[k, :] for k in range(3)],
+                         [box[k, :] for k in range(4)], t.floor, -GRAVITY[1] * M)
+    return ca.vec(ca.vertcat(*rows))
 
 
 def _curve_shape(k):

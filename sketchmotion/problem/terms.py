@@ -10,7 +10,7 @@ Equalities (residual = 0): keyframes, positional contact points, flight COM para
 (``L_t = L``), ground-stage momentum curves (``P_t = S(t; p1..p4)``, figure 6); the momenta are
 those of the intervals between neighbouring frames (:func:`~sketchmotion.kinematics.interval_momentum`).
 Inequalities (g >= 0): ground clearance of sole points, ball-joint rotation limits, the
-curve-shape conditions. Objective
+curve-shape conditions, the ground stages' centre of pressure over their support. Objective
 terms (weighted sums of squares): mass displacement between consecutive frames, DOF velocity,
 closeness to the sketch, static balance.
 """
@@ -174,6 +174,53 @@ class CurveShape:
 
 
 @dataclass(frozen=True)
+class CenterOfPressure:
+    """The centre of pressure that a ground stage's momentum curves imply lies over its support
+    on each of the ``intervals`` (interval t: frames t, t + 1): with the ground force
+    ``F = dS_linear/dt - M g`` and the torque about the COM ``dS_angular/dt`` at the interval's
+    middle (the curves :class:`GroundMomentum` gives, parameters ``linear`` and ``angular``),
+    the point of the floor (height ``floor``) through which F gives that torque lies in the box
+    ``bounds`` (x_lo, x_hi, z_lo, z_hi per interval, world), and F pushes (F_y >= 0). Rows per
+    interval (>= 0, metres: multiplied by F_y / (M |g|)): the four box sides, then F_y / (M |g|).
+    Listed among the inequalities it is hard; among the objectives it is soft: ``weight`` times
+    the squared shortfalls (``weights['pressure']``, off by default: see ``build_problem``). The
+    paper's momentum curves alone let the push come from behind the heels (the broad jump's:
+    the implied centre of pressure 38 cm behind the feet's centre, a 26 cm foot)."""
+    name: str
+    intervals: tuple[int, ...]
+    linear: str
+    angular: str
+    bounds: tuple[tuple[float, float, float, float], ...]
+    span: tuple[float, float]            # the curves' first and last interval middles (s)
+    knots: tuple[float, float, float, float]
+    slope_in: tuple[float, float, float]  # the linear curve's end slopes (the angular one's are 0)
+    slope_out: tuple[float, float, float]
+    floor: float = 0.0
+    weight: float = 1.0          # listed among the objectives: soft, weight times the squared shortfalls
+
+    def tables(self, fps: float):
+        """The curves' derivative map at the intervals' middles: Hd (4, F), and the linear
+        curve's slope part (F, 3)."""
+        mid = (np.asarray(self.intervals) + 0.5) / fps
+        Hd, h_in, h_out = curve_basis(mid, *self.span, self.knots, derivative=True)
+        return Hd, h_in[:, None] * np.asarray(self.slope_in) + h_out[:, None] * np.asarray(self.slope_out)
+
+
+def pressure_rows(c, dlin, tau, bounds, floor: float, Mg: float) -> list:
+    """:class:`CenterOfPressure`'s five rows from components (x, y, z) of the COM ``c``, of the
+    linear curve's derivative ``dlin`` (gravity not in it) and of the torque ``tau``, and the
+    box sides ``bounds`` (x_lo, x_hi, z_lo, z_hi); ``Mg`` = M |g|. Plain arithmetic, so torch
+    tensors and CasADi expressions give the same rows. With d = (centre of pressure - c), on the
+    floor: d x F = tau, so d_z = (d_y F_z - tau_x) / F_y and d_x = (tau_z + d_y F_x) / F_y."""
+    (cx, cy, cz), (tx, _, tz), (xlo, xhi, zlo, zhi) = c, tau, bounds
+    Fx, Fy, Fz = dlin[0], dlin[1] + Mg, dlin[2]
+    dy = floor - cy
+    ux, uz = tz + dy * Fx, dy * Fz - tx          # F_y times the centre of pressure's offset from c
+    return [(Fy * (cx - xlo) + ux) / Mg, (Fy * (xhi - cx) - ux) / Mg,
+            (Fy * (cz - zlo) + uz) / Mg, (Fy * (zhi - cz) - uz) / Mg, Fy / Mg]
+
+
+@dataclass(frozen=True)
 class Objective:
     """A weighted objective term. kind: 'mass_displacement' (kg m^2 between consecutive frames),
     'dof_velocity' (rad^2 or m^2 per frame pair, DOFs in ``dofs``), 'sketch' (closeness to the
@@ -264,11 +311,12 @@ def rows_at(term) -> tuple[int, ...] | None:
     return getattr(term, "frames", getattr(term, "intervals", None))
 
 
-def curve_basis(t: np.ndarray, t0: float, t1: float, fractions=(0.0, 1 / 3, 2 / 3, 1.0)):
+def curve_basis(t: np.ndarray, t0: float, t1: float, fractions=(0.0, 1 / 3, 2 / 3, 1.0), derivative: bool = False):
     """Figure 6's curve as a linear map of its knot values and end slopes: at times t (F,),
     ``S(t) = H.T @ knots + h_in slope_in + h_out slope_out`` with H (4, F), h_in, h_out (F,):
     a C1 piecewise cubic Hermite through knots at t0 + fractions (t1 - t0), flat at the two
-    inner knots (the extremes p2, p3) and with the given slopes at the ends."""
+    inner knots (the extremes p2, p3) and with the given slopes at the ends. With
+    ``derivative`` the same map for dS/dt."""
     t = np.asarray(t, dtype=np.float64)
     knots = [t0 + f * (t1 - t0) for f in fractions]
     H = np.zeros((4, len(t)))
@@ -277,6 +325,14 @@ def curve_basis(t: np.ndarray, t0: float, t1: float, fractions=(0.0, 1 / 3, 2 / 
     for i, (ti, j) in enumerate(zip(t, seg)):
         dt = knots[j + 1] - knots[j]
         s = (ti - knots[j]) / dt
+        if derivative:
+            H[j, i] += (6 * s ** 2 - 6 * s) / dt
+            H[j + 1, i] += (6 * s - 6 * s ** 2) / dt
+            if j == 0:
+                h_in[i] = 3 * s ** 2 - 4 * s + 1
+            if j == 2:
+                h_out[i] = 3 * s ** 2 - 2 * s
+            continue
         H[j, i] += 2 * s ** 3 - 3 * s ** 2 + 1
         H[j + 1, i] += -2 * s ** 3 + 3 * s ** 2
         if j == 0:

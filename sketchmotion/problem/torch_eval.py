@@ -11,9 +11,9 @@ from ..kinematics import (LevelStates, Moments, displacement_residuals, interval
                           mass_points, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
-from .terms import (GRAVITY, BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, pressure_rows)
 
 
 @dataclass
@@ -142,6 +142,18 @@ def _contact_residuals(problem: Problem, X: torch.Tensor, pos, like: torch.Tenso
     return {t.name: piece.reshape(-1) for t, piece in zip(terms, torch.split(r, sizes))}
 
 
+def _pressure(problem, t, q, params, com):
+    """:class:`CenterOfPressure`'s rows (>= 0 where met), interval by interval."""
+    f, Hd, ramp, box = _constants(t, lambda: (_long(t.intervals), *map(_f64, t.tables(problem.fps)), _f64(t.bounds)),
+                                  problem.fps)
+    dlin = Hd.T @ param(problem, params, t.linear).reshape(4, 3) + constant(ramp, q)
+    tau = Hd.T @ param(problem, params, t.angular).reshape(4, 3)
+    c = 0.5 * (com[f] + com[f + 1])
+    rows = pressure_rows(c.unbind(1), dlin.unbind(1), tau.unbind(1), constant(box, q).unbind(1), t.floor,
+                         -GRAVITY[1] * problem.character.total_mass)
+    return torch.stack(rows, dim=1).reshape(-1)
+
+
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     """The shape conditions (>= 0) of a curve's knot values (..., 12): p1 - p2, d1 - d2 and
     -(p2 - p4)(p3 - p4) per component, (..., 9)."""
@@ -258,12 +270,17 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             ineq[t.name] = (constant(a, q) * q[:, cols] ** 2 - constant(b, q)).reshape(-1)
         elif isinstance(t, CurveShape):
             ineq[t.name] = curve_shape(param(problem, params, t.param))
+        elif isinstance(t, CenterOfPressure):
+            ineq[t.name] = _pressure(problem, t, q, params, com)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the inequality term {type(t).__name__}")
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
     for o in problem.objectives:
         if isinstance(o, (Keyframe, CurveShape)):                     # soft keyframes, soft shapes (weighted)
             obj[o.name] = grouped[o.name]
+            continue
+        if isinstance(o, CenterOfPressure):
+            obj[o.name] = constant(np.sqrt(o.weight), q) * torch.clamp(_pressure(problem, o, q, params, com), max=0.0)
             continue
         if o.kind == "mass_displacement":
             Y = all_points() if Y is None else Y

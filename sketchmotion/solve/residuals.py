@@ -32,7 +32,7 @@ from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, momen
 from ..kinematics.axes import CoordinateAxes
 from ..kinematics.rotations import cross
 from ..kinematics.dual import is_transformed
-from ..problem.terms import (BallLimit, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from ..problem.terms import (BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                              GroundClearance, GroundMomentum, QuaternionNorm)
 from ..rotations import quat_multiply
 
@@ -540,6 +540,8 @@ class Residuals:
         for t in pb.inequalities:
             if isinstance(t, CurveShape):
                 add([-1] * 9, 1, t.param)      # parameters only: no frame
+            elif isinstance(t, CenterOfPressure):
+                add(t.intervals, 5, t.linear)       # the interval's frames; both curves (one block)
             else:
                 raise NotImplementedError(f"no sparsity layout for the inequality term {type(t).__name__}")
         for o in pb.objectives:
@@ -547,6 +549,8 @@ class Residuals:
                 add(o.frames, 1)
             elif isinstance(o, CurveShape):
                 add([-1] * 9, 1, o.param)
+            elif isinstance(o, CenterOfPressure):
+                add(o.intervals, 5, o.linear)
             elif o.kind == "static_balance":
                 add(o.frames, 2)
             else:
@@ -555,7 +559,27 @@ class Residuals:
         a, po, ps = cat(anchors), cat(poff), cat(psize)
         if len(a) != self.mc:
             raise AssertionError(f"row layout has {len(a)} rows, the evaluator {self.mc}")
+        # each parameter row reads the whole block that holds its parameters (the colours and
+        # the Gauss-Newton matrix's parameter blocks are laid out per block)
+        bo, bs = np.array(self._param_blocks(), np.int64).reshape(-1, 2).T
+        has = ps > 0
+        k = np.searchsorted(bo, po[has], side="right") - 1
+        po[has], ps[has] = bo[k], bs[k]
         return a, po, ps
+
+    def _param_blocks(self) -> list[tuple[int, int]]:
+        """The parameter blocks (offset, size) as the rows read them: the problem's, with the
+        two curves of a stage that a :class:`CenterOfPressure` term reads together as one."""
+        pb = self.problem
+        blocks = dict(pb.params.values())
+        for t in [*pb.inequalities, *pb.objectives]:
+            if isinstance(t, CenterOfPressure):
+                (lo, n), (ang, m) = pb.params[t.linear], pb.params[t.angular]
+                if ang != lo + n:
+                    raise AssertionError(f"{t.name}: its curves' parameters must be neighbours")
+                blocks.pop(ang, None)
+                blocks[lo] = max(blocks[lo], n + m)
+        return sorted(blocks.items())
 
     def _build_gn_pattern(self, w):
         """Index tables for J^T W J: coupled rows grouped by window start w (padded), and the
@@ -583,7 +607,7 @@ class Residuals:
         """The (parameter block, frame) pairs that rows couple: per parameter row its block, per
         row that depends on frames the pair of each of its window frames."""
         T = self.T
-        blocks = sorted(self.problem.params.values())
+        blocks = self._param_blocks()
         self._boff = np.array([o for o, _ in blocks], np.int64)
         self._bsize = np.array([b for _, b in blocks], np.int64)
         pmax = int(self._bsize.max(initial=0))
@@ -647,7 +671,8 @@ class Residuals:
         T, n, sp_ = self.T, self.n, self.space
         nt = sp_.nt
         anchor, poff, psize = self._row_layout()
-        pmax = max([size for _, size in self.problem.params.values()], default=0)
+        blocks = self._param_blocks()
+        pmax = max([size for _, size in blocks], default=0)
         self.n_colours = WINDOW * nt + pmax
         # seeds: unit vectors for the additive coordinates and the parameters; the quaternion
         # entries (rotation-vector directions) are filled in per point by :meth:`seeds`
@@ -656,7 +681,7 @@ class Residuals:
         L = len(sp_.lin)
         for i, c in enumerate(sp_.lin):
             seeds[(f % WINDOW) * nt + i, f * n + c] = 1.0
-        for name, (off, size) in self.problem.params.items():
+        for off, size in blocks:
             seeds[WINDOW * nt + np.arange(size), self.nq + off + np.arange(size)] = 1.0
         self._seeds = torch.as_tensor(seeds)
         J = len(sp_.quat_z) // T
