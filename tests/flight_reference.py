@@ -15,20 +15,25 @@ from sketchmotion.kinematics import forward_kinematics
 
 def reference_flight(character, motion, height_tol: float = 0.03, speed_tol: float = 0.5) -> np.ndarray:
     """In flight (T,) bool; the thresholds (m, m/s) are the module docstring's 3 cm and 0.5 m/s."""
+    X = foot_markers(character, motion.q)                  # (T, K, 3)
+    height = X[..., 1]
+    rest = _rolling_low(height, int(round(WINDOW_S * motion.fps)))
+    speed = np.linalg.norm(np.gradient(X, 1.0 / motion.fps, axis=0), axis=-1)
+    contact = (height < rest + height_tol) & (speed < speed_tol)
+    return ~contact.any(axis=1)
+
+
+def foot_markers(character, q) -> np.ndarray:
+    """(T, K, 3): the origins of the foot and toe bodies and their end sites, at poses q (T, n)."""
     with torch.no_grad():
-        fk = forward_kinematics(character, motion.tensor())
+        fk = forward_kinematics(character, torch.as_tensor(np.array(q, dtype=np.float64)))
     P, R = fk.p.numpy(), fk.R.numpy()
     markers = []
     for i, b in enumerate(character.bodies):
         if b.segment in ("foot", "toes"):
             markers.append(P[:, i])
             markers += [np.einsum("tij,j->ti", R[:, i], np.asarray(s)) + P[:, i] for _, s in b.sites]
-    X = np.stack(markers, axis=1)                          # (T, K, 3)
-    height = X[..., 1]
-    rest = _rolling_low(height, int(round(WINDOW_S * motion.fps)))
-    speed = np.linalg.norm(np.gradient(X, 1.0 / motion.fps, axis=0), axis=-1)
-    contact = (height < rest + height_tol) & (speed < speed_tol)
-    return ~contact.any(axis=1)
+    return np.stack(markers, axis=1)
 
 
 def _rolling_low(h: np.ndarray, w: int) -> np.ndarray:

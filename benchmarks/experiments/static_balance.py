@@ -19,24 +19,19 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "tests"))
 
 import sketchmotion as sm  # noqa: E402
-from sketchmotion.kinematics import center_of_mass, forward_kinematics  # noqa: E402
+from flight_reference import foot_markers  # noqa: E402
+from sketchmotion.kinematics import center_of_mass  # noqa: E402
 from sketchmotion.transitions import leg_flexion  # noqa: E402
 from prior_vs_heuristic import CLIPS, MOCAP, measures, takeoffs  # noqa: E402
 
 
 def feet_centre(ch, q) -> np.ndarray:
-    """(T, 3): the mean of the foot and toe bodies' origins and end sites."""
-    with torch.no_grad():
-        fk = forward_kinematics(ch, torch.as_tensor(np.array(q, dtype=np.float64)))
-    P, R = fk.p.numpy(), fk.R.numpy()
-    pts = []
-    for i, b in enumerate(ch.bodies):
-        if b.segment in ("foot", "toes"):
-            pts.append(P[:, i])
-            pts += [np.einsum("tij,j->ti", R[:, i], np.asarray(s)) + P[:, i] for _, s in b.sites]
-    return np.mean(pts, axis=0)
+    """(T, 3): the mean of the foot and toe bodies' origins and end sites (the flight
+    reference's foot markers)."""
+    return foot_markers(ch, q).mean(axis=1)
 
 
 def offsets(ch, q, a, b):
