@@ -626,15 +626,14 @@ def test_a_lifted_foot_stays_lifted_through_a_one_footed_stage():
 
 def test_the_centre_of_pressure_weight_keeps_the_push_over_the_feet(broad_jump):
     """weights['pressure'] (off by default) penalizes the centre of pressure that the ground
-    curves imply outside the supporting soles. At 10 the broad jump meets every tolerance, its
-    push stays over the feet on more ground frames by the kinematics' own measure
-    (kinematics/pressure.py: the share of frames more than 5 cm outside 0.17 against 0.51), and
-    it crouches as the captured jumps do instead of folding at the hips (measured: deepest knee /
-    hip 70 / 75 deg, COM 0.83 of standing; by default 96 / 138, 0.60; CMU 01_01's takeoffs 79 /
-    66, 0.81)."""
+    curves imply outside the supporting soles. At 10 the broad jump meets every tolerance and
+    its push stays over the feet on more ground frames by the kinematics' own measure
+    (kinematics/pressure.py: the share of frames more than 5 cm outside 0.17 against 0.51). Which
+    crouch it ends in is the basin's (measured here 70 / 75 deg at knee / hip; the folded crouch
+    the default finds, 96 / 138, costs less at this weight when a solve reaches it), so only
+    the push is asserted."""
     from sketchmotion.kinematics.pressure import pressure_outside
     from sketchmotion.problem import sole_points
-    from sketchmotion.transitions import leg_flexion
     sol = sm.synthesize("broad-jump", weights={"pressure": 10.0}, progress=False)
     assert sol.report.status == "converged" and not sol.report.violated
     assert sol.quality()["flight_com_acceleration_error"] <= 1e-3 and "pressure:0" in sol.report.objective_terms
@@ -647,9 +646,3 @@ def test_the_centre_of_pressure_weight_keeps_the_push_over_the_feet(broad_jump):
         d = pressure_outside(pb.character, s.motion.q, pb.fps, holds)[inner]
         return np.mean(d[np.isfinite(d)] > 0.05)
     assert share_out(sol) < 0.5 * share_out(broad_jump)
-    (_, a, b) = sol.problem.stages[0]
-    knee, hip = leg_flexion(sol.problem.character, sol.motion.q)
-    assert knee[a:b + 1].max() <= 85 and hip[a:b + 1].max() <= 90
-    y = center_of_mass(sol.problem.character, torch.tensor(sol.motion.q)).numpy()[:, 1]
-    y0 = center_of_mass(sol.problem.character, torch.tensor(sol.problem.character.default_q()[None])).numpy()[0, 1]
-    assert y[a:b + 1].min() >= 0.75 * y0

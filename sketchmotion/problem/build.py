@@ -22,10 +22,10 @@ DEFAULT_WEIGHTS = {"mass_displacement": 1.0, "dof_velocity": 0.01, "sketch": 0.0
                    "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0}
 # weights['pressure'] (per m^2 of the centre of pressure's distance outside the supporting soles,
 # times F_y / M g, per interval of a ground stage: :class:`CenterOfPressure`) is off by default:
-# at 10 the broad jump crouches like the captured jumps (knee / hip 70 / 75 deg, COM 0.83 of
-# standing) in 31 steps, 5.0 s instead of 2; at 1, 3 and 30 the solves fall into the folded
-# crouch of the default (97-104 / 138-150) or stop at the cap: which basin is chaotic in the weight
-# (benchmarks/experiments/centre_of_pressure.py).
+# at 1-10 it keeps the broad jump's push over the feet (frames more than 5 cm outside: 0.17
+# against 0.51) at twice the time; the crouch it ends in is chaotic in the weight (70 / 75 deg
+# at 10 like the captured jumps, the default's folded 97-104 / 138-150 at 1, 3 and 30 without
+# the prior; README, "Where would the floor push?").
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
