@@ -104,7 +104,22 @@ def main():
         real("deepmimic jump", load_deepmimic(clip_paths()["jump"]))
     except Exception as e:                    # pybullet not installed: no DeepMimic clips
         print(f"(DeepMimic jump skipped: {e})")
-    print("cm outside the box of the supporting soles; ground frames between two ground frames")
+    print("cm outside the box of the supporting soles; ground frames between two ground frames\n")
+    # the default objective at the default's folded crouch and at the one weights['pressure'] = 10
+    # ends in (same problem layout: the term adds no parameters)
+    from sketchmotion.problem import evaluate
+    runs = [("default", sm.synthesize("broad-jump", progress=False)),
+            ("pressure 10", sm.synthesize("broad-jump", progress=False, weights={"pressure": 10.0}))]
+    pb = runs[0][1].problem
+    kinds = {}
+    for label, sol in runs:
+        ev = evaluate(pb, torch.as_tensor(np.array(sol.motion.q)), torch.as_tensor(np.array(sol.params)))
+        for k, v in ev.residuals.items():
+            kinds.setdefault(k.split(":")[0], {})[label] = kinds.get(k.split(":")[0], {}).get(label, 0.0) + float((v ** 2).sum())
+    print(f"{'the default objective, by term':<34}" + "".join(f"{label:>14}" for label, _ in runs))
+    for k, v in kinds.items():
+        print(f"{k:<34}" + "".join(f"{v[label]:14.2f}" for label, _ in runs))
+    print(f"{'total':<34}" + "".join(f"{sum(v[label] for v in kinds.values()):14.2f}" for label, _ in runs))
 
 
 if __name__ == "__main__":
