@@ -632,17 +632,13 @@ def test_the_centre_of_pressure_weight_keeps_the_push_over_the_feet(broad_jump):
     crouch it ends in is the basin's (measured here 70 / 75 deg at knee / hip; the folded crouch
     the default finds, 96 / 138, costs less at this weight when a solve reaches it), so only
     the push is asserted."""
-    from sketchmotion.kinematics.pressure import pressure_outside
-    from sketchmotion.problem import sole_points
+    from sketchmotion.solve.report import ground_pressure
     sol = sm.synthesize("broad-jump", weights={"pressure": 10.0}, progress=False)
     assert sol.report.status == "converged" and not sol.report.violated
     assert sol.quality()["flight_com_acceleration_error"] <= 1e-3 and "pressure:0" in sol.report.objective_terms
 
     def share_out(s):
-        pb = s.problem
-        holds = [(t.body, sole_points(pb.character.bodies[t.body]), t.frames) for t in pb.equalities
-                 if isinstance(t, ContactPoint)]
-        inner = np.concatenate([np.arange(a + 1, b) for k, a, b in pb.stages if k != "flight"])
-        d = pressure_outside(pb.character, s.motion.q, pb.fps, holds)[inner]
+        d = ground_pressure(s.problem, s.motion.q)
         return np.mean(d[np.isfinite(d)] > 0.05)
     assert share_out(sol) < 0.5 * share_out(broad_jump)
+    assert sol.quality()["pressure_outside_support"] == np.nanmax(ground_pressure(sol.problem, sol.motion.q))

@@ -25,7 +25,8 @@ import sketchmotion as sm
 from sketchmotion.detect import detect
 from sketchmotion.kinematics import center_of_mass
 from sketchmotion.kinematics.pressure import pressure_outside
-from sketchmotion.problem import ContactPoint, sole_points
+from sketchmotion.problem import sole_points
+from sketchmotion.solve.report import ground_pressure
 from sketchmotion.transitions import leg_flexion
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
@@ -56,13 +57,10 @@ def synthesized(label, **kw):
     sol = sm.synthesize(progress=False, **kw)
     seconds = time.perf_counter() - t
     pb = sol.problem
-    ch = pb.character
-    holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
-    inner = np.concatenate([np.arange(a + 1, b) for k, a, b in pb.stages if k != "flight"])
     for name, q in (("sketch", pb.q_sketch), ("synthesized", sol.motion.q)):
         if name == "sketch" and (kw.get("use_prior") is False or "weights" in kw):
             continue
-        row(f"{label}, {name}", pressure_outside(ch, q, pb.fps, holds)[inner],
+        row(f"{label}, {name}", ground_pressure(pb, q),
             "" if name == "sketch" else _crouch(sol) + f"; {sol.report.iterations} steps, {seconds:.1f} s")
 
 

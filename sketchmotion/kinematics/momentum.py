@@ -15,6 +15,7 @@ import numbers
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
 import torch
 
 from ..character.model import Character
@@ -22,6 +23,8 @@ from .dual import constant
 from .fk import BodyStates, homogeneous, tables, world_states_by_level
 from .mass_points import cross_sum, mass_points
 from .rotations import cross
+
+GRAVITY = np.array([0.0, -9.81, 0.0])     # m/s^2, Y up (the problem's terms and the centre of pressure)
 
 
 @dataclass

@@ -11,9 +11,7 @@ import torch
 
 from ..character.model import Character
 from .fk import forward_kinematics
-from .momentum import center_of_mass, motion_interval_momentum
-
-GRAVITY_Y = -9.81
+from .momentum import GRAVITY, center_of_mass, motion_interval_momentum
 
 
 def pressure_centre(ch: Character, q, fps: float, floor: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
@@ -31,7 +29,7 @@ def pressure_centre(ch: Character, q, fps: float, floor: float = 0.0) -> tuple[n
     T = len(C)
     F, tau = np.full((T, 3), np.nan), np.full((T, 3), np.nan)
     F[1:-1] = (P[1:] - P[:-1]) * fps
-    F[1:-1, 1] -= ch.total_mass * GRAVITY_Y
+    F[1:-1] -= ch.total_mass * GRAVITY
     tau[1:-1] = (L[1:] - L[:-1]) * fps
     push = np.where(F[:, 1] > 0, F[:, 1], np.nan)
     dy = floor - C[:, 1]

@@ -101,13 +101,11 @@ def _pressure_term(ch, i, intervals, contacts, R, p, fps, knots, slope_in, slope
     sole points of the bodies that support at either of its frames, posed as the sketch poses
     them (the contacts hold those bodies where the sketch has them); intervals with no support
     at either frame are left out (a touch-down's first). None when no interval has support."""
+    held = [(c, ch.body_index(c.body)) for c in contacts if c.support]
+    soles = {b: sole_points(ch.bodies[b]).T for _, b in held}
     kept, boxes = [], []
     for a in intervals:
-        pts = []
-        for c in contacts:
-            if c.support:
-                b = ch.body_index(c.body)
-                pts += [R[f, b] @ sole_points(ch.bodies[b]).T + p[f, b][:, None] for f in (a, a + 1) if c.first <= f <= c.last]
+        pts = [R[f, b] @ soles[b] + p[f, b][:, None] for c, b in held for f in (a, a + 1) if c.first <= f <= c.last]
         if pts:
             x = np.concatenate(pts, axis=1)
             kept.append(a)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-GRAVITY = np.array([0.0, -9.81, 0.0])
+from ..kinematics.momentum import GRAVITY  # noqa: F401  (the terms' gravity; problem re-exports it)
 
 
 @dataclass(frozen=True)

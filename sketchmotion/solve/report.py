@@ -143,12 +143,21 @@ def quality(pb: Problem, q) -> dict:
     ball = quat_angle(u / np.linalg.norm(u, axis=-1, keepdims=True), [1.0, 0.0, 0.0, 0.0]) - max_angles \
         if len(cols) else np.zeros(1)
     limit = float(max(0.0, (pb.lower - qn).max(), (qn - pb.upper).max(), ball.max()))
-    # the centre of pressure against the soles of the bodies the contacts hold (not a constraint:
-    # the momentum rules do not place it; see benchmarks/experiments/centre_of_pressure.py)
-    holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
-    out = pressure_outside(ch, qn, pb.fps, holds) if holds else np.full(len(qn), np.nan)
-    inner = np.concatenate([np.arange(a + 1, b) for kind, a, b in pb.stages if kind != "flight"] or [np.zeros(0, int)])
-    worst = out[inner.astype(int)]
+    worst = ground_pressure(pb, qn)
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
             "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit,
             "pressure_outside_support": float(np.nanmax(worst)) if np.isfinite(worst).any() else 0.0}
+
+
+def ground_pressure(pb: Problem, q) -> np.ndarray:
+    """On the ground stages' inner frames (each between two frames of its stage), how far (m) the
+    centre of pressure that the motion's momentum needs lies outside the soles of the bodies the
+    problem's contacts hold there (:func:`~..kinematics.pressure.pressure_outside`; NaN where
+    nothing pushes). Only weights['pressure'] puts it in the problem; the momentum rules do not
+    place it (benchmarks/experiments/centre_of_pressure.py)."""
+    ch = pb.character
+    inner = np.concatenate([np.arange(a + 1, b) for kind, a, b in pb.stages if kind != "flight"] or [np.zeros(0, int)])
+    holds = [(t.body, sole_points(ch.bodies[t.body]), t.frames) for t in pb.equalities if isinstance(t, ContactPoint)]
+    if not holds:
+        return np.full(len(inner), np.nan)
+    return pressure_outside(ch, q, pb.fps, holds)[inner.astype(int)]
