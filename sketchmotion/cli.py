@@ -219,12 +219,31 @@ def cmd_detect(args) -> int:
     return 0
 
 
+def _weights(items: list[str]) -> dict:
+    """``--weight NAME=VALUE`` options as a dict (the names and values are checked by synthesize)."""
+    out = {}
+    for item in items:
+        name, eq, value = item.partition("=")
+        try:
+            out[name.strip()] = float(value)
+        except ValueError:
+            eq = ""
+        if not eq or not name.strip():
+            raise ValueError(f"--weight {item!r}: give NAME=NUMBER, e.g. --weight pressure=10")
+    return out
+
+
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
+    from .problem.build import check_weights
     from .render import plot_physics, save_figure
     from .solve import SolveOptions
     from .synthesis import synthesize
 
+    weights = _weights(args.weight or [])
+    if args.free_ends:
+        weights["rest"] = 0.0
+    check_weights(weights)                          # before anything is written
     out = Path(args.output)
     out.mkdir(parents=True, exist_ok=True)
     prior = None if args.no_prior else "default"
@@ -239,8 +258,7 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
-                     weights={"rest": 0.0} if args.free_ends else None, start=args.start,
-                     progress=not args.quiet)
+                     weights=weights or None, start=args.start, progress=not args.quiet)
     write_bvh(sol.motion, out / "motion.bvh")
     sol.save_report(out / "report.json")
     det = sol.detection
@@ -406,6 +424,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "begins and ends in it where it is at rest there)")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
     s.add_argument("--max-iterations", type=int, help="solver iterations (default: the backend's)")
+    s.add_argument("--weight", action="append", metavar="NAME=VALUE",
+                   help="an objective weight (repeatable; the names are sketchmotion.problem.DEFAULT_WEIGHTS'), "
+                        "e.g. pressure=10 keeps the push under the feet (off by default)")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
 

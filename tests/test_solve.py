@@ -379,6 +379,17 @@ def test_cli_synthesize_writes_the_files(tmp_path, capsys):
     assert clip.motion.n_frames == 12
     assert main(["synthesize", str(tmp_path / "missing.json"), "-o", str(out)]) == 2
     assert "neither a sketch file nor an example" in capsys.readouterr().err
+    # --weight NAME=VALUE reaches the problem; a misspelt, malformed or negative one is refused
+    # before anything is written
+    weighted = tmp_path / "weighted"
+    assert main(["synthesize", str(tmp_path / "s.json"), "-o", str(weighted), "--no-prior", "--quiet",
+                 "--weight", "pressure=10", "--weight", "rest=0"]) == 0
+    terms = json.loads((weighted / "report.json").read_text())["objective_terms"]
+    assert "pressure:0" in terms and "rest:0" not in terms
+    for bad, said in (("presure=10", "unknown objective weight 'presure'"), ("pressure", "give NAME=NUMBER"),
+                      ("pressure=-1", "must be a finite number >= 0")):
+        assert main(["synthesize", str(tmp_path / "s.json"), "-o", str(tmp_path / "never"), "--weight", bad]) == 2
+        assert said in capsys.readouterr().err and not (tmp_path / "never").exists()
 
 
 def test_a_sketch_moves_to_another_character_by_its_stance():
