@@ -223,12 +223,12 @@ def _weights(items: list[str]) -> dict:
     """``--weight NAME=VALUE`` options as a dict (the names and values are checked by synthesize)."""
     out = {}
     for item in items:
-        name, eq, value = item.partition("=")
+        name, _, value = (x.strip() for x in item.partition("="))
         try:
-            out[name.strip()] = float(value)
+            out[name] = float(value)
         except ValueError:
-            eq = ""
-        if not eq or not name.strip():
+            name = ""
+        if not name:
             raise ValueError(f"--weight {item!r}: give NAME=NUMBER, e.g. --weight pressure=10")
     return out
 

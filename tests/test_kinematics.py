@@ -299,6 +299,17 @@ def test_centre_of_pressure_agrees_with_mujoco_inverse_dynamics(rng):
     dz, dx = (tau[0] + p[1] * f[2]) / f[1], (p[1] * f[0] - tau[2]) / f[1]
     assert np.abs(cop[2] - [p[0] - dx, 0.0, p[2] - dz]).max() < 1e-6          # m (2e-8; the torque moves it 2.7 cm)
     assert np.isnan(cop[[0, -1]]).all()                                      # no difference at the ends
+    # the problem's centre-of-pressure rows (problem/terms.py: pressure_rows) from the same
+    # wrench: dP/dt = f + M g, the torque about the COM, a box whose low sides (x_lo, z_lo) are 0:
+    # rows 0 and 2 over row 4 (F_y / M g) are the centre's x and z
+    from sketchmotion.problem.terms import GRAVITY, pressure_rows
+    C = center_of_mass(ch, torch.tensor(q0[None])).numpy()[0]
+    Mg = -GRAVITY[1] * ch.total_mass
+    tau_c = tau + np.cross(p - C, f)
+    rows = pressure_rows(C, f + ch.total_mass * GRAVITY, tau_c, (0.0, 1.0, 0.0, 1.0), 0.0, Mg)
+    assert abs(rows[4] - f[1] / Mg) < 1e-12
+    assert np.abs(np.array([rows[0], rows[2]]) / rows[4] - [p[0] - dx, p[2] - dz]).max() < 1e-9
+    assert abs((rows[0] + rows[1]) / rows[4] - 1.0) < 1e-12                 # x_lo and x_hi sides sum to the width
 
 
 def test_pressure_outside_the_supporting_soles():

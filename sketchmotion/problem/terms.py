@@ -12,7 +12,8 @@ those of the intervals between neighbouring frames (:func:`~sketchmotion.kinemat
 Inequalities (g >= 0): ground clearance of sole points, ball-joint rotation limits, the
 curve-shape conditions, the ground stages' centre of pressure over their support. Objective
 terms (weighted sums of squares): mass displacement between consecutive frames, DOF velocity,
-closeness to the sketch, static balance.
+closeness to the sketch, static balance, and the soft forms of the keyframes, the curve shapes
+and the centre of pressure.
 """
 from __future__ import annotations
 
