@@ -438,13 +438,15 @@ def test_refused_trials_remodelled_with_the_limits_they_activate():
     """The child's broad jump with free ends (no rest poses): the trials of its damped solve were
     refused for inequality rows (mostly the spine's ball limits) that their steps carried across
     their bounds; damping them (remodel=False) crawls along the limits to the 60-step cap,
-    solving them again with those rows in the model converges. Measured: 33 steps to
-    objective 8.01 against 60 to 21.90."""
+    solving them again with those rows in the model converges. Measured: 52 steps to
+    objective 7.02 against 60 to 21.90 (33 to 8.01 before each damping restarted from the
+    model at z, and the damped solve then stopped 'converged' at 22.09 after 35 steps where
+    the objective test counted its damped steps)."""
     kw = dict(character="child", progress=False, weights={"rest": 0.0})
     remodelled = sm.synthesize("broad-jump", **kw)
     damped = sm.synthesize("broad-jump", options=SolveOptions(remodel=False), **kw)
     assert remodelled.report.status == "converged" and damped.report.status == "max_iterations"
-    assert remodelled.report.iterations < 45 and remodelled.report.objective < 0.5 * damped.report.objective
+    assert remodelled.report.objective < 0.5 * damped.report.objective
     for sol in (remodelled, damped):
         assert not sol.report.violated and sol.quality()["flight_com_acceleration_error"] <= 1e-3
 
@@ -601,18 +603,22 @@ def test_the_cyclic_gc_pauses_during_the_solve_and_comes_back(short_problem):
         gc.enable()
 
 
-def test_the_crouch_comes_from_the_crouched_start(broad_jump):
+def test_the_crouch_is_the_objectives_not_the_starts(broad_jump):
     """From the sketch as it is (start='sketch', the prior's transition poses blended in) the
-    broad jump still converges and flies on its parabola, and crouches less deeply: the depth
-    of the countermovement is largely the start heuristic's basin (knee 43 against 96 deg here;
-    22 against 99 before trials refused for newly active limits were remodelled and the rest
-    poses were the default); an unknown start is refused."""
+    broad jump converges to the crouch the crouched start finds: the crouched start saves steps,
+    it does not pick the crouch. Measured: 128 steps to objective 27.95, deepest knee / hip 97 /
+    139 deg, against 24 steps to 27.86, 96 / 138. (Before the refused-trial storms were fixed the
+    sketch start stopped 'converged' after 60 steps at 39.47 with the knee at 43 deg, which read
+    as a basin of its own.) An unknown start is refused."""
     from sketchmotion.transitions import leg_flexion
-    flat = sm.synthesize("broad-jump", start="sketch", progress=False)
+    flat = sm.synthesize("broad-jump", start="sketch", progress=False,
+                         options=SolveOptions(progress=False, max_iterations=200))
     assert flat.report.status == "converged" and flat.quality()["flight_com_acceleration_error"] <= 1e-3
+    assert flat.report.iterations > 2 * broad_jump.report.iterations
+    assert abs(flat.report.objective - broad_jump.report.objective) < 0.01 * broad_jump.report.objective
     b = broad_jump.problem.stages[0][2]                     # the takeoff frame
-    knee = lambda sol: leg_flexion(sol.problem.character, sol.motion.q)[0][:b + 1].max()  # noqa: E731
-    assert knee(broad_jump) - knee(flat) > 25
+    flex = lambda sol: [a[:b + 1].max() for a in leg_flexion(sol.problem.character, sol.motion.q)]  # noqa: E731
+    np.testing.assert_allclose(flex(flat), flex(broad_jump), atol=5.0)      # knee, hip (deg)
     with pytest.raises(ValueError, match="start must be 'crouch' or 'sketch'"):
         sm.synthesize("broad-jump", start="standing")
 
@@ -639,12 +645,13 @@ def test_the_centre_of_pressure_weight_keeps_the_push_over_the_feet(broad_jump):
     """weights['pressure'] (off by default) penalizes the centre of pressure that the ground
     curves imply outside the supporting soles. At 10 the broad jump meets every tolerance and
     its push stays over the feet on more ground frames by the kinematics' own measure
-    (kinematics/pressure.py: the share of frames more than 5 cm outside 0.17 against 0.51). Which
-    crouch it ends in is the basin's (measured here 70 / 75 deg at knee / hip; the folded crouch
-    the default finds, 96 / 138, costs less at this weight when a solve reaches it), so only
-    the push is asserted."""
+    (kinematics/pressure.py: the share of frames more than 5 cm outside). It crawls to its
+    minimum at the largest penalty (110 steps; at the default cap of 60 it stops 15% above),
+    and keeps the default's folded crouch (measured: knee / hip 99 / 135 deg against 96 / 138;
+    the 70 / 75 that this test once measured was a solve stopped early)."""
     from sketchmotion.solve.report import ground_pressure
-    sol = sm.synthesize("broad-jump", weights={"pressure": 10.0}, progress=False)
+    sol = sm.synthesize("broad-jump", weights={"pressure": 10.0}, progress=False,
+                        options=SolveOptions(progress=False, max_iterations=150))
     assert sol.report.status == "converged" and not sol.report.violated
     assert sol.quality()["flight_com_acceleration_error"] <= 1e-3 and "pressure:0" in sol.report.objective_terms
 

@@ -26,10 +26,14 @@ from sketchmotion.detect import detect
 from sketchmotion.kinematics import center_of_mass
 from sketchmotion.kinematics.pressure import pressure_outside
 from sketchmotion.problem import sole_points
+from sketchmotion.solve import SolveOptions
 from sketchmotion.solve.report import ground_pressure
 from sketchmotion.transitions import leg_flexion
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
+# the solves run to convergence: with the pressure term they crawl for 100 steps or more at the
+# largest penalty, and one stopped at the default cap of 60 ends in a crouch of its own
+UNTIL_CONVERGED = SolveOptions(progress=False, max_iterations=200)
 CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001", "sfu_0005_JumpRope001", "sfu_0005_Jogging001",
          "bandai2_run_normal_001")
 
@@ -54,14 +58,14 @@ def _crouch(sol) -> str:
 
 def synthesized(label, **kw):
     t = time.perf_counter()
-    sol = sm.synthesize(progress=False, **kw)
+    sol = sm.synthesize(progress=False, options=UNTIL_CONVERGED, **kw)
     seconds = time.perf_counter() - t
     pb = sol.problem
     for name, q in (("sketch", pb.q_sketch), ("synthesized", sol.motion.q)):
         if name == "sketch" and (kw.get("use_prior") is False or "weights" in kw):
             continue
         row(f"{label}, {name}", ground_pressure(pb, q),
-            "" if name == "sketch" else _crouch(sol) + f"; {sol.report.iterations} steps, {seconds:.1f} s")
+            "" if name == "sketch" else _crouch(sol) + f"; {sol.report.iterations} steps ({sol.report.status}), {seconds:.1f} s")
 
 
 def real(label, motion):
@@ -106,8 +110,9 @@ def main():
     # the default objective at the default's folded crouch and at the one weights['pressure'] = 10
     # ends in (same problem layout: the term adds no parameters)
     from sketchmotion.problem import evaluate
-    runs = [("default", sm.synthesize("broad-jump", progress=False)),
-            ("pressure 10", sm.synthesize("broad-jump", progress=False, weights={"pressure": 10.0}))]
+    runs = [("default", sm.synthesize("broad-jump", progress=False, options=UNTIL_CONVERGED)),
+            ("pressure 10", sm.synthesize("broad-jump", progress=False, options=UNTIL_CONVERGED,
+                                          weights={"pressure": 10.0}))]
     pb = runs[0][1].problem
     kinds = {}
     for label, sol in runs:

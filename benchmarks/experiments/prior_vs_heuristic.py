@@ -25,9 +25,13 @@ import torch
 import sketchmotion as sm
 from sketchmotion.detect import detect
 from sketchmotion.kinematics import center_of_mass
+from sketchmotion.solve import SolveOptions
 from sketchmotion.transitions import leg_flexion
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
+# every row solved to convergence: the sketch start crawls for 128 steps at the largest penalty,
+# and a row stopped at the default cap of 60 would read as a crouch of its own
+UNTIL_CONVERGED = SolveOptions(progress=False, max_iterations=200)
 CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001")
 
 
@@ -77,7 +81,7 @@ def main():
         runs.insert(1, ("prior, mocap seed", lambda first: {"prior": mocap_prior}))
     first = None
     for label, kw in runs:
-        sol = sm.synthesize("broad-jump", progress=False, **kw(first))
+        sol = sm.synthesize("broad-jump", progress=False, options=UNTIL_CONVERGED, **kw(first))
         first = first or sol
         ch, q = sol.problem.character, sol.motion.q
         (_, a0, b0), _, (_, a2, b2) = sol.problem.stages
@@ -92,7 +96,7 @@ def main():
         print(f"{'':<34} DOF angles: deepest {knee_dof[a0:b0 + 1].max():.0f} / {hip_dof[a0:b0 + 1].max():.0f}, "
               f"takeoff {knee_dof[b0]:.0f} / {hip_dof[b0]:.0f}; landing deepest {knee[a2:b2 + 1].max():.0f} / "
               f"{hip[a2:b2 + 1].max():.0f} (DOF {knee_dof[a2:b2 + 1].max():.0f} / {hip_dof[a2:b2 + 1].max():.0f}); "
-              f"objective {sol.report.objective:.2f}")
+              f"objective {sol.report.objective:.2f}, {sol.report.iterations} steps ({sol.report.status})")
     sources = []
     if MOCAP.is_dir():
         from sketchmotion.io.bvh import load_bvh

@@ -25,7 +25,7 @@ import sketchmotion as sm  # noqa: E402
 from flight_reference import foot_markers  # noqa: E402
 from sketchmotion.kinematics import center_of_mass  # noqa: E402
 from sketchmotion.transitions import leg_flexion  # noqa: E402
-from prior_vs_heuristic import CLIPS, MOCAP, measures, takeoffs  # noqa: E402
+from prior_vs_heuristic import CLIPS, MOCAP, UNTIL_CONVERGED, measures, takeoffs  # noqa: E402
 
 
 def feet_centre(ch, q) -> np.ndarray:
@@ -62,7 +62,8 @@ def main():
     print("-" * len(head))
     for w in weights:
         for prior in (True, False):
-            sol = sm.synthesize("broad-jump", progress=False, use_prior=prior, weights={"static_balance": w})
+            sol = sm.synthesize("broad-jump", progress=False, use_prior=prior, weights={"static_balance": w},
+                                options=UNTIL_CONVERGED)
             ch, q = sol.problem.character, sol.motion.q
             (_, a, b) = sol.problem.stages[0]
             m, (deep, off) = measures(ch, q, a, b), offsets(ch, q, a, b)

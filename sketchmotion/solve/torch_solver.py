@@ -50,7 +50,13 @@ class SolveOptions:
     (return True to stop); ``progress`` shows a tqdm bar."""
     max_iterations: int = 60
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
-    rel_gain: float = 1e-4
+    # Converged: near feasible and the objective moves by under rel_gain of itself a step (see the
+    # loop). 1e-4 stopped most solves only where a storm of refused trials (a remodelled model
+    # kept at growing damping, fixed since) left tiny damped steps; without that artefact the
+    # last steps crawl along the constraints at the largest penalty (Gauss-Newton lacks their
+    # curvature) by about 1e-3 a step: the broad jump without the prior from 16.59 at 28 steps
+    # on to 16.40 at 51. 3e-4 stops there at 16.44 in 40; 1e-3 at 17.06 in 15.
+    rel_gain: float = 3e-4
     handover: float = 1e-2
     # The penalty starts soft and grows tenfold after each subproblem (or, when the violation
     # fell 4x, the multipliers move instead), to at most 1e5. The start decides the basin.
@@ -104,10 +110,11 @@ class SolveOptions:
     # tight continuation's stop. At a bent active constraint a few trials are refused, and the
     # heavily damped steps after them change the objective by under 1e-7 without its having
     # settled (the short jump with its spine on the thorax's limit stopped 1.5% above IPOPT's
-    # minimum after 68 steps; settled on undamped steps, 347 steps to within 1e-7 of it). The
-    # default continuation stops on any small change: at mu = 1e5 its damping rarely comes back
-    # below 1e-3.
-    settle_undamped: bool = False
+    # minimum after 68 steps; settled on undamped steps, 347 steps to within 1e-7 of it). On by
+    # default since the refusal storms are gone (damped_step): a damped crawl is no longer
+    # called converged (the child's broad jump with free ends and damped trials: at the cap with
+    # 21.90, not 'converged' at 22.09 after 35 steps), and the default cases settle as before.
+    settle_undamped: bool = True
     # A trial refused because its step carried inactive inequality rows (ball limits, sole
     # clearances) across their bounds is solved again at the same damping with those rows in the
     # model (:class:`_Remodel`), instead of damped tenfold. With free ends (weights['rest'] = 0,
@@ -184,11 +191,16 @@ class _Solver:
         bent by its geodesic acceleration and keeps the better of the two. With ``refine``
         (:class:`_Remodel`) a refused trial whose step the linearization says makes inactive
         inequality rows active is solved again, at the same damping, with them in the model
-        (:data:`REMODELS` times at most per step).
+        (:data:`REMODELS` times at most per damping), and each damping starts again from the
+        model at z: a remodelled model kept while the damping grows shortens the step until it
+        leaves the joined rows inside, where their pull towards the bounds is no decrease of the
+        merit at all (its predicted decrease turns negative), so every further trial was refused
+        (on 4 jumps in a row: 10 trials, and the damping left at 2, three times in 39 steps).
         Returns (accepted, z trial, values there, actual / predicted decrease, delta)."""
         system = BandedSystem(H, self.frame, self.ldl)
-        remodels = 0
-        for _ in range(10):
+        base = (H, grad, accel, system)
+        remodels = levels = 0
+        while levels < 10:
             d, factor = self.solve_step(system, grad, z, delta)
             zt = self.space.retract(z, d)
             if accel is None:
@@ -212,6 +224,11 @@ class _Solver:
                 system = BandedSystem(H, self.frame, self.ldl)
                 continue
             delta = max(delta * refusal, 1e-8)
+            levels += 1
+            if remodels:
+                H, grad, accel, system = base
+                refine.reset()
+                remodels = 0
         return False, z, None, -1.0, delta
 
     def accelerated(self, factor, accel, z, d, vt, mid, merit):
@@ -294,7 +311,7 @@ class _Solver:
         return z, lin
 
 
-# refused trials of one step retried at the same damping with the rows they activated
+# refused trials of one step retried at one damping with the rows they activated
 REMODELS = 2
 
 
@@ -336,6 +353,10 @@ class _Remodel:
         self.act = act
         _, grad, wc, H = self.model(act)
         return H, grad, wc
+
+    def reset(self):
+        """Back to the rows active at z (a new damping's first trial)."""
+        self.act = self.act0.copy()
 
     def overcount(self, d) -> float:
         added = self.act & ~self.act0
