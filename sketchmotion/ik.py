@@ -87,7 +87,6 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         for k, (b, pt) in enumerate(j.support_points):
             idx[i, k], loc[i, k], w_sup[i, k] = ch.body_index(b), np.asarray(pt, float), 10.0
     idx_t, loc_t = torch.as_tensor(idx), torch.as_tensor(loc)
-    rows = torch.arange(P)[:, None]
     # sole samples of every foot and toe body, and each pose's floor (weight 0 without one)
     soles = [(ch.body_index(b), sole_points(ch.bodies[ch.body_index(b)])) for b in ch.bodies_of("foot", "toes")]
     sole_body = torch.as_tensor(np.concatenate([np.full(len(p), b) for b, p in soles] or [np.zeros(0, int)]))
@@ -95,27 +94,23 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     floor = torch.as_tensor([[0.0 if j.floor is None else float(j.floor)] for j in jobs])
     w_floor = torch.as_tensor([[0.0 if j.floor is None else 10.0] for j in jobs])
 
-    # the poses go through the kinematics alone (k = 1) or stacked twice (k = 2: a trial step with
-    # its geodesic probe): the per-pose constants for both
-    sup_at = {k: ((torch.arange(k * P)[:, None], _stack(idx_t, k)), _stack(loc_t, k)) for k in (1, 2)}
-    floors = {k: _stack(floor, k) for k in (1, 2)}
-
-    def points(q):                                      # q (k P, n) -> groups (k P, 3, 3), support (k P, S, 3)
+    def points(q, idx, loc):                            # q (k p, n) -> groups (k p, 3, 3), support (k p, S, 3)
         fk = forward_kinematics(ch, q)
         groups = torch.einsum("gb,pbi->pgi", W, body_coms(ch, fk))
-        at, loc = sup_at[len(q) // P]
-        sup = torch.einsum("psij,psj->psi", fk.R[at], loc) + fk.p[at]
+        k = len(q) // len(idx)
+        at = (torch.arange(len(q))[:, None], _stack(idx, k))
+        sup = torch.einsum("psij,psj->psi", fk.R[at], _stack(loc, k)) + fk.p[at]
         return groups, sup, fk
 
-    def depth(fk):                                      # (k P, K): how far each sole sample is below the floor
+    def depth(fk, fl):                                  # (k p, K): how far each sole sample is below the floor fl (p, 1)
         y = torch.einsum("pkj,kj->pk", fk.R[:, sole_body, 1], sole_loc) + fk.p[:, sole_body, 1]
-        return torch.clamp(y - floors[len(y) // P], max=0.0)
+        return torch.clamp(y - _stack(fl, len(y) // len(fl)), max=0.0)
 
     tgt = torch.as_tensor(np.stack([np.asarray(j.support_centre, float) + np.asarray(j.targets, float)
                                     @ np.asarray(j.frame, float) for j in jobs]))
     qr = torch.as_tensor(np.stack([np.array(j.q_ref, dtype=float) for j in jobs]))
     with torch.no_grad():
-        sup_ref = points(qr)[1]
+        sup_ref = points(qr, idx_t, loc_t)[1]
     ws = torch.as_tensor(w_sup)[..., None]
     w_sim = torch.as_tensor([float(np.sqrt(j.similarity / ch.total_mass)) for j in jobs])[:, None]
     w_dof = torch.full((P, 1), float(np.sqrt(DOF_SIMILARITY)), dtype=torch.float64)
@@ -140,8 +135,6 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
         q0.append(qi)
     q = limits.project(torch.as_tensor(np.stack(q0)))
 
-    per_pose = {k: tuple(_stack(x, k) for x in (tgt, ws, sup_ref, w_floor)) for k in (1, 2)}
-
     # closeness to q_ref as the mass displacement between the poses (section 7's metric: the
     # paper's remedy for bending at the waist to lower the COM), per unit of the body's mass:
     # the rows sqrt(similarity / M) (Y - Y_ref) of the bodies' equivalent mass points Y = X F
@@ -149,34 +142,45 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     with torch.no_grad():
         Y_ref = mp.points(forward_kinematics(ch, qr).X)
 
-    def kinematic(q, w_sim):
-        """(rows (k P, ...): targets, held support, floor, mass displacement from
-        q_ref weighted by w_sim (P, 1); the transforms) for q, the P poses stacked k times."""
-        g, s, fk = points(q)
-        k = len(q) // P
-        tg_k, ws_k, ref_k, wf_k = per_pose[k]
-        Y = mp.points(fk.X)
-        return torch.cat([(g - tg_k).reshape(len(q), -1), (ws_k * (s - ref_k)).reshape(len(q), -1),
-                          wf_k * depth(fk),
-                          _stack(w_sim, k) * (Y - _stack(Y_ref, k)).reshape(len(q), -1)], dim=1), fk
+    def select(sel, w_sim):
+        """The rows and their Jacobian for the poses ``sel`` (indices) alone, with the
+        similarity weights w_sim (P, 1): poses that settled are no longer evaluated (on 16 jumps
+        in a row a few of the 32 transition poses take 200 iterations, most 60 or fewer)."""
+        p = len(sel)
+        idx, loc, fl, wf, tgt_s, ws_s, ref_s, Yr, m_s = (x[sel] for x in (
+            idx_t, loc_t, floor, w_floor, tgt, ws, sup_ref, Y_ref, m_sup))
+        w_s = w_sim[sel]
+        rows = torch.arange(p)[:, None]
 
-    def jacobian(q, fk, w_sim):                         # d kinematic(retract(q, d)) / d d at d = 0
-        Wc, Oc = tg.axes(q, fk)
-        coms = body_coms(ch, fk)
-        Mg = torch.einsum("gb,bc,pbi->pgci", W, anc, coms)
-        s = torch.einsum("psij,psj->psi", fk.R[rows, idx_t], loc_t) + fk.p[rows, idx_t]
-        y = torch.einsum("pkij,kj->pki", fk.R[:, sole_body], sole_loc) + fk.p[:, sole_body]
-        Jg = _moment_jacobian(Wc, Oc, tg.is_trans, m_groups[None], Mg)
-        Js = _moment_jacobian(Wc, Oc, tg.is_trans, m_sup, m_sup[..., None] * s[:, :, None])
-        Jf = _moment_jacobian(Wc, Oc, tg.is_trans, m_sole[None], m_sole[None, ..., None] * y[:, :, None])[:, :, 1]
-        below = ((y[..., 1] - floor) <= 0).to(q.dtype)
-        Jd = mp.jacobian(Wc, Oc, tg.is_trans, fk.X)
-        return torch.cat([Jg.reshape(P, -1, tg.nv), (ws[..., None] * Js).reshape(P, -1, tg.nv),
-                          (w_floor * below)[..., None] * Jf, w_sim[..., None] * Jd.reshape(P, -1, tg.nv)], dim=1)
+        def kinematic(q):
+            """(rows (k p, ...): targets, held support, floor, mass displacement from q_ref
+            weighted by w_sim; the transforms) for q, the p poses stacked k times."""
+            g, s, fk = points(q, idx, loc)
+            k = len(q) // p
+            Y = mp.points(fk.X)
+            return torch.cat([(g - _stack(tgt_s, k)).reshape(len(q), -1),
+                              (_stack(ws_s, k) * (s - _stack(ref_s, k))).reshape(len(q), -1),
+                              _stack(wf, k) * depth(fk, fl),
+                              _stack(w_s, k) * (Y - _stack(Yr, k)).reshape(len(q), -1)], dim=1), fk
+
+        def jacobian(q, fk):                            # d kinematic(retract(q, d)) / d d at d = 0
+            Wc, Oc = tg.axes(q, fk)
+            coms = body_coms(ch, fk)
+            Mg = torch.einsum("gb,bc,pbi->pgci", W, anc, coms)
+            s = torch.einsum("psij,psj->psi", fk.R[rows, idx], loc) + fk.p[rows, idx]
+            y = torch.einsum("pkij,kj->pki", fk.R[:, sole_body], sole_loc) + fk.p[:, sole_body]
+            Jg = _moment_jacobian(Wc, Oc, tg.is_trans, m_groups[None], Mg)
+            Js = _moment_jacobian(Wc, Oc, tg.is_trans, m_s, m_s[..., None] * s[:, :, None])
+            Jf = _moment_jacobian(Wc, Oc, tg.is_trans, m_sole[None], m_sole[None, ..., None] * y[:, :, None])[:, :, 1]
+            below = ((y[..., 1] - fl) <= 0).to(q.dtype)
+            Jd = mp.jacobian(Wc, Oc, tg.is_trans, fk.X)
+            return torch.cat([Jg.reshape(p, -1, tg.nv), (ws_s[..., None] * Js).reshape(p, -1, tg.nv),
+                              (wf * below)[..., None] * Jf, w_s[..., None] * Jd.reshape(p, -1, tg.nv)], dim=1)
+        return kinematic, jacobian, (w_dof[sel], qr[sel])
 
     def error(q):
         with torch.no_grad():
-            return (points(q)[0] - tgt).norm(dim=-1).amax(dim=-1)
+            return (points(q, idx_t, loc_t)[0] - tgt).norm(dim=-1).amax(dim=-1)
 
     k = torch.zeros(P, dtype=torch.long)
     todo = torch.ones(P, dtype=torch.bool)
@@ -187,8 +191,7 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
     # all 300 iterations: 3.7 s of IK instead of 1.0)
     before = error(q)
     for _ in range(3):
-        q, it = _levenberg_marquardt(lambda q, w=w_sim: kinematic(q, w), lambda q, fk, w=w_sim: jacobian(q, fk, w),
-                                     (w_dof, qr), tg, q, limits, iterations, tol, todo)
+        q, it = _levenberg_marquardt(lambda sel, w=w_sim: select(sel, w), tg, q, limits, iterations, tol, todo)
         k += it
         now = error(q)
         todo = todo & (now >= 5e-3) & (now <= 0.8 * before)
@@ -197,8 +200,8 @@ def solve_mass_point_ik_batch(ch: Character, jobs: list[IKJob], iterations: int 
             break
         w_sim = torch.where(todo[:, None], w_sim * 10 ** -0.5, w_sim)
     with torch.no_grad():
-        gq, sq, fk = points(q)
-        deep = -depth(fk).amin(dim=1) if len(sole_loc) else torch.zeros(P)
+        gq, sq, fk = points(q, idx_t, loc_t)
+        deep = -depth(fk, floor).amin(dim=1) if len(sole_loc) else torch.zeros(P)
     g_err = (gq - tgt).norm(dim=-1).amax(dim=-1)
     s_err = (sq - sup_ref).norm(dim=-1)
     return [IKResult(q[i].numpy().copy(), float(g_err[i]),
@@ -352,86 +355,99 @@ def _half_angle(u):
     return torch.acos((u[..., 0].abs() / u.norm(dim=-1)).clamp(max=1.0))
 
 
-def _levenberg_marquardt(kinematic, jacobian, reference, tg, q, limits, iterations, tol, active):
+def _levenberg_marquardt(select, tg, q, limits, iterations, tol, active):
     """Minimize |kinematic(q)_i|^2 + |w_i (q_i - q_ref,i)|^2 for every pose i of the batch q
     (P, n) over the pose manifold (steps in the tangent space, within the joints' ``limits``,
-    :class:`_Limits`), each pose with its own damping; ``kinematic(q)`` gives the rows and the transforms
-    (:class:`~.kinematics.BodyStates`) of q (k stacked copies of the batch at once),
-    ``jacobian(q, transforms)`` the rows' Jacobian in the tangent space of ``tg``
-    (:class:`_Tangent`); ``reference`` = (w (P, 1), q_ref (P, n)); the ``active`` ones move until
-    they settle. Returns q and the iterations per pose."""
+    :class:`_Limits`), each pose with its own damping. ``select(sel)`` gives for the poses
+    ``sel`` (indices into the batch) ``kinematic(q)``, the rows and the transforms
+    (:class:`~.kinematics.BodyStates`) of q (k stacked copies of those poses at once),
+    ``jacobian(q, transforms)``, the rows' Jacobian in the tangent space of ``tg``
+    (:class:`_Tangent`), and ``reference`` = (w (p, 1), q_ref (p, n)). The ``active`` poses
+    move until they settle, and only those still moving are evaluated. Returns q and the
+    iterations per pose."""
     P = q.shape[0]
-    w_ref, qr = reference
-    refs = {k: (_stack(w_ref, k), _stack(qr, k)) for k in (1, 2)}
-
-    def residual(q):                                    # rows and transforms, k P poses
-        rows, fk = kinematic(q)
-        w, r0 = refs[len(q) // P]
-        return torch.cat([rows, w * (q - r0)], dim=1), fk.X
-
+    q = q.clone()
     lam = torch.full((P,), 1e-3, dtype=q.dtype)
-    with torch.no_grad():
-        r, X = residual(q)
-    cost = (r * r).sum(1)
+    cost = torch.full((P,), float("inf"), dtype=q.dtype)
     active = active.clone()
     its = torch.zeros(P, dtype=torch.long)
     eye = torch.eye(tg.nv, dtype=q.dtype)
     history = []
+    chosen = None
     for _ in range(iterations):
         if not active.any():
             break
-        its += active.long()
+        sel = torch.nonzero(active)[:, 0]
+        if chosen is None or not torch.equal(sel, chosen):
+            kinematic, jacobian, (w_ref, qr) = select(sel)
+            refs = {k: (_stack(w_ref, k), _stack(qr, k)) for k in (1, 2)}
+
+            def residual(q, kinematic=kinematic, refs=refs):      # rows and transforms, k p poses
+                rows, fk = kinematic(q)
+                w, r0 = refs[len(q) // len(refs[1][0])]
+                return torch.cat([rows, w * (q - r0)], dim=1), fk.X
+            if chosen is None:
+                with torch.no_grad():
+                    r, X = residual(q[sel])
+                cost[sel] = (r * r).sum(1)
+            else:                                   # the active set only shrinks: keep their rows
+                keep = torch.searchsorted(chosen, sel)
+                r, X = r[keep], X[keep]
+            chosen = sel
+        p = len(sel)
+        qs, cs, ls = q[sel], cost[sel], lam[sel]
+        its[sel] += 1
         # the transforms of the last accepted trial: no forward kinematics of its own
-        J = torch.cat([jacobian(q, BodyStates(X)), w_ref[..., None] * tg.retract_jacobian(q)], dim=1)
+        J = torch.cat([jacobian(qs, BodyStates(X)), w_ref[..., None] * tg.retract_jacobian(qs)], dim=1)
         A = J.transpose(1, 2) @ J
         g = (J.transpose(1, 2) @ r[..., None])[..., 0]
         # active set: a bound that the descent direction pushes outwards is held (its
         # direction removed from the step, an identity block in its place), instead of stepping
         # across and being projected back every time; then, per damping tried, one that the step
         # would cross
-        Pi0 = limits.held(q, g)
-        trying = active.clone()
-        q_new, r_new, c_new, X_new = q.clone(), r.clone(), cost.clone(), X.clone()
+        Pi0 = limits.held(qs, g)
+        trying = torch.ones(p, dtype=torch.bool)
+        q_new, r_new, c_new, X_new = qs.clone(), r.clone(), cs.clone(), X.clone()
         while trying.any():
             Pi = Pi0
             for again in (True, False):
                 Ah = Pi @ A @ Pi + (eye - Pi)
-                M = Ah + lam[:, None, None] * (torch.diag_embed(torch.diagonal(Ah, dim1=1, dim2=2)) + 1e-9 * eye)
+                M = Ah + ls[:, None, None] * (torch.diag_embed(torch.diagonal(Ah, dim1=1, dim2=2)) + 1e-9 * eye)
                 step = torch.linalg.solve(M, -(Pi @ g[..., None]))[..., 0]
                 if again:
-                    Pi = Pi @ limits.held(q, -step)
+                    Pi = Pi @ limits.held(qs, -step)
             with torch.no_grad():
                 # the trial and, for the geodesic acceleration (Transtrum & Sethna 2012), a
                 # tenth of it, in one batch: the residual's second directional derivative along
                 # the step bends it along the curved valley that the weak similarity term leaves
-                qb = limits.project(tg.retract(torch.cat([q, q]), torch.cat([step, 0.1 * step])))
+                qb = limits.project(tg.retract(torch.cat([qs, qs]), torch.cat([step, 0.1 * step])))
                 rb, Xb = residual(qb)
-                qt, (rt, rh), (Xt, _) = qb[:P], rb.split(P), Xb.split(P)
+                qt, (rt, rh), (Xt, _) = qb[:p], rb.split(p), Xb.split(p)
                 ct = (rt * rt).sum(1)
                 rvv = 20 * ((rh - r) / 0.1 - (J @ step[..., None])[..., 0])
                 acc = (Pi @ torch.linalg.solve(M, -(J.transpose(1, 2) @ rvv[..., None])))[..., 0]
-                qg = limits.project(tg.retract(q, step + 0.5 * acc))
+                qg = limits.project(tg.retract(qs, step + 0.5 * acc))
                 rg, Xg = residual(qg)
                 cg = (rg * rg).sum(1)
                 use = (2 * acc.norm(dim=1) <= 0.75 * step.norm(dim=1)) & (cg < ct)
                 qt, rt, ct, Xt = (torch.where(use[:, None], qg, qt), torch.where(use[:, None], rg, rt),
                                   torch.where(use, cg, ct), torch.where(use[:, None, None, None], Xg, Xt))
-            take = trying & ((ct < cost) | (lam > 1e8))
+            take = trying & ((ct < cs) | (ls > 1e8))
             q_new[take], r_new[take], c_new[take], X_new[take] = qt[take], rt[take], ct[take], Xt[take]
             trying &= ~take
-            lam = torch.where(trying, lam * 10, lam)
-        better = active & (c_new < cost)
-        improvement = cost - c_new
-        q = torch.where(better[:, None], q_new, q)
+            ls = torch.where(trying, ls * 10, ls)
+        better = c_new < cs
+        improvement = cs - c_new
+        q[sel] = torch.where(better[:, None], q_new, qs)
         r = torch.where(better[:, None], r_new, r)
         X = torch.where(better[:, None, None, None], X_new, X)
-        lam = torch.where(better, torch.clamp(lam / 3, min=1e-9), lam)
+        lam[sel] = torch.where(better, torch.clamp(ls / 3, min=1e-9), ls)
         # settled (targets met, or out of reach), or no decrease at all
-        active &= better & (improvement >= torch.clamp(1e-5 * c_new, min=tol * tol))
-        cost = torch.where(better, c_new, cost)
+        active[sel] = better & (improvement >= torch.clamp(1e-5 * c_new, min=tol * tol))
+        cost[sel] = torch.where(better, c_new, cs)
         # crawling: less than 0.1% gained over the last 10 steps (a target out of reach pulls
         # the pose along a flat valley for hundreds of steps, a few millimetres in all)
-        history.append(cost)
+        history.append(cost.clone())
         if len(history) > 10:
             active &= history[-11] - cost >= 1e-3 * history[-11]
     return q, its
