@@ -113,8 +113,19 @@ def broad_jump():
     return sm.synthesize("broad-jump", progress=False)
 
 
-def test_broad_jump_meets_the_physical_tolerances(broad_jump):
-    sol = broad_jump
+@pytest.fixture(scope="module")
+def twist_jumps():
+    return sm.synthesize("twist-jumps", progress=False)
+
+
+@pytest.mark.parametrize("example", ["broad_jump", "twist_jumps"])
+def test_the_examples_meet_the_physical_tolerances(example, request):
+    """Issue 4's tolerances on both examples, measured by the kinematics module on the solver's
+    output: contacts within 1 mm, every flight's COM second differences equal to g within 1e-3
+    m/s^2 and its angular momentum constant to 1e-4 relative (or absolute when tiny), joint
+    limits, no penetration beyond 1 mm."""
+    sol = request.getfixturevalue(example)
+    assert sol.report.status == "converged"
     assert sol.report.projections[-1]["ended"] == "target"       # the final projection reached its tolerance
     pb, q = sol.problem, sol.motion.q
     ch = pb.character
@@ -129,12 +140,14 @@ def test_broad_jump_meets_the_physical_tolerances(broad_jump):
     # flight: COM acceleration (second differences) equals g, angular momentum is constant
     mom = motion_momentum(ch, qt, pb.fps)
     C, L = mom.com.numpy(), mom.angular.numpy()
-    (_, a, b), = [s for s in pb.stages if s[0] == "flight"]
-    acc = (C[a + 2:b + 1] - 2 * C[a + 1:b] + C[a:b - 1]) * pb.fps ** 2
-    assert np.abs(acc - [0.0, -9.81, 0.0]).max() <= 1e-3
-    Lf = L[a:b + 1]
-    drift = np.linalg.norm(Lf - Lf.mean(axis=0), axis=1).max()
-    assert drift <= max(1e-4 * np.linalg.norm(Lf.mean(axis=0)), 1e-4)
+    flights = [s for s in pb.stages if s[0] == "flight"]
+    assert len(flights) == (1 if example == "broad_jump" else 2)
+    for _, a, b in flights:
+        acc = (C[a + 2:b + 1] - 2 * C[a + 1:b] + C[a:b - 1]) * pb.fps ** 2
+        assert np.abs(acc - [0.0, -9.81, 0.0]).max() <= 1e-3
+        Lf = L[a:b + 1]
+        drift = np.linalg.norm(Lf - Lf.mean(axis=0), axis=1).max()
+        assert drift <= max(1e-4 * np.linalg.norm(Lf.mean(axis=0)), 1e-4)
     # joint limits (Euler angles as bounds, ball joints' rotation angles within max_angle) and
     # ground penetration
     assert np.all(q >= pb.lower - 1e-12) and np.all(q <= pb.upper + 1e-12)
