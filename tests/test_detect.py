@@ -108,6 +108,31 @@ def test_foot_sliding_on_a_line_is_one_sliding_constraint():
     assert [s.kind for s in det.stages] == ["ground"]
 
 
+def test_a_foot_speeding_off_its_hold_is_no_sliding_support():
+    """A foot held still, then pushed along the floor from rest: at 3 g (a toe leaving at a
+    push-off) its hold ends where it starts to move and no sliding constraint follows, since
+    friction changes a gliding point's speed by at most mu g (GLIDE_MAX_ACCEL), and the frames
+    after the hold are flight; at 0.3 g the same path after the hold is a line sliding
+    constraint and the motion stays on the ground."""
+    from sketchmotion.detect.sliding import GLIDE_MAX_ACCEL
+    ch = foot_character()
+    p0 = np.array(ch.default_q()[:3])
+    fps, d = 120.0, np.array([0.0, 0.0, 1.0])
+    for accel, glides in ((3.0 * GLIDE_MAX_ACCEL, False), (0.3 * GLIDE_MAX_ACCEL, True)):
+        t = np.clip(np.arange(48) - 20, 0, None) / fps
+        qs = [pose(ch, np.eye(3), p0 + d * 0.5 * accel * s ** 2) for s in t]
+        det = detect(Motion(ch, np.array(qs), fps), parts=["foot"])
+        held, slides = find(det, "foot"), find(det, "foot", category="sliding")
+        assert held and held[0].first == 0 and held[-1].last < 30
+        if glides:
+            assert [c.shape for c in slides] == ["line"] and slides[0].last == 47
+            assert abs(abs(slides[0].world_axis[2]) - 1) < 1e-6
+            assert [s.kind for s in det.stages] == ["ground"]
+        else:
+            assert not slides
+            assert [s.kind for s in det.stages] == ["ground", "flight"]
+
+
 def test_foot_gliding_on_a_curve_is_a_plane_sliding_constraint():
     ch = foot_character()
     p0 = np.array(ch.default_q()[:3])

@@ -14,7 +14,7 @@ from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
 from .geometry import center_and_extent, set_distance, spread_subset, surface_samples
 from .positional import positional_runs
 from .result import Contact, Detection, Stage
-from .sliding import choose_per_body, sliding_runs
+from .sliding import choose_per_body, gliding, sliding_runs
 
 _UP = np.array([0.0, 1.0, 0.0])
 
@@ -108,7 +108,13 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
 
     def slides(shape, blocked):
         # sliding needs a surface to slide on: the candidate point must be on the floor
-        return choose_per_body(sliding_runs(traj, blocked[:, owner] | ~on_floor, n, e_used, shape), owner)
+        runs_ = sliding_runs(traj, blocked[:, owner] | ~on_floor, n, e_used, shape)
+        # a slide that begins or ends where a positional hold of its body does is that body
+        # leaving or reaching the hold (a toe pushing off), a support only while it glides
+        ends = [r for r in runs_ if held[max(r.first - 1, 0), owner[r.candidate]] or
+                held[min(r.last + 1, T - 1), owner[r.candidate]]]
+        kept = gliding(ends, traj, motion.fps, n, e_used)
+        return choose_per_body([r for r in runs_ if not any(r is x for x in ends)] + kept, owner)
 
     def covering(runs_):
         cov = np.zeros((T, len(bodies)), bool)
@@ -116,6 +122,7 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
             cov[r.first:r.last + 1, r.body if isinstance(r, _Held) else int(owner[r.candidate])] = True
         return cov
 
+    held = covering(pos_runs)
     pos_runs = _absorb(pos_runs, slides("line", np.zeros((T, len(bodies)), bool)), owner)
     lines = slides("line", covering(pos_runs))
     lines = _absorb(lines, slides("plane", covering(pos_runs)), owner)

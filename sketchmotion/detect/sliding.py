@@ -9,11 +9,12 @@ held by a more restrictive constraint on the same body are excluded, so detectio
 of decreasing restriction: positional points/lines/planes, then sliding lines, then sliding planes.
 Sliding happens on support surfaces: only lines within 20 degrees of horizontal and planes facing
 up (within 20 degrees) are accepted; a ballistic arc also lies in a (vertical) plane, and a foot
-dropping straight down moves on a (vertical) line.
+dropping straight down moves on a (vertical) line. And a sliding point glides
+(:func:`gliding`): its speed changes no faster than friction could change it.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -100,6 +101,52 @@ def sliding_runs(x: np.ndarray, blocked: np.ndarray, n_min: int, e: float, shape
             reset(bad, k, np.ones(len(bad), bool))
     close(np.arange(P), T - 1)
     return runs
+
+
+# The fastest change of a gliding point's speed (m/s^2): friction changes it by mu g, mu below 1
+# on any floor (0.01 on ice). A toe leaving the floor at a jogger's push-off speeds up along the
+# floor from rest at 25-35 m/s^2 (SFU 0005 jogging, 120 fps), and without this bound its last
+# 60 ms on the floor were taken for a sliding constraint that held the body up in flight.
+GLIDE_MAX_ACCEL = 9.81
+
+
+def gliding(runs: list[SlideRun], x: np.ndarray, fps: float, n_min: int, e: float,
+            a_max: float = GLIDE_MAX_ACCEL) -> list[SlideRun]:
+    """The stretches of ``runs`` (on trajectories x (T, P, 3)) where the point glides: the
+    least-squares trend of its speed over n_min frames stays within ``a_max``; stretches of at
+    least n_min frames that travel more than 2e are kept, with the run's line or plane."""
+    out = []
+    for r in runs:
+        xs = x[r.first:r.last + 1, r.candidate]
+        v = np.linalg.norm(np.gradient(xs, axis=0), axis=1) * fps
+        ok = np.abs(_trend(v, n_min) * fps) <= a_max
+        edges = np.flatnonzero(np.diff(np.r_[0, ok.astype(int), 0]))
+        for a, b in zip(edges[::2], edges[1::2] - 1):
+            if b - a + 1 < n_min:
+                continue
+            seg = xs[a:b + 1]
+            along = seg @ _main_axis(seg)
+            travel = float(along.max() - along.min())
+            if travel > 2 * e:
+                out.append(replace(r, first=r.first + int(a), last=r.first + int(b), travel=travel))
+    return out
+
+
+def _main_axis(xs: np.ndarray) -> np.ndarray:
+    """The direction along which the points xs (F, 3) spread most."""
+    return np.linalg.svd(xs - xs.mean(axis=0), full_matrices=False)[2][0]
+
+
+def _trend(v: np.ndarray, w: int) -> np.ndarray:
+    """Per sample, the least-squares slope (per sample) of v over the centred window of w samples
+    (the nearest full window at the ends; the whole series when shorter)."""
+    if len(v) < max(w, 2):
+        t = np.arange(len(v)) - 0.5 * (len(v) - 1)
+        return np.full(len(v), (t @ v) / max(t @ t, 1e-300))
+    t = np.arange(w) - 0.5 * (w - 1)
+    slope = np.convolve(v, (t / (t @ t))[::-1], mode="valid")          # windows v[i:i + w]
+    a = (w - 1) // 2
+    return np.concatenate([np.full(a, slope[0]), slope, np.full(len(v) - len(slope) - a, slope[-1])])
 
 
 def choose_per_body(runs: list[SlideRun], owner: np.ndarray) -> list[SlideRun]:
