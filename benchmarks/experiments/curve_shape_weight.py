@@ -45,6 +45,9 @@ def main():
             row(f"curve_shape {w:g}, {'prior' if prior else 'no prior'}", {"curve_shape": w}, use_prior=prior)
     for w in (weights[0], min(weights)):
         row(f"curve_shape {w:g}, prior, pressure 10", {"curve_shape": w, "pressure": 10.0})
+    for prior in (True, False):           # the middle ground: weak shapes, a mild push term
+        row(f"curve_shape 0.1, {'prior' if prior else 'no prior'}, pressure 1", {"curve_shape": 0.1, "pressure": 1.0},
+            use_prior=prior)
     print("angles in deg (joint positions: transitions.leg_flexion); COM: fraction of standing; m")
 
 
