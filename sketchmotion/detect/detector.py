@@ -111,10 +111,10 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
         runs_ = sliding_runs(traj, blocked[:, owner] | ~on_floor, n, e_used, shape)
         # a slide that begins or ends where a positional hold of its body does is that body
         # leaving or reaching the hold (a toe pushing off), a support only while it glides
-        ends = [r for r in runs_ if held[max(r.first - 1, 0), owner[r.candidate]] or
-                held[min(r.last + 1, T - 1), owner[r.candidate]]]
-        kept = gliding(ends, traj, motion.fps, n, e_used)
-        return choose_per_body([r for r in runs_ if not any(r is x for x in ends)] + kept, owner)
+        at_hold = [bool(held[max(r.first - 1, 0), owner[r.candidate]]
+                        or held[min(r.last + 1, T - 1), owner[r.candidate]]) for r in runs_]
+        kept = gliding([r for r, h in zip(runs_, at_hold) if h], traj, motion.fps, n, e_used)
+        return choose_per_body([r for r, h in zip(runs_, at_hold) if not h] + kept, owner)
 
     def covering(runs_):
         cov = np.zeros((T, len(bodies)), bool)
