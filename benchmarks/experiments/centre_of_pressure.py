@@ -15,25 +15,25 @@ motion a floor did hold up.
 
     .venv/bin/python benchmarks/experiments/centre_of_pressure.py
 """
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
 
-import sketchmotion as sm
-from sketchmotion.detect import detect
-from sketchmotion.kinematics import center_of_mass
-from sketchmotion.kinematics.pressure import pressure_outside
-from sketchmotion.problem import sole_points
-from sketchmotion.solve import SolveOptions
-from sketchmotion.solve.report import ground_pressure
-from sketchmotion.transitions import leg_flexion
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import sketchmotion as sm  # noqa: E402
+from sketchmotion.detect import detect  # noqa: E402
+from sketchmotion.kinematics import center_of_mass  # noqa: E402
+from sketchmotion.kinematics.pressure import pressure_outside  # noqa: E402
+from sketchmotion.problem import sole_points  # noqa: E402
+from prior_vs_heuristic import UNTIL_CONVERGED  # noqa: E402  (the solves run to convergence)
+from sketchmotion.solve.report import ground_pressure  # noqa: E402
+from sketchmotion.transitions import leg_flexion  # noqa: E402
 
 MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
-# the solves run to convergence: with the pressure term they crawl for 100 steps or more at the
-# largest penalty, and one stopped at the default cap of 60 ends in a crouch of its own
-UNTIL_CONVERGED = SolveOptions(progress=False, max_iterations=200)
 CLIPS = ("cmu_01_01_forward_jumps", "sfu_0005_2FeetJump001", "sfu_0005_JumpRope001", "sfu_0005_Jogging001",
          "bandai2_run_normal_001")
 
