@@ -13,7 +13,10 @@ gives F1 pooled over all their frames. A second table asks physics where the two
 mean vertical acceleration of the COM (tests/flight_reference.py: com_vertical_acceleration, the
 de Leva model on the clip's skeleton, a 0.06 s Savitzky-Golay second derivative) over the frames
 both call flight, those only the detector calls flight and those only the reference does: in
-flight the COM falls at g, where the floor holds it the acceleration is above that.
+flight the COM falls at g, where the floor holds it the acceleration is above that. A third
+table asks the same of whole stages: of the flights lasting 0.1 s or more that each method
+finds, how many have a COM that falls at g (the parabola fitted over the stage within 3 m/s^2 of
+-9.81: sketchmotion.detect.fall).
 """
 from __future__ import annotations
 
@@ -32,6 +35,7 @@ JUMP_OR_RUN = re.compile(r"jump|jete|run|dash|jog", re.IGNORECASE)    # issue 3'
 from flight_reference import com_vertical_acceleration, count_runs, f1_score, reference_flight  # noqa: E402
 
 from sketchmotion.detect import detect  # noqa: E402
+from sketchmotion.detect.fall import com_heights, fitted_fall, is_free_fall  # noqa: E402
 from sketchmotion.io.bvh import load_bvh  # noqa: E402
 
 
@@ -48,6 +52,7 @@ def main():
     print("-" * len(head))
     pooled, per_clip = np.zeros(3), []           # the jump and run clips: (TP, FP, FN) frames, F1 per clip
     physics = []                                 # per clip: COM a_y over agreed / detector-only / reference-only flight
+    falls = []                                   # per clip: fitted falls of the detector's and the reference's long flights
     for f in files:
         imp = load_bvh(f)
         m = imp.motion.frames(1, imp.motion.n_frames) if f.name.startswith("cmu_01_01") else imp.motion
@@ -63,6 +68,8 @@ def main():
                 a = com_vertical_acceleration(imp.character, m)
                 physics.append((f.stem, [(a[sel].mean() if sel.any() else np.nan, int(sel.sum()))
                                          for sel in (fl & ref, fl & ~ref, ~fl & ref)]))
+                y = com_heights(m)
+                falls.append((f.stem, [_long_flight_falls(y, x, m.fps) for x in (fl, ref)]))
                 if JUMP_OR_RUN.search(f.stem):
                     pooled += [np.sum(fl & ref), np.sum(fl & ~ref), np.sum(~fl & ref)]
                     per_clip.append(f1_score(fl, ref))
@@ -85,6 +92,14 @@ def main():
     for stem, cells in physics:
         print(f"{stem[:44]:<44} " + " ".join((f"{v:+8.1f} ({n:4d})" if n else "n/a").rjust(16) for v, n in cells))
     print()
+    head = (f"{'flights of 0.1 s or more: at g / all':<44} {'detector':>10} {'reference':>10}   "
+            "falls not at g (detector), m/s^2")
+    print(head)
+    print("-" * len(head))
+    for stem, (d, r) in falls:
+        print(f"{stem[:44]:<44} " + " ".join(f"{sum(map(is_free_fall, x)):4d} / {len(x):3d}" for x in (d, r))
+              + "   " + " ".join(f"{v:+.1f}" for v in d if not is_free_fall(v)))
+    print()
     clip = MOCAP / "cmu_01_01_forward_jumps.bvh"
     if clip.exists():
         m = load_bvh(clip).motion
@@ -94,6 +109,13 @@ def main():
             detect(m)
             ts.append(time.perf_counter() - t)
         print(f"detect on {clip.name} ({m.n_frames} frames, 120 fps, feet + hands): best {min(ts):.2f} s")
+
+
+def _long_flight_falls(y, flight, fps, min_seconds=0.1) -> list[float]:
+    """Fitted falls (m/s^2) of the runs of ``flight`` lasting at least ``min_seconds``."""
+    d = np.diff(np.r_[0, flight.astype(int), 0])
+    runs = zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1)
+    return [fitted_fall(y, fps, a, b) for a, b in runs if (b - a + 1) / fps >= min_seconds and b - a + 1 >= 4]
 
 
 if __name__ == "__main__":

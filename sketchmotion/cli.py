@@ -185,6 +185,7 @@ def cmd_render(args) -> int:
 
 def cmd_detect(args) -> int:
     from .detect import detect
+    from .detect.fall import FREE_FALL_TOL, not_falling_freely
 
     motion, _ = _load_motion(args.motion, args.character, args.scale)
     if args.ground.lower() == "auto":
@@ -215,7 +216,14 @@ def cmd_detect(args) -> int:
         print(f"  {body:<28} {cat:<10} {shape:<5} x{len(cs):<4} {frames:6d} frames")
     print(f"{len(det.stages)} stages:")
     for st in det.stages:
-        print(f"  {st.kind:<6} {st.first:6d} .. {st.last:<6d} ({(st.last - st.first + 1) / motion.fps:.3f} s)")
+        fall = "" if st.fall is None else f"  COM falls at {st.fall:+.1f} m/s^2"
+        print(f"  {st.kind:<6} {st.first:6d} .. {st.last:<6d} ({(st.last - st.first + 1) / motion.fps:.3f} s){fall}")
+    odd = not_falling_freely(det.stages, motion.fps)
+    if odd and not _names_sketch(args.motion):       # a sketch's flights fall as drawn: synthesis makes it g
+        print("warning: flights whose COM does not fall at g (-9.81 +- " f"{FREE_FALL_TOL:g} m/s^2): "
+              + ", ".join(f"{st.first}..{st.last} ({st.fall:+.1f})" for st in odd[:6]) + (" ..." if len(odd) > 6 else "")
+              + ". Slower: something the detector cannot see holds the body up (a supporting foot captured "
+                "off the floor, a hand on a prop); faster: the clip's timing or scale is off.", file=sys.stderr)
     return 0
 
 

@@ -136,6 +136,12 @@ def test_motion_commands_take_a_sketch_or_an_example(capsys, tmp_path):
     assert rc == 0 and gif.stat().st_size > 1000
     rc, _, err = run(["detect", "broad-jump", "--scale", "2"], capsys)
     assert rc == 2 and "--scale applies to BVH files" in err
+    # a sketch's flight falls as drawn (played at half speed: a quarter of its -9.0); synthesis makes
+    # it g, so no warning, where a captured clip's would get one
+    slow = json.loads(example_path("broad-jump").read_text()) | {"fps": 15}
+    (tmp_path / "slow.json").write_text(json.dumps(slow))
+    rc, out, err = run(["detect", str(tmp_path / "slow.json"), "--ground", "0"], capsys)
+    assert rc == 0 and "COM falls at -2.3 m/s^2" in out and "warning" not in err
     rc, out, _ = run(["info", "twist-jumps", "--json"], capsys)        # (was: "neither a preset nor ...")
     assert rc == 0 and json.loads(out)["frames"] == 76 and len(json.loads(out)["keyframes"]) == 6
 
@@ -148,9 +154,14 @@ def test_module_entry_point():
 def test_motion_commands_read_deepmimic_clips(tmp_path, capsys):
     """The DeepMimic clips pybullet ships, by name ('deepmimic:jump') or as a .txt file: the
     jump's one flight between two ground stages; a wrong name lists the clips there are."""
-    rc, out, _ = run(["detect", "deepmimic:jump", "--json", str(tmp_path / "c.json")], capsys)
+    rc, out, err = run(["detect", "deepmimic:jump", "--json", str(tmp_path / "c.json")], capsys)
     doc = json.loads((tmp_path / "c.json").read_text())
     assert rc == 0 and [s["kind"] for s in doc["stages"]] == ["ground", "flight", "ground"]
+    assert doc["stages"][1]["fall"] == pytest.approx(-9.41, abs=0.01) and "warning" not in err
+    # the run clip's root rises 10 cm and drops 4 cm in one frame: its flights fall at 1.4 g
+    rc, out, err = run(["detect", "deepmimic:run"], capsys)
+    assert rc == 0 and "COM falls at -13.3 m/s^2" in out
+    assert "does not fall at g" in err and "4..11 (-13.3), 16..23 (-13.3)" in err and "faster" in err
     from sketchmotion.io.deepmimic import clip_paths
     rc, out, _ = run(["info", str(clip_paths()["run"]), "--json"], capsys)
     info = json.loads(out)

@@ -8,6 +8,7 @@ from scipy.spatial.transform import Rotation
 from sketchmotion import Motion, preset
 from sketchmotion.character import Body, Character, Joint
 from sketchmotion.detect import Detection, DetectionError, detect
+from sketchmotion.detect.fall import not_falling_freely
 
 FPS = 30.0
 
@@ -187,6 +188,24 @@ def test_free_flight_has_no_constraint():
     assert det.contacts == ()
     assert [(s.kind, s.first, s.last) for s in det.stages] == [("flight", 0, T - 1)]
     assert det.transitions == []
+    # spinning about the vertical keeps the COM's offset from the root level: it falls at g
+    assert det.stages[0].fall == pytest.approx(-9.81, abs=1e-9)
+    assert not_falling_freely(det.stages, FPS) == []
+
+
+def test_a_flight_held_up_by_something_unseen_is_flagged():
+    """A body carried forward 30 cm over the floor (as if on a prop nobody captured): no
+    contact, so one flight, but its COM does not fall: the stage says so (fall 0, not -9.81)."""
+    ch = preset("child")
+    T = 20
+    q = np.tile(ch.default_q(), (T, 1))
+    q[:, 1] += 0.3
+    q[:, 2] += 1.5 * np.arange(T) / FPS
+    det = detect(Motion(ch, q, FPS), ground=0.0)
+    assert [s.kind for s in det.stages] == ["flight"]
+    assert det.stages[0].fall == pytest.approx(0.0, abs=1e-9)
+    assert not_falling_freely(det.stages, FPS) == [det.stages[0]]
+    assert det.stages[0] == Detection.from_dict(json.loads(json.dumps(det.to_dict()))).stages[0]
 
 
 def lowest_point(ch, q, body=0):

@@ -7,6 +7,7 @@ from conftest import MOCAP, mocap_params, needs_mocap
 from flight_reference import com_vertical_acceleration, count_runs, f1_score, reference_flight
 from sketchmotion.cli import main
 from sketchmotion.detect import detect
+from sketchmotion.detect.fall import not_falling_freely
 from sketchmotion.io.bvh import load_bvh
 
 # clips whose flight stages the detector must reproduce (F1 of 'in flight' frames); the small
@@ -59,6 +60,40 @@ def test_where_detector_and_reference_disagree_the_com_sides_with_the_detector(s
     assert agreed < -7.0                                   # the arbiter sees flight as free fall
     assert abs(det_only - agreed) <= 1.0
     assert ref_only >= det_only + 2.0
+
+
+# the clips on their captured skeletons; the '_ccrig' ones are CMU subject 5 retargeted to
+# Reallusion's Character Creator rig
+ORIGINAL_SKELETONS = [p for p in mocap_params() if p.values[0] is None or "_ccrig" not in p.values[0].stem]
+
+
+@pytest.mark.parametrize("path", ORIGINAL_SKELETONS)
+def test_detected_flights_fall_at_g(path):
+    """Physics on whole stages: over every detected flight of 0.1 s or more the COM follows a
+    parabola that falls at g (within 3 m/s^2). Measured: 65 such flights over the 8 clips, all
+    of them (CMU 01_01 -9.4 to -10.2, SFU -9.6 to -9.8, Bandai -6.9 to -11.6 m/s^2)."""
+    ch, m = _clip(path)
+    det = detect(m)
+    long = [s for s in det.stages if s.fall is not None and (s.last - s.first + 1) / m.fps >= 0.1]
+    assert not_falling_freely(det.stages, m.fps) == [], [(s.first, s.last, round(s.fall, 1)) for s in long]
+    if path.stem != "bandai1_kick_normal_001":             # kicks: no flight
+        assert long
+
+
+@needs_mocap
+def test_on_a_retarget_both_methods_call_a_held_pose_flight_and_the_fall_shows_it():
+    """CMU 05_05 on the Character Creator rig: for 1.2 s (frames 139-209, longer than any
+    jump's flight) the dancer balances on one foot with the other leg raised to 2 m, but the
+    supporting foot's captured pose lies 7-13 cm over the floor (its toes 9-23 cm) and drifts
+    9 cm. Detector and marker reference agree it is a flight (so F1 counts it as agreement);
+    the COM says the body is held up: it falls at -1.9 m/s^2, not g."""
+    ch, m = _clip(MOCAP / "cmu_05_05_jete_en_tournant_ccrig.bvh")
+    det = detect(m)
+    ref = reference_flight(ch, m)
+    longest = max((s for s in det.stages if s.kind == "flight"), key=lambda s: s.last - s.first)
+    assert (longest.last - longest.first + 1) / m.fps > 1.0
+    assert ref[longest.first:longest.last + 1].mean() > 0.9
+    assert longest.fall > -3.0 and longest in not_falling_freely(det.stages, m.fps)
 
 
 @needs_mocap

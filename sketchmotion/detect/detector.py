@@ -11,6 +11,7 @@ from ..errors import DetectionError
 from ..kinematics import forward_kinematics
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
+from .fall import com_heights, fitted_fall
 from .geometry import center_and_extent, set_distance, spread_subset, surface_samples
 from .positional import positional_runs
 from .result import Contact, Detection, Stage
@@ -54,6 +55,10 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     of that standard deviation to the parts' world positions and rotations first, and
     ``noise_tol`` raises ``e`` to four times the measured frame-to-frame jitter of the parts when
     that is larger.
+
+    Each flight stage of 4 frames or more carries ``fall``, the COM's fitted vertical acceleration
+    (:mod:`.fall`): a check from physics, not a part of detection. On captured motion a flight
+    that does not fall at g is held up by something the detector cannot see.
     """
     ch = motion.character
     T = motion.n_frames
@@ -147,6 +152,10 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     order = sorted(range(len(contacts)), key=lambda i: (contacts[i].first, contacts[i].body))
     contacts, elevated = [contacts[i] for i in order], [elevated[i] for i in order]
     stages = _stages(contacts, elevated, bodies, T)
+    if any(s.kind == "flight" for s in stages):
+        y = com_heights(motion)
+        stages = [replace(s, fall=fitted_fall(y, motion.fps, s.first, s.last)) if s.kind == "flight" else s
+                  for s in stages]
     params = {"parts": parts, "n": int(n), "e": float(e), "e_used": e_used, "ground": floor,
               "support_tol": support_tol, "min_hold": min_hold, "smooth": smooth, "noise_tol": noise_tol, "jitter_m": jitter}
     return Detection(tuple(contacts), tuple(stages), T, motion.fps, params)

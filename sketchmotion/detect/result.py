@@ -50,17 +50,22 @@ class Contact:
 @dataclass(frozen=True)
 class Stage:
     """A constrained (``ground``, ``hands``, ``bar``) or unconstrained (``flight``) stage over
-    frames ``first..last``; ``bodies`` are the constrained bodies."""
+    frames ``first..last``; ``bodies`` are the constrained bodies. ``fall`` (flights of 4 frames
+    or more): the vertical acceleration (m/s^2) of the parabola fitted to the motion's COM
+    height over the stage; a free fall is -9.81 (:mod:`sketchmotion.detect.fall`)."""
 
     kind: str
     first: int
     last: int
     bodies: tuple[str, ...] = ()
+    fall: float | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "first", int(self.first))
         object.__setattr__(self, "last", int(self.last))
         object.__setattr__(self, "bodies", tuple(str(b) for b in self.bodies))
+        if self.fall is not None:
+            object.__setattr__(self, "fall", float(self.fall))
 
     @property
     def constrained(self) -> bool:
@@ -118,7 +123,8 @@ class Detection:
             contacts = tuple(Contact(**{**c, "local_point": tup(c["local_point"]), "local_axis": tup(c["local_axis"]),
                                         "world_point": tup(c["world_point"]), "world_axis": tup(c["world_axis"])})
                              for c in d["contacts"])
-            stages = tuple(Stage(s["kind"], s["first"], s["last"], tuple(s["bodies"])) for s in d["stages"])
+            stages = tuple(Stage(s["kind"], s["first"], s["last"], tuple(s["bodies"]), s.get("fall"))
+                           for s in d["stages"])
             return cls(contacts, stages, d["n_frames"], d["fps"], d.get("params", {}))
         except (KeyError, TypeError, ValueError) as e:
             raise DetectionError(f"a damaged detection document: {type(e).__name__}: {e}") from None

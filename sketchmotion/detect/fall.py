@@ -1,0 +1,44 @@
+"""Is a flight a free fall? The COM's vertical acceleration fitted over a stage.
+
+In flight the centre of mass follows a parabola under gravity alone (paper, eq. 8), so on
+captured motion a detected flight whose COM does not fall at g is held up, or pushed, by
+something the kinematic detector cannot see (on the shared CMU Character Creator retargets: a
+supporting foot whose captured pose lies well off the floor). On a sketch the fall is whatever
+the animator drew; synthesis makes it g.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from ..kinematics import center_of_mass
+
+G = 9.81
+MIN_FRAMES = 4             # a parabola through 3 frames fits any 3 heights
+FREE_FALL_TOL = 3.0        # m/s^2 either side of -g: capture noise and the de Leva fit over 4+ frames
+
+
+def com_heights(motion) -> np.ndarray:
+    """(T,) the height of the whole-body COM (the character's mass model) in every frame."""
+    with torch.no_grad():
+        return center_of_mass(motion.character, motion.tensor()).numpy()[:, 1]
+
+
+def fitted_fall(y: np.ndarray, fps: float, first: int, last: int) -> float | None:
+    """The second derivative (m/s^2) of the least-squares parabola through heights
+    ``y[first..last]``; None for fewer than :data:`MIN_FRAMES` frames."""
+    if last - first + 1 < MIN_FRAMES:
+        return None
+    t = np.arange(first, last + 1) / fps
+    return float(2.0 * np.polyfit(t - t.mean(), y[first:last + 1], 2)[0])
+
+
+def is_free_fall(fall: float, tol: float = FREE_FALL_TOL) -> bool:
+    return abs(fall + G) <= tol
+
+
+def not_falling_freely(stages, fps: float, min_seconds: float = 0.1) -> list:
+    """The flight stages of at least ``min_seconds`` whose ``fall`` is not a free fall (shorter
+    flights' parabolas rest on a few centimetres of COM travel)."""
+    return [s for s in stages if s.fall is not None and (s.last - s.first + 1) / fps >= min_seconds
+            and not is_free_fall(s.fall)]
