@@ -18,7 +18,7 @@ from .transitions import known_default_mass_points, transitions
 DEEPMIMIC = "deepmimic"
 # bumped whenever detection or the transition features change what a clip yields; default_prior
 # rebuilds the DeepMimic examples of a store seeded by another version (user examples stay)
-SEED_VERSION = 3
+SEED_VERSION = 4
 
 
 def examples_from_motion(motion: Motion, source: str = "mocap", label: str = "") -> list[Example]:

@@ -6,7 +6,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sketchmotion import Motion, preset
-from sketchmotion.character import Body, Character, Joint
+from sketchmotion.character import Body, Capsule, Character, Joint
 from sketchmotion.detect import Detection, DetectionError, detect
 from sketchmotion.detect.fall import not_falling_freely
 
@@ -300,3 +300,20 @@ def test_bad_motions():
     q[2, 5] = np.nan
     with pytest.raises(ValueError, match="non-finite"):
         Motion(ch, q, FPS)
+
+
+def test_default_parts_are_feet_toes_and_hands_with_geometry():
+    """The first foot, toes and hand body of each chain; a hand that is all shape and no bone
+    (DeepMimic's wrists: 8 cm spheres) counts, a zero-length helper bone does not."""
+    from sketchmotion.detect import default_parts
+    from sketchmotion.io.deepmimic import clip_paths, load_deepmimic
+    dm = load_deepmimic(clip_paths()["jump"]).character
+    assert default_parts(dm) == ["right_ankle", "right_wrist", "left_ankle", "left_wrist"]
+    ch = preset("adult-male")
+    assert sorted(default_parts(ch)) == sorted(b.name for b in ch.bodies if b.segment in ("foot", "toes", "hand"))
+    stub = Character("stub", (Body("root", None, Joint("free"), (0, 1, 0), 10.0, (0, 0, 0), ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+                                   segment="pelvis"),
+                              Body("helper", "root", Joint("ball"), (0, -0.9, 0), 0.1, (0, 0, 0),
+                                   ((1e-4, 0, 0), (0, 1e-4, 0), (0, 0, 1e-4)),
+                                   shapes=(Capsule((0, 0, 0), (0, 0, 0), 0.015),), segment="foot")))
+    assert default_parts(stub) == []

@@ -7,6 +7,7 @@ import numpy as np
 import torch
 from scipy.ndimage import gaussian_filter1d
 
+from ..character.model import Capsule
 from ..errors import DetectionError
 from ..kinematics import forward_kinematics
 from ..motion import Motion
@@ -22,15 +23,23 @@ _UP = np.array([0.0, 1.0, 0.0])
 
 def default_parts(character) -> list[str]:
     """Feet, toes and hands: the first body of each such chain (not every finger bone), skipping
-    zero-length helper bones (Character Creator's 'ShareBone' joints) that have no geometry of
-    their own."""
+    zero-length helper bones (Character Creator's 'ShareBone' joints, whose only geometry is a
+    3 cm sole stub) that have no geometry of their own. A hand or foot that is all shape and no
+    bone (the DeepMimic humanoid's wrists: 8 cm spheres) counts."""
     seg = {b.name: b.segment for b in character.bodies}
 
-    def has_bone(b):
+    def has_geometry(b):
         ends = [np.asarray(c.offset) for c in character.children(b.name)] + [np.asarray(x) for _, x in b.sites]
-        return any(np.linalg.norm(x) > 0.01 for x in ends)
+        return any(np.linalg.norm(x) > 0.01 for x in ends) or any(_size(s) >= 0.04 for s in b.shapes)
     return [b.name for b in character.bodies if b.segment in ("foot", "toes", "hand")
-            and (b.parent is None or seg[b.parent] != b.segment) and has_bone(b)]
+            and (b.parent is None or seg[b.parent] != b.segment) and has_geometry(b)]
+
+
+def _size(shape) -> float:
+    """The largest dimension (m) of a capsule or box."""
+    if isinstance(shape, Capsule):
+        return float(np.linalg.norm(np.subtract(shape.p1, shape.p0)) + 2 * shape.radius)
+    return float(2 * max(shape.half))
 
 
 def default_min_frames(fps: float) -> int:
