@@ -78,3 +78,13 @@ def f1_score(pred: np.ndarray, ref: np.ndarray, collar: int = 0) -> float:
 
 def count_runs(x: np.ndarray) -> int:
     return int(np.sum(np.diff(np.r_[0, x.astype(int)]) == 1))
+
+
+def with_jitter(motion, sigma: float, seed: int = 0):
+    """The motion with white noise of ``sigma`` (m, per axis and frame) on the root translation:
+    every body point then jitters by sigma, as marker noise shakes a capture (rigidly here, so
+    the flight reference of the clean clip stays the truth)."""
+    from sketchmotion.motion import Motion
+    q = np.array(motion.q, dtype=np.float64)
+    q[:, :3] += np.random.default_rng(seed).normal(scale=sigma, size=(len(q), 3))
+    return Motion(motion.character, q, motion.fps, motion.name)

@@ -4,7 +4,7 @@ import json
 import pytest
 
 from conftest import MOCAP, mocap_params, needs_mocap
-from flight_reference import com_vertical_acceleration, count_runs, f1_score, reference_flight
+from flight_reference import com_vertical_acceleration, count_runs, f1_score, reference_flight, with_jitter
 from sketchmotion.cli import main
 from sketchmotion.detect import detect
 from sketchmotion.detect.fall import not_falling_freely
@@ -124,6 +124,33 @@ def test_noise_options_are_recorded_and_bounded():
     assert tol.params["e_used"] >= base.params["e_used"]
     for d in (smooth, tol):
         assert f1_score(d.in_flight(), ref) >= 0.9
+
+
+@needs_mocap
+def test_the_noise_options_hold_where_the_default_breaks():
+    """5 mm of white noise per axis on the two-feet jumps (120 fps; flight truth: the clean
+    clip's reference): the default's still points stop being still within e = 1 cm, its stances
+    break into flights (measured F1 0.556, 58 flights for 24); smoothing over 2 frames (0.952)
+    and the tolerance raised to four times the measured jitter (0.926) hold. The jitter
+    estimate reads the noise's 3-D size (the median norm of a 3-D Gaussian: 1.54 sigma)."""
+    ch, m = _clip(MOCAP / "sfu_0005_2FeetJump001.bvh")
+    ref = reference_flight(ch, m)
+    clean = detect(m).in_flight()
+    noisy = with_jitter(m, 0.005)
+    base, smooth, tol = detect(noisy), detect(noisy, smooth=2.0), detect(noisy, noise_tol=True)
+    assert f1_score(base.in_flight(), ref) < 0.7 and count_runs(base.in_flight()) > 1.5 * count_runs(clean)
+    for d in (smooth, tol):
+        assert f1_score(d.in_flight(), ref) >= 0.9 and abs(count_runs(d.in_flight()) - count_runs(clean)) <= 2
+    assert 1.3 * 0.005 <= tol.params["jitter_m"] <= 1.8 * 0.005 and tol.params["e_used"] > 0.025
+
+
+@needs_mocap
+def test_the_jitter_estimate_of_a_clean_30_fps_run_is_small():
+    """At 30 fps a stance foot rolls between most frames; only the stillest 5% show the noise
+    alone (the slowest fifth read this clean run as 9.3 mm, which noise_tol made e = 3.7 cm)."""
+    ch, m = _clip(MOCAP / "bandai2_run_normal_001.bvh")
+    assert detect(m, noise_tol=True).params["jitter_m"] < 0.0025
+    assert detect(with_jitter(m, 0.003), noise_tol=True).params["jitter_m"] > 0.0035
 
 
 def test_collar_f1_ignores_only_the_frames_next_to_reference_boundaries():

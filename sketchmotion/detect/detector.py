@@ -341,15 +341,16 @@ def _contact_floor(contacts, heights, bodies, fallback: float) -> float:
 
 
 def _jitter(p) -> float:
-    """Frame-to-frame noise of the parts (m), measured where they are slowest (the lowest fifth
-    of frame-to-frame speeds, where real motion adds least): the median second difference of
-    their positions divided by sqrt(6) (white noise of std s has second differences of std
-    s*sqrt(6))."""
+    """Frame-to-frame noise of the parts (m), measured where they are slowest (the slowest 5% of
+    frames, where real motion adds least): the median second difference of their positions
+    divided by sqrt(6) (white noise of std s has second differences of std s*sqrt(6)). The
+    slowest fifth read a clean 30 fps run as 9 mm of jitter: at that rate a stance foot still
+    rolls between most frames (1.8 mm now; with 3 mm of added noise 5.8)."""
     if len(p) < 3:
         return 0.0
     d1 = np.linalg.norm(p[2:] - p[:-2], axis=-1)
     d2 = np.linalg.norm(p[2:] - 2 * p[1:-1] + p[:-2], axis=-1)
-    slow = d1 <= np.percentile(d1, 20)
+    slow = d1 <= np.percentile(d1, 5)
     return float(np.median(d2[slow]) / np.sqrt(6))
 
 
