@@ -10,7 +10,7 @@ import sketchmotion as sm
 from sketchmotion import SketchError, load_sketch
 from sketchmotion.examples import example_path
 from sketchmotion.kinematics import body_points, center_of_mass, motion_momentum
-from sketchmotion.motion import Keyframe, Sketch
+from sketchmotion.motion import Keyframe, Motion, Sketch
 from sketchmotion.problem import ContactPoint, GroundClearance, GroundMomentum, build_problem, curve
 from sketchmotion.solve import Residuals, SolveOptions, quality
 
@@ -164,6 +164,18 @@ def test_the_examples_meet_the_physical_tolerances(example, request):
     assert qual["flight_com_acceleration_error"] <= 1e-3 and qual["penetration"] <= 1e-3
     assert qual["joint_limit_excess"] <= 1e-6
     assert not sol.report.violated
+
+
+def test_the_synthesized_motion_detects_as_the_sketchs_stages_with_a_free_fall(broad_jump):
+    """Detection run again on the result: the sketch's stages (the solve keeps its contacts),
+    and the flight's COM now falls at g where the sketch's drawn arc fell at -9.0 m/s^2."""
+    from sketchmotion.detect import detect
+    sketch = detect(Motion(broad_jump.problem.character, broad_jump.problem.q_sketch, broad_jump.problem.fps),
+                    ground=0.0)
+    again = detect(broad_jump.motion, ground=0.0)
+    assert [(s.kind, s.first, s.last) for s in again.stages] == [(s.kind, s.first, s.last) for s in sketch.stages]
+    assert again.stages[1].fall == pytest.approx(-9.81, abs=1e-3)
+    assert sketch.stages[1].fall == pytest.approx(-9.0, abs=0.05)
 
 
 def test_broad_jump_is_not_the_sketch(broad_jump):
