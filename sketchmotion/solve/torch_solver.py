@@ -48,6 +48,9 @@ DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "fl
 class SolveOptions:
     """Knobs of :func:`solve_torch`. ``callback(info: dict)`` is called after every iteration
     (return True to stop); ``progress`` shows a tqdm bar."""
+    # The numbers in the comments below were measured when each setting was chosen, under the
+    # objective of that time; they explain the choice, they are not today's results (with the
+    # current objective the broad jump converges in 24 steps to 31.60: README, "Benchmarks").
     max_iterations: int = 60
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     # Converged: near feasible and the objective moves by under rel_gain of itself a step (see the
