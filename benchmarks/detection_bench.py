@@ -65,7 +65,7 @@ def main():
             fl = det.in_flight()
             if name == "default":
                 t_default = dt
-                a = com_vertical_acceleration(imp.character, m)
+                a = com_vertical_acceleration(m)
                 physics.append((f.stem, [(a[sel].mean() if sel.any() else np.nan, int(sel.sum()))
                                          for sel in (fl & ref, fl & ~ref, ~fl & ref)]))
                 y = com_heights(m)

@@ -47,16 +47,15 @@ def _rolling_low(h: np.ndarray, w: int) -> np.ndarray:
     return np.concatenate([np.repeat(low[:1], a, 0), low, np.repeat(low[-1:], T - len(low) - a, 0)])
 
 
-def com_vertical_acceleration(character, motion, window_s: float = 0.06) -> np.ndarray:
+def com_vertical_acceleration(motion, window_s: float = 0.06) -> np.ndarray:
     """(T,) the vertical acceleration (m/s^2) of the whole-body COM (the character's de Leva mass
     model on the clip's skeleton), a Savitzky-Golay second derivative over ``window_s`` seconds
     (at least 5 frames). A physical arbiter where the detector and the marker reference disagree:
     in flight the COM falls at g (paper, eq. 8), on the ground the floor holds it up."""
     from scipy.signal import savgol_filter
 
-    from sketchmotion.kinematics import center_of_mass
-    with torch.no_grad():
-        y = center_of_mass(character, torch.as_tensor(np.array(motion.q, dtype=np.float64))).numpy()[:, 1]
+    from sketchmotion.detect.fall import com_heights
+    y = com_heights(motion)
     w = max(5, int(round(window_s * motion.fps)) | 1)
     if len(y) < w:
         return np.full(len(y), np.nan)

@@ -54,7 +54,7 @@ def test_where_detector_and_reference_disagree_the_com_sides_with_the_detector(s
     -8.4 against -8.1 agreed and -4.8; two-feet jumps -9.8 against -9.6 and -7.0 m/s^2."""
     ch, m = _clip(MOCAP / f"{stem}.bvh")
     fl, ref = detect(m).in_flight(), reference_flight(ch, m)
-    a = com_vertical_acceleration(ch, m)
+    a = com_vertical_acceleration(m)
     agreed, det_only, ref_only = (a[s].mean() for s in (fl & ref, fl & ~ref, ~fl & ref))
     assert (fl & ~ref).sum() >= 20 and (~fl & ref).sum() >= 20
     assert agreed < -7.0                                   # the arbiter sees flight as free fall
