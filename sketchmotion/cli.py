@@ -201,10 +201,12 @@ def cmd_detect(args) -> int:
                  noise_tol=args.noise_tol)
     if args.json:
         det.save(args.json)
+    captured = not _names_sketch(args.motion)     # a sketch's flights fall as drawn: synthesis makes it g
+    odd = not_falling_freely(det.stages, motion.fps) if captured else []
     if args.plot:
         from .render import plot_physics
         plot_physics(motion.physics(), motion.fps, args.plot, title=Path(args.motion).name,
-                     stages=det.stage_bands())
+                     stages=det.stage_bands(), not_free=[(s.first, s.last) for s in odd])
     by = {}
     for c in det.contacts:
         by.setdefault((c.body, c.category, c.shape), []).append(c)
@@ -218,8 +220,7 @@ def cmd_detect(args) -> int:
     for st in det.stages:
         fall = "" if st.fall is None else f"  COM falls at {st.fall:+.1f} m/s^2"
         print(f"  {st.kind:<6} {st.first:6d} .. {st.last:<6d} ({(st.last - st.first + 1) / motion.fps:.3f} s){fall}")
-    odd = not_falling_freely(det.stages, motion.fps)
-    if odd and not _names_sketch(args.motion):       # a sketch's flights fall as drawn: synthesis makes it g
+    if odd:
         print("warning: flights whose COM does not fall at g (-9.81 +- " f"{FREE_FALL_TOL:g} m/s^2): "
               + ", ".join(f"{st.first}..{st.last} ({st.fall:+.1f})" for st in odd[:6]) + (" ..." if len(odd) > 6 else "")
               + ". Slower: something the detector cannot see holds the body up (a supporting foot captured "

@@ -76,6 +76,14 @@ def test_physics_plot(tmp_path):
     p = plot_physics(phys, 30.0, tmp_path / "p.png", title="test", stages=[("ground", 0, 10), ("flight", 10, 20)])
     img = iio.imread(p)
     assert img.shape[0] > 400 and img.shape[1] > 600 and img[..., :3].std() > 10
+    # flights whose COM does not fall at g are hatched over their band, in every panel
+    from sketchmotion.render.plots import physics_figure
+    fig = physics_figure(phys, 30.0, stages=[("ground", 0, 10), ("flight", 10, 20)], not_free=[(10, 20)])
+    hatched = [[pt for pt in ax.patches if pt.get_hatch()] for ax in fig.axes]
+    assert [len(h) for h in hatched] == [1, 1, 1]
+    band = hatched[0][0]
+    assert np.isclose(band.get_x(), 10 / 30) and np.isclose(band.get_x() + band.get_width(), 20 / 30)
+    assert "flight, not falling at g" in fig.axes[0].get_legend_handles_labels()[1]
 
 
 def test_stick_figures_choose_the_frames_that_matter_and_draw_the_pose():
