@@ -62,6 +62,19 @@ def test_where_detector_and_reference_disagree_the_com_sides_with_the_detector(s
     assert ref_only >= det_only + 2.0
 
 
+@needs_mocap
+def test_in_the_cartwheel_clip_the_references_extra_flight_frames_are_held_up():
+    """CMU 05_06 (F1 0.815 though the reference agrees with itself to 0.908): the 38 frames only
+    the reference calls flight are held up (measured +1.9 m/s^2 against -4.3 over the frames
+    both call flight): a foot bearing weight 3-10 cm over its resting height, or flipped by
+    the retarget, reads to the marker reference as lifted."""
+    ch, m = _clip(MOCAP / "cmu_05_06_cartwheel_like_start_pirouettes_jete_ccrig.bvh")
+    fl, ref = detect(m).in_flight(), reference_flight(ch, m)
+    a = com_vertical_acceleration(m)
+    assert (~fl & ref).sum() >= 30
+    assert a[~fl & ref].mean() > 0.0 and a[~fl & ref].mean() >= a[fl & ref].mean() + 4.0
+
+
 # the clips on their captured skeletons; the '_ccrig' ones are CMU subject 5 retargeted to
 # Reallusion's Character Creator rig
 ORIGINAL_SKELETONS = [p for p in mocap_params() if p.values[0] is None or "_ccrig" not in p.values[0].stem]
