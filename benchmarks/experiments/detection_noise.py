@@ -1,4 +1,4 @@
-"""Experiment (about 30 s): what the noise options do as capture noise grows. White noise of
+"""Experiment (about 20 s): what the noise options do as capture noise grows. White noise of
 sigma per axis is added to each frame's root translation (every body point jitters by sigma:
 tests/flight_reference.py: with_jitter) of three clean clips; F1 of 'in flight' (and flight
 stages found) against the marker reference of the clean clip, for the default detector,

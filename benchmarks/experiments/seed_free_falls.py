@@ -1,4 +1,4 @@
-"""Experiment (about 40 s): which of the pose prior's seed transitions are real flights, and what
+"""Experiment (about 15 s): which of the pose prior's seed transitions are real flights, and what
 the prior does without the ones that are not. A seed transition is a takeoff and a landing
 around a detected flight stage; the flight's ``fall`` (the COM's fitted vertical acceleration,
 sketchmotion.detect.fall) says whether the body was free then. Prints the DeepMimic seed's
