@@ -135,15 +135,56 @@ def _print_info(info: dict) -> None:
             print(f"keyframe    {k['frame']:5d}: {', '.join(k['values'])}")
 
 
+def _between(motion, substeps: int) -> dict:
+    """The between-frames figures of a motion over its detected stages (no flights where detection
+    cannot read it: too short a clip)."""
+    from .detect import detect
+    from .errors import DetectionError
+    from .kinematics.between import DEFAULT_SUBSTEPS, between_frames
+    substeps = DEFAULT_SUBSTEPS if substeps is None else substeps
+    try:
+        stages = [(s.kind, s.first, s.last) for s in detect(motion).stages]
+    except DetectionError:
+        stages = []
+    return between_frames(motion.character, motion.q, motion.fps, stages, substeps)
+
+
+def _print_between(b: dict, out=sys.stderr) -> None:
+    r = b["segment_rotation"]
+    print(f"segment rotation per frame: max {r['max_deg']:.1f} deg ({r['max_deg_per_s']:.0f} deg/s, "
+          f"{r['max_body']}, frames {r['max_frame']}-{r['max_frame'] + 1}), 99th percentile {r['p99_deg']:.1f} deg "
+          f"({r['p99_deg_per_30th_s']:.1f} per 1/30 s)", file=out)
+    for f in b["flights"]:
+        if "angular_momentum_deviation" not in f:
+            continue
+        off = f" smooth COM (x{b['substeps']}) off its ballistic path {1000 * f['smooth_com_off_path']:.2f} mm" \
+            if "smooth_com_off_path" in f else ""
+        print(f"flight {f['first']}-{f['last']}: L by central differences |L| {f['angular_momentum_magnitude']:.3f}, "
+              f"deviation {f['angular_momentum_deviation']:.4f} kg m^2/s ({100 * f['angular_momentum_relative']:.2f}%);"
+              + off, file=out)
+
+
+def _substeps(text: str) -> int:
+    """argparse type of --substeps: a whole number in 1..MAX_SUBSTEPS (checked before any file is read)."""
+    from .kinematics.between import MAX_SUBSTEPS, check_substeps
+    try:
+        return check_substeps(int(text))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--substeps takes a whole number of samples per frame from 1 to "
+                                         f"{MAX_SUBSTEPS}, got {text!r}") from None
+
+
 def cmd_physics(args) -> int:
     motion, _ = _load_motion(args.motion, args.character, args.scale)
     phys = motion.physics()
+    between = _between(motion, args.substeps)
     if args.json:
         doc = {"fps": motion.fps, "frames": motion.n_frames, "units": {
             "com": "m", "com_velocity": "m/s", "linear_momentum": "kg m/s", "angular_momentum": "kg m^2/s"},
             "frame": "world, Y up; angular momentum about the COM",
             "total_mass_kg": motion.character.total_mass}
         doc.update({k: v.tolist() for k, v in phys.items()})
+        doc["between_frames"] = between
         text = json.dumps(doc)
     else:
         cols = ["frame", "time_s"] + [f"{k}_{a}" for k in phys for a in "xyz"]
@@ -160,6 +201,7 @@ def cmd_physics(args) -> int:
         plot = Path(args.plot) if args.plot else where / (Path(args.motion).stem + "_physics.png")
         plot_physics(phys, motion.fps, plot, title=Path(args.motion).name)
         print(f"plot: {plot}", file=sys.stderr)
+    _print_between(between)
     return 0
 
 
@@ -380,6 +422,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", help="write the table here instead of stdout")
     s.add_argument("--plot", help="plot path (default: MOTION_physics.png beside -o's file, or here)")
     s.add_argument("--no-plot", action="store_true")
+    s.add_argument("--substeps", type=_substeps, metavar="K",
+                   help="samples per frame of the smooth (C2) interpolant whose flight COM is checked against "
+                        "the ballistic path (1-1000, default 8)")
     motion_opts(s)
     s.set_defaults(func=cmd_physics)
 

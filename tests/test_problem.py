@@ -157,17 +157,22 @@ def test_a_foot_the_sketch_lifts_in_a_ground_stage_keeps_clear_of_the_floor():
                        if isinstance(t, GroundClearance))
 
 
-@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps", "one-foot hop", "twist-jumps, pressure"])
+@pytest.mark.parametrize("name", ["broad-jump", "twist-jumps", "one-foot hop", "twist-jumps, pressure",
+                                  "twist-jumps, rotation"])
 def test_torch_and_casadi_evaluate_the_same_problem(name):
     """At random points x, every residual, inequality (the hop's swing margins among them) and
     the objective agree to 1e-9; with weights['pressure'] the centre-of-pressure terms too, as
-    objectives and as inequalities."""
+    objectives and as inequalities; with the segment-rotation bounds their rows too."""
     from dataclasses import replace
 
     from sketchmotion.problem import CenterOfPressure
     from sketchmotion.problem.casadi_eval import casadi_problem_function
     sk = one_foot_hop() if name == "one-foot hop" else load_sketch(example_path(name.split(",")[0]))
-    pb = build_problem(sk, weights={"pressure": 10.0} if "pressure" in name else None)
+    rotation = {"segment_speed": 20.0, "spin_budget": 0.003} if "rotation" in name else {}
+    pb = build_problem(sk, weights={"pressure": 10.0} if "pressure" in name else None, **rotation)
+    if rotation:
+        kinds = [t.name for t in pb.inequalities if type(t).__name__ == "SegmentRotation"]
+        assert kinds == ["segment_rotation", "segment_rotation:flight1", "segment_rotation:flight3"]
     if "pressure" in name:
         cops = [o for o in pb.objectives if isinstance(o, CenterOfPressure)]
         assert len(cops) == 3                                   # every ground stage

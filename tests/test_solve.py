@@ -15,10 +15,10 @@ from sketchmotion.problem import ContactPoint, GroundClearance, GroundMomentum, 
 from sketchmotion.solve import Residuals, SolveOptions, quality
 
 
-def _short(weights=None):
+def _short(weights=None, **kw):
     sk = load_sketch(example_path("broad-jump"))
     short = Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.9}),), parts=sk.parts)
-    return build_problem(short, weights=weights)
+    return build_problem(short, weights=weights, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -27,15 +27,19 @@ def short_problem():
     return _short()
 
 
-@pytest.mark.parametrize("chunk, pressure", [(64, False), (5, False), (64, True)])
+@pytest.mark.parametrize("chunk, pressure", [(64, False), (5, False), (64, True), (64, "rotation")])
 def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, pressure, monkeypatch):
     """Coupled rows from the coloured products, separable ones (mass displacement, DOF velocity,
     sketch) from the per-frame derivatives; the Gauss-Newton products in one chunk or several.
     With weights['pressure'] the centre-of-pressure rows read both curves of their stage (one
-    parameter block of 24 for the colours and the Gauss-Newton matrix)."""
+    parameter block of 24 for the colours and the Gauss-Newton matrix); the segment-rotation
+    rows read the bodies' rotations of two frames (their tangents from the joint axes)."""
     from sketchmotion.solve import residuals
     monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
-    if pressure:
+    if pressure == "rotation":
+        short_problem = _short(segment_speed=5.0)
+        assert any(type(t).__name__ == "SegmentRotation" for t in short_problem.inequalities)
+    elif pressure:
         short_problem = _short({"pressure": 10.0})
         assert any(type(o).__name__ == "CenterOfPressure" for o in short_problem.objectives)
     R = Residuals(short_problem)

@@ -72,10 +72,13 @@ def _check_fps(fps) -> None:
 class Moments(NamedTuple):
     """What the momentum of a sampled motion needs of its mass points (:func:`mass_moments`):
     the COM ``C`` (3, T) of each frame and ``Q`` (3, T - 1), the integral of ``x_t x x_{t+1}``
-    over the mass for each pair of neighbouring frames. Each depends on one frame or one pair:
-    the solver differentiates them per frame, not per colour."""
+    over the mass for each pair of neighbouring frames; optionally ``R`` (3, 3, B, T), every
+    body's world rotation (level order), for the terms that bound how far a body turns between
+    frames. Each depends on one frame or one pair: the solver differentiates them per frame, not
+    per colour."""
     C: torch.Tensor
     Q: torch.Tensor
+    R: torch.Tensor | None = None
 
 
 def mass_moments(ch: Character, Y: torch.Tensor) -> Moments:
@@ -115,7 +118,7 @@ def interval_momentum(ch: Character, mo: Moments, fps: float) -> Momentum:
     average of the two intervals around the frame) do: shifting every other frame's COM leaves
     them all unchanged, and a solve used that freedom to put a 4.6 cm zigzag (86 m/s^2) into the
     broad jump's touch-down."""
-    C, Q = mo
+    C, Q = mo[:2]
     rate, M = constant(float(fps), C), constant(tables(ch).total_mass, C)
     V = (C[:, 1:] - C[:, :-1]) * rate
     L = (Q - M * cross(C[:, :-1], C[:, 1:])) * rate
@@ -139,7 +142,7 @@ def momentum_of_mass_points(ch: Character, Y: torch.Tensor, fps: float) -> Momen
     the :func:`interval_momentum` of the two intervals around the frame."""
     if Y.shape[-1] < 3:
         raise ValueError(f"velocities need at least 3 frames, got {Y.shape[-1]}")
-    C, q = mass_moments(ch, Y)
+    C, q = mass_moments(ch, Y)[:2]
     q02, qend = cross_sum(Y[..., :1], Y[..., 2:3]), cross_sum(Y[..., -3:-2], Y[..., -1:])
     rate, four = constant(0.5 * float(fps), C), constant(4.0, C)     # (dual.py: fast under jvp)
     V = _stencil(C, 1.0, False, 1) * rate                 # (3, T): plain autograd is cheap here

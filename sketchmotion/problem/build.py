@@ -2,6 +2,8 @@
 keyframes, momentum terms per stage, objective terms with default weights."""
 from __future__ import annotations
 
+import numbers
+
 from dataclasses import replace
 
 import numpy as np
@@ -12,7 +14,8 @@ from ..detect.geometry import surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
-                    FlightMomentum, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm)
+                    FlightMomentum, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm,
+                    SegmentRotation)
 
 # objective weights: kg m^2 per frame (the mass displacement of each frame's pose from the
 # sketch's: section 7, after Popovic & Witkin's metric, "instead of comparing DOFs directly"),
@@ -35,6 +38,9 @@ DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.1, "sketch": 0.00
 # push?").
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
+# A useful segment_speed (rad/s; off by default): per 1/30 s captured performers' segments turn
+# 17-36 degrees at the 99th percentile and about 50 at most (benchmarks/between_frames_bench.py)
+CAPTURED_SEGMENT_SPEED = float(np.radians(1200.0))
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
 
 
@@ -48,6 +54,65 @@ SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays 
 # not settled in 40 steps; with these knots 0.6 of 27.2, measured with straight steps).
 KNOTS = {(True, True): (0.0, 0.07, 0.93, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
          (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
+
+
+def segment_speeds(ch, segment_speed) -> np.ndarray | None:
+    """(B,) the fastest each body of ``ch`` may turn (rad/s; inf: no bound) from ``segment_speed``
+    as :func:`build_problem` takes it, or None for no bound at all."""
+    if segment_speed is None:
+        return None
+    if isinstance(segment_speed, dict):
+        known = set(ch.body_names) | {b.segment for b in ch.bodies} | {"default"}
+        bad = sorted(set(segment_speed) - known)
+        if bad:
+            raise ValueError(f"segment_speed names {bad[0]!r}, which is neither a body of {ch.name!r} nor a "
+                             f"segment kind it has (nor 'default')")
+        speeds = [segment_speed.get(b.name, segment_speed.get(b.segment, segment_speed.get("default", np.inf)))
+                  for b in ch.bodies]
+    else:
+        speeds = [segment_speed] * ch.n_bodies
+    if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) and v > 0 for v in speeds):
+        raise ValueError(f"segment_speed must be positive numbers of rad/s, got {segment_speed!r}")
+    return np.array(speeds, dtype=np.float64)
+
+
+def flight_turn_limits(ch, fps: float, budget: float) -> np.ndarray:
+    """(B,) rad per frame: how far each body may turn between two flight frames so that the
+    interval momentum's reading of its spin (its mass points moving straight: ``sin th / th`` of
+    the rigid body's) stays within ``budget`` kg m^2/s of a rigid body's, ``I th^3 fps / 6`` with
+    I the body's largest principal moment of inertia about its COM."""
+    inertia = np.array([np.linalg.eigvalsh(np.asarray(b.inertia, dtype=np.float64)).max() for b in ch.bodies])
+    with np.errstate(divide="ignore"):
+        return np.cbrt(6.0 * budget / (np.maximum(inertia, 0.0) * fps))
+
+
+def segment_rotation_terms(ch, fps: float, stages, T: int, segment_speed=None,
+                           spin_budget: float | None = None) -> list[SegmentRotation]:
+    """The :class:`SegmentRotation` bounds: :func:`segment_speeds` over every interval (the angle
+    per frame capped at 170 degrees, where the row's scale still holds) and, with ``spin_budget``
+    (kg m^2/s), the tighter :func:`flight_turn_limits` over each flight's intervals (the two that
+    span its ends included)."""
+    if spin_budget is not None and not (isinstance(spin_budget, numbers.Real) and spin_budget > 0):
+        raise ValueError(f"spin_budget must be a positive number of kg m^2/s, got {spin_budget!r}")
+    speeds = segment_speeds(ch, segment_speed)
+    if T < 2 or (speeds is None and spin_budget is None):
+        return []
+    cap = np.full(ch.n_bodies, np.inf) if speeds is None else \
+        np.where(np.isfinite(speeds), np.minimum(speeds / fps, np.radians(170.0)), np.inf)
+    out = []
+    bodies = [k for k in range(ch.n_bodies) if np.isfinite(cap[k])]
+    if bodies:
+        out.append(SegmentRotation("segment_rotation", tuple(range(T - 1)), tuple(bodies),
+                                   tuple(float(cap[k]) for k in bodies)))
+    if spin_budget is None:
+        return out
+    tight = np.minimum(np.minimum(cap, flight_turn_limits(ch, fps, spin_budget)), np.radians(170.0))
+    bodies = [k for k in range(ch.n_bodies) if np.isfinite(tight[k]) and tight[k] < cap[k]]
+    for i, (kind, a, b) in enumerate(stages):
+        if kind == "flight" and bodies:
+            out.append(SegmentRotation(f"segment_rotation:flight{i}", tuple(range(max(a - 1, 0), min(b, T - 2) + 1)),
+                                       tuple(bodies), tuple(float(tight[k]) for k in bodies)))
+    return out
 
 
 def sole_points(body, tol: float = 0.01) -> np.ndarray:
@@ -148,7 +213,8 @@ def _swing_margin(ch, b, contacts, stages, R, p, soles) -> tuple[float, ...]:
 
 
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
-                  roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None) -> Problem:
+                  roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None,
+                  segment_speed=None, spin_budget: float | None = None) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
     at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
     with their shape conditions, ground clearance of the soles, and the objective terms.
@@ -160,7 +226,11 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     the joints follow the sketch's pose at the first and last frame where the motion is at rest there.
     ``shape`` says whether the curves' shape conditions are 'hard' inequalities or 'soft'
     penalties (the default: with knots at fixed times the conditions can exclude every motion a
-    planted foot can make, while the momentum equalities themselves stay hard)."""
+    planted foot can make, while the momentum equalities themselves stay hard).
+    ``segment_speed`` (rad/s; a number, or a dict of body names or segment kinds to rad/s with
+    an optional ``'default'``; None, the default: no bound) is the fastest each body may turn
+    between two frames, and ``spin_budget`` (kg m^2/s) bounds the bodies' turns inside flights by
+    their inertia (:func:`segment_rotation_terms`, :class:`SegmentRotation`)."""
     if shape not in ("hard", "soft"):
         raise ValueError(f"shape must be 'hard' or 'soft', got {shape!r}")
     check_weights(weights)
@@ -284,6 +354,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         pb.objectives.append(Keyframe(f"transition:{int(f)}", (int(f),) * len(joint_dofs), tuple(joint_dofs),
                                       tuple(float(pose[d]) for d in joint_dofs), hard=False,
                                       weight=w["transition"]))
+    pb.inequalities += segment_rotation_terms(ch, fps, pb.stages, T, segment_speed, spin_budget)
     for name in ch.bodies_of("foot", "toes"):
         b = ch.body_index(name)
         soles = sole_points(ch.bodies[b])

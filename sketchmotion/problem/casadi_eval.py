@@ -18,7 +18,7 @@ from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, pressure_rows, rows_at)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows, rows_at)
 
 
 def _frame_functions(ch):
@@ -117,6 +117,12 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             ineqs.append(_curve_shape(par(t.param)))
         elif isinstance(t, CenterOfPressure):
             ineqs.append(_pressure(t, pb, par, C, M))
+        elif isinstance(t, SegmentRotation):
+            a, b = t.coefficients()
+            f = list(t.intervals)
+            tr = ca.vertcat(*[ca.sum1(R9[9 * k:9 * k + 9, f] * R9[9 * k:9 * k + 9, [i + 1 for i in f]])
+                              for k in t.bodies])                                # (J, F)
+            ineqs.append(ca.vec(_dm(np.repeat(a[:, None], len(f), 1)) * tr - _dm(np.repeat(b[:, None], len(f), 1))))
         else:
             raise NotImplementedError(f"the CasADi backend does not support the inequality term {type(t).__name__}")
     obj = 0

@@ -141,6 +141,25 @@ class BallLimit:
 
 
 @dataclass(frozen=True)
+class SegmentRotation:
+    """Each body ``bodies[j]`` turns at most ``max_angles[j]`` (rad, its world orientation) between
+    the two frames of every interval in ``intervals`` (interval t: frames t, t + 1). The rows,
+    interval by interval and body by body, are ``(cos th - cos m) / sin m >= 0`` with
+    ``cos th = (tr(R_t^T R_{t+1}) - 1) / 2``: smooth everywhere and about ``m - th`` radians near
+    the bound. It keeps the frames a fine enough sampling of the motion for the interval momentum
+    to mean what it says (:mod:`sketchmotion.kinematics.between`)."""
+    name: str
+    intervals: tuple[int, ...]
+    bodies: tuple[int, ...]
+    max_angles: tuple[float, ...]
+
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """(a, b) (J,): the rows are ``a tr(R_t^T R_{t+1}) - b``."""
+        m = np.asarray(self.max_angles, dtype=np.float64)
+        return 0.5 / np.sin(m), (0.5 + np.cos(m)) / np.sin(m)
+
+
+@dataclass(frozen=True)
 class GroundClearance:
     """Sole points (body frame, (K, 3)) stay above the floor y = ``floor`` at every frame, and
     ``margin[t]`` above it where a margin is given (one per frame: the clearance of a foot the

@@ -13,7 +13,7 @@ from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, curve_basis, pressure_rows)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows)
 
 
 @dataclass
@@ -164,6 +164,17 @@ def _pressure(problem, t, q, params, com):
     return torch.stack(rows, dim=1).reshape(-1)
 
 
+def _segment_rotation(problem: Problem, t: SegmentRotation, R: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
+    """:class:`SegmentRotation`'s rows from the bodies' world rotations R (3, 3, B, T), level order."""
+    if R.shape[2] != problem.character.n_bodies:
+        raise ValueError("segment rotations need every body's rotation, the states hold some bodies only")
+    f, lvl, a, b = _constants(t, lambda: (_long(t.intervals), tables(problem.character).perm[list(t.bodies)],
+                                          *map(_f64, t.coefficients())))
+    Rb = R[:, :, lvl]
+    tr = (Rb[:, :, :, f] * Rb[:, :, :, f + 1]).sum((0, 1))               # (J, F): tr(R_t^T R_t+1)
+    return (constant(a[:, None], like) * tr - constant(b[:, None], like)).T.reshape(-1)
+
+
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
     """The shape conditions (>= 0) of a curve's knot values (..., 12): p1 - p2, d1 - d2 and
     -(p2 - p4)(p3 - p4) per component, (..., 9)."""
@@ -282,6 +293,8 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             ineq[t.name] = curve_shape(param(problem, params, t.param))
         elif isinstance(t, CenterOfPressure):
             ineq[t.name] = _pressure(problem, t, q, params, com)
+        elif isinstance(t, SegmentRotation):
+            ineq[t.name] = _segment_rotation(problem, t, moments.R if moments.R is not None else X[:, :3], q)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the inequality term {type(t).__name__}")
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)

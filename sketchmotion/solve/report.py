@@ -10,6 +10,7 @@ import numpy as np
 import torch
 
 from ..kinematics import forward_kinematics, motion_momentum
+from ..kinematics.between import DEFAULT_SUBSTEPS, between_frames
 from ..kinematics.pressure import pressure_outside
 from ..motion import Motion
 from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem, sole_points
@@ -60,8 +61,9 @@ class Solution:
     detection: object = None
     transition_poses: dict | None = None   # frame -> pose the solve was given (prior + IK, or the caller's)
 
-    def quality(self) -> dict:
-        return quality(self.problem, self.motion.q)
+    def quality(self, substeps: int = DEFAULT_SUBSTEPS) -> dict:
+        """:func:`quality` of the motion (``substeps`` samples per frame for the between-frames COM)."""
+        return quality(self.problem, self.motion.q, substeps)
 
     def poses_figure(self):
         """A matplotlib Figure: the sketch (top row) and the synthesized motion (bottom) at the
@@ -99,14 +101,18 @@ class Solution:
         return path
 
 
-def quality(pb: Problem, q) -> dict:
+def quality(pb: Problem, q, substeps: int = DEFAULT_SUBSTEPS) -> dict:
     """Physical checks of poses q (T, n) against the problem, from the kinematics module:
     flight COM acceleration error (m/s^2, second differences inside flights), angular momentum drift
     (relative to its mean magnitude, absolute in kg m^2/s when that is below 1), foot slide
     during positional contacts (m), penetration of the sole points below the floor (m), the
     worst joint-limit excess (rad or m), and how far the centre of pressure that the motion's
     momentum needs lies outside the soles the contacts hold, at worst over the ground stages'
-    inner frames (m, :func:`~..kinematics.pressure.pressure_outside`)."""
+    inner frames (m, :func:`~..kinematics.pressure.pressure_outside`). These read the frames
+    as the problem does; ``between_frames`` reads them another way
+    (:func:`~..kinematics.between.between_frames`: each segment's rotation per frame, the flight
+    angular momentum by central differences of the rigid bodies, the COM of the motion
+    interpolated C2 with ``substeps`` samples per frame against the flight's ballistic path)."""
     ch = pb.character
     qt = torch.as_tensor(np.array(q, dtype=np.float64))
     with torch.no_grad():
@@ -146,7 +152,8 @@ def quality(pb: Problem, q) -> dict:
     worst = ground_pressure(pb, qn)
     return {"flight_com_acceleration_error": acc_err, "flight_angular_momentum_drift": drift,
             "contact_slide": slide, "penetration": pen, "joint_limit_excess": limit,
-            "pressure_outside_support": float(np.nanmax(worst)) if np.isfinite(worst).any() else 0.0}
+            "pressure_outside_support": float(np.nanmax(worst)) if np.isfinite(worst).any() else 0.0,
+            "between_frames": between_frames(ch, qn, pb.fps, pb.stages, substeps)}
 
 
 def ground_pressure(pb: Problem, q) -> np.ndarray:

@@ -33,7 +33,7 @@ from ..kinematics.axes import CoordinateAxes
 from ..kinematics.rotations import cross
 from ..kinematics.dual import is_transformed
 from ..problem.terms import (BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
-                             GroundClearance, GroundMomentum, QuaternionNorm)
+                             GroundClearance, GroundMomentum, QuaternionNorm, SegmentRotation)
 from ..rotations import quat_multiply
 
 # Objective terms made of per-frame features F_t (of one frame's pose only): 'pair' terms are
@@ -156,6 +156,7 @@ class Residuals:
         self.row_scale = torch.cat([1.0 / self.eq_scale.reshape(-1), 1.0 / self.ineq_scale.reshape(-1),
                                     torch.ones(self.mo, dtype=torch.float64)])
         self._split_separable()
+        self._rotations = any(isinstance(t, SegmentRotation) for t in self._coupled.inequalities)
         self._step_axes()
         self._build_pattern()
         # the last few points evaluated (z, transforms, mass points, unscaled rows): the solver
@@ -372,13 +373,17 @@ class Residuals:
             return torch.cat([out, out.new_zeros(self.n_colours - WINDOW * nt, *out.shape[1:])])
 
         vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])))
-        # the coupled terms read the mass points' moments and z only (the transforms' rows are
-        # separable)
+        primal = tuple(mass_moments(ch, Y))[:2]
+        if self._rotations:               # the bodies' rotations, for the segment-rotation rows
+            primal += (X[:, :3],)
+            vM += (by_colour((self._rotation_tangents(X[:, :3], tan.W), frames[0])),)
+        # the coupled terms read the mass points' moments (and rotations) and z only (the
+        # transforms' rows are separable)
         none = LevelStates(X[:, :, :0], perm=torch.full((ch.n_bodies,), -1, dtype=torch.long))
         f = lambda zz, MM: _rows(self._coupled, zz, none, moments=Moments(*MM))  # noqa: E731
 
         def push(vz, vM):
-            return torch.func.jvp(f, (z, tuple(mass_moments(ch, Y))), (vz, vM))
+            return torch.func.jvp(f, (z, primal), (vz, vM))
 
         vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, vM)
         values = torch.empty(self.m, dtype=torch.float64)
@@ -393,6 +398,18 @@ class Residuals:
                 at += width
             groups.append((kind, table, G))
         return Linearization(self, values * self.row_scale, JV * self.row_scale[self._c_rows], groups)
+
+    def _rotation_tangents(self, R: torch.Tensor, W: torch.Tensor) -> torch.Tensor:
+        """(n_t, 3, 3, B, T): the bodies' world rotations R (3, 3, B, T, level order) moved along
+        each step coordinate of their frame: ``[W]x R`` for a rotation about the world axis W
+        that moves the body, 0 otherwise."""
+        zero = torch.zeros_like(W[:, 0])
+        w1, w2, w3 = W.unbind(1)
+        Wx = torch.stack([torch.stack([zero, -w3, w2], 1), torch.stack([w3, zero, -w1], 1),
+                          torch.stack([-w2, w1, zero], 1)], 1)                  # (n_t, 3, 3, T)
+        dR = torch.einsum("kiat,ajbt->kijbt", Wx, R)
+        turns = self._moves * (~self._axis_trans)[:, None].to(R.dtype)       # (n_t, B)
+        return dR * turns[:, None, None, :, None]
 
     def _frame_tangents(self, q: torch.Tensor, X: torch.Tensor | None = None, Y: torch.Tensor | None = None):
         """Body transforms X and mass points Y (3, 4, B, T, level order) at poses q, each step
@@ -542,6 +559,8 @@ class Residuals:
                 add([-1] * 9, 1, t.param)      # parameters only: no frame
             elif isinstance(t, CenterOfPressure):
                 add(t.intervals, 5, t.linear)       # the interval's frames; both curves (one block)
+            elif isinstance(t, SegmentRotation):
+                add(t.intervals, len(t.bodies))     # interval a: frames a, a + 1
             else:
                 raise NotImplementedError(f"no sparsity layout for the inequality term {type(t).__name__}")
         for o in pb.objectives:

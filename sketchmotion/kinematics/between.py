@@ -1,0 +1,177 @@
+"""How well a motion's frames sample it: checks that a second discretisation cannot contradict.
+
+The spacetime problem constrains the momentum of the intervals between frames as if each mass
+point moved in a straight line (:func:`~.momentum.interval_momentum`). That reading is exact
+for its own interpolant, but a limb that turns 100 degrees in one frame is not a straight-line
+motion of its points, and the frames then claim a physics that the motion does not have when
+it plays. These checks read the same frames three other ways (numpy and scipy, rigid bodies,
+not mass points):
+
+- :func:`segment_rotation`: each body's world rotation between consecutive frames;
+- :func:`rigid_angular_momentum`: angular momentum about the COM from central differences of
+  each body's COM and orientation (log map), ``sum R I R^T w + m (c - C) x (c' - C')``;
+- :func:`smooth_com`: the COM of the motion interpolated C2 between frames (a rotation spline
+  per quaternion joint, cubic splines of the translations and Euler angles), K samples per frame.
+
+:func:`between_frames` gathers them over a motion's flight stages.
+"""
+from __future__ import annotations
+
+import numbers
+
+import numpy as np
+import torch
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
+
+from ..character.model import Character
+from .fk import forward_kinematics, tables
+from .momentum import GRAVITY
+
+MAX_SUBSTEPS = 1000          # samples per frame of the smooth interpolant, at most
+DEFAULT_SUBSTEPS = 8
+SMALL_L = 2.0                # kg m^2/s: below it the flight L deviation is read in absolute terms
+
+
+def check_substeps(substeps) -> int:
+    """``substeps`` as an int in 1..:data:`MAX_SUBSTEPS`, else a ValueError saying so."""
+    if isinstance(substeps, bool) or not isinstance(substeps, numbers.Integral) or not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"substeps must be a whole number of samples per frame from 1 to {MAX_SUBSTEPS}, "
+                         f"got {substeps!r}")
+    return int(substeps)
+
+
+def _states(ch: Character, q: np.ndarray):
+    with torch.no_grad():
+        fk = forward_kinematics(ch, torch.as_tensor(np.array(q, dtype=np.float64)))
+    return fk.R.numpy(), fk.p.numpy()
+
+
+def _relative_angles(R: np.ndarray, lag: int = 1) -> np.ndarray:
+    """(T - lag, B) rotation angle (rad) of each body's world orientation from frame t to t + lag."""
+    M = np.einsum("tbij,tbkj->tbik", R[lag:], R[:-lag])
+    c = np.clip((np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    # arccos loses precision near 0: atan2 of |vee(M - M^T)| / 2 (= sin) and the cosine
+    s = 0.5 * np.linalg.norm(np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0],
+                                       M[..., 1, 0] - M[..., 0, 1]], -1), axis=-1)
+    return np.arctan2(s, c)
+
+
+def segment_rotation(ch: Character, q, fps: float, R: np.ndarray | None = None) -> dict:
+    """Each body's world rotation between consecutive frames of poses q (T, n) at ``fps``: the
+    largest (degrees per frame, deg/s, its body and the interval's first frame) and the 99th
+    percentile over all bodies and intervals, also per 1/30 s (deg/s / 30), the unit captured
+    people are compared in."""
+    R = _states(ch, q)[0] if R is None else R
+    if len(R) < 2:
+        raise ValueError(f"segment rotation needs at least 2 frames, got {len(R)}")
+    ang = np.degrees(_relative_angles(R))                        # (T - 1, B)
+    t, b = np.unravel_index(int(np.argmax(ang)), ang.shape)
+    p99 = float(np.percentile(ang, 99))
+    return {"max_deg": float(ang[t, b]), "max_deg_per_s": float(ang[t, b] * fps), "max_body": ch.bodies[b].name,
+            "max_frame": int(t), "p99_deg": p99, "p99_deg_per_30th_s": p99 * fps / 30.0,
+            "max_deg_per_30th_s": float(ang[t, b] * fps / 30.0)}
+
+
+def rigid_angular_momentum(ch: Character, q, fps: float, states=None) -> np.ndarray:
+    """(T - 2, 3) angular momentum about the whole-body COM at the inner frames 1..T-2 of poses q
+    (T, n), kg m^2/s, from central differences of each rigid body's COM (linear velocity) and
+    orientation (angular velocity ``log(R_{t+1} R_{t-1}^T) / 2h``, world frame)."""
+    R, p = _states(ch, q) if states is None else states
+    if len(R) < 3:
+        raise ValueError(f"central differences need at least 3 frames, got {len(R)}")
+    m, com, inertia = ch.masses, ch.coms, ch.inertias           # (B,), (B, 3), (B, 3, 3)
+    c = np.einsum("tbij,bj->tbi", R, com) + p                     # (T, B, 3) body COMs
+    C = np.einsum("b,tbi->ti", m, c) / m.sum()
+    h2 = 2.0 / fps
+    dc, dC = (c[2:] - c[:-2]) / h2, (C[2:] - C[:-2]) / h2
+    Mrel = np.einsum("tbij,tbkj->tbik", R[2:], R[:-2])            # world rotation over t-1 .. t+1
+    w = Rotation.from_matrix(Mrel.reshape(-1, 3, 3)).as_rotvec().reshape(Mrel.shape[:2] + (3,)) / h2
+    Rm = R[1:-1]
+    Iw = np.einsum("tbij,bjk,tblk->tbil", Rm, inertia, Rm)       # world inertia about each COM
+    spin = np.einsum("tbij,tbj->ti", Iw, w)
+    orbit = np.einsum("b,tbi->ti", m, np.cross(c[1:-1] - C[1:-1, None], dc - dC[:, None]))
+    return spin + orbit
+
+
+def _spline_q(ch: Character, q: np.ndarray, substeps: int) -> np.ndarray:
+    """Poses ((T - 1) K + 1, n) of the motion interpolated C2 between its frames: a rotation
+    spline (scipy's :class:`RotationSpline`) per quaternion joint, a cubic spline of every other
+    coordinate (translations, Euler angles); frame t sits at sample t K."""
+    T = len(q)
+    t = np.arange(T, dtype=np.float64)
+    s = np.linspace(0.0, T - 1, (T - 1) * substeps + 1)
+    out = CubicSpline(t, q, axis=0)(s)
+    for cols in tables(ch).quat_cols.numpy():
+        wxyz = q[:, cols]
+        rot = Rotation.from_quat(wxyz[:, [1, 2, 3, 0]])
+        xyzw = RotationSpline(t, rot)(s).as_quat()
+        out[:, cols] = xyzw[:, [3, 0, 1, 2]]
+    return out
+
+
+def smooth_com(ch: Character, q, substeps: int = DEFAULT_SUBSTEPS) -> tuple[np.ndarray, np.ndarray]:
+    """The COM ((T - 1) K + 1, 3) of poses q (T, n) interpolated C2 between frames
+    (:func:`_spline_q`), and each sample's time in frames."""
+    K = check_substeps(substeps)
+    q = np.asarray(q, dtype=np.float64)
+    if len(q) < 3:
+        raise ValueError(f"a C2 interpolation needs at least 3 frames, got {len(q)}")
+    qs = _spline_q(ch, q, K)
+    R, p = _states(ch, qs)
+    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
+    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
+    return C, np.arange(len(qs)) / K
+
+
+def ballistic_fit(C: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    """Least-squares c0, v0 (2, 3) of the path ``c0 + v0 tau + g tau^2 / 2`` through points C (F, 3)
+    at times tau (F,) s."""
+    A = np.stack([np.ones_like(tau), tau], 1)
+    return np.linalg.lstsq(A, C - 0.5 * np.outer(tau ** 2, GRAVITY), rcond=None)[0]
+
+
+def between_frames(ch: Character, q, fps: float, stages, substeps: int = DEFAULT_SUBSTEPS) -> dict:
+    """The between-frames figures of poses q (T, n) at ``fps`` with ``stages`` ((kind, first, last)
+    frames, inclusive): :func:`segment_rotation`; per flight stage and at worst over them, the
+    largest deviation of :func:`rigid_angular_momentum` from its mean over the flight's frames
+    (relative to the mean's magnitude, in kg m^2/s where that is below :data:`SMALL_L`), and
+    the largest distance (m) of :func:`smooth_com` over the flight from the ballistic path
+    fitted to its frames' COMs (:func:`ballistic_fit`)."""
+    K = check_substeps(substeps)
+    q = np.asarray(q, dtype=np.float64)
+    T = len(q)
+    states = _states(ch, q)
+    out = {"substeps": K, "segment_rotation": segment_rotation(ch, q, fps, states[0])}
+    flights = [(int(a), int(b)) for kind, a, b in stages if kind == "flight"]
+    L = rigid_angular_momentum(ch, q, fps, states) if T >= 3 else np.zeros((0, 3))
+    Cs, s = smooth_com(ch, q, K) if flights and T >= 3 else (None, None)
+    R, p = states
+    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
+    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
+    per = []
+    for a, b in flights:
+        f = np.arange(max(a, 1), min(b, T - 2) + 1)          # frames with both neighbours
+        entry = {"first": a, "last": b}
+        if len(f) >= 2:
+            Lf = L[f - 1]
+            mean = Lf.mean(0)
+            mag = float(np.linalg.norm(mean))
+            dev = float(np.linalg.norm(Lf - mean, axis=1).max())
+            entry.update(angular_momentum=mean.tolist(), angular_momentum_magnitude=mag,
+                         angular_momentum_deviation=dev, angular_momentum_relative=dev / mag if mag > 0 else 0.0,
+                         angular_momentum_deviation_read=dev / mag if mag >= SMALL_L else dev)
+        if b - a >= 2:
+            fr = np.arange(a, b + 1)
+            c0, v0 = ballistic_fit(C[fr], (fr - a) / fps)
+            inside = (s >= a) & (s <= b)
+            tau = (s[inside] - a) / fps
+            path = c0 + np.outer(tau, v0) + 0.5 * np.outer(tau ** 2, GRAVITY)
+            entry["smooth_com_off_path"] = float(np.linalg.norm(Cs[inside] - path, axis=1).max())
+            entry["frame_com_off_path"] = float(np.linalg.norm(C[fr] - path[::K], axis=1).max())
+        per.append(entry)
+    out["flights"] = per
+    out["flight_angular_momentum_deviation"] = max((e.get("angular_momentum_deviation_read", 0.0) for e in per),
+                                                   default=0.0)
+    out["flight_smooth_com_off_path"] = max((e.get("smooth_com_off_path", 0.0) for e in per), default=0.0)
+    return out
