@@ -1,6 +1,11 @@
-"""Between-frames figures of the shipped examples on every preset, with and without the
-segment-rotation bounds (sketchmotion.kinematics.between; SegmentRotation), and of the shared
-captured clips. Prints two tables; about 15 minutes on 2 cores (30 syntheses).
+"""Between-frames figures (sketchmotion.kinematics.between) of the shipped examples on every
+preset, for the problem as it is and the alternatives measured against it, and of the shared
+captured clips. Prints two tables; about 10 minutes on 2 cores (20 syntheses; name variants on
+the command line for those only, e.g. ``default``).
+
+Variants: ``interval L only`` (no FlightSpin rows, DOF velocity weight 0.1: the problem before
+the rigid reading), ``default`` (FlightSpin rows, DOF velocity 0.5), and ``bound 1080 deg/s``
+(the default plus a soft segment-rotation bound).
 
 Columns: status, steps, solve seconds, objective; the flight angular momentum's largest
 deviation from its mean by central differences of the rigid bodies (kg m^2/s; relative where
@@ -18,8 +23,8 @@ import sketchmotion as sm
 from sketchmotion.kinematics.between import between_frames
 
 PRESETS = ("adult-male", "adult-female", "child", "stiff-knee", "three-legged")
-VARIANTS = {"default": {}, "speed 1200": {"segment_speed": float(np.radians(1200.0))},
-            "speed 1200 + spin 0.003": {"segment_speed": float(np.radians(1200.0)), "spin_budget": 0.003}}
+VARIANTS = {"interval L only": {"rigid_spin": False, "weights": {"dof_velocity": 0.1}}, "default": {},
+            "bound 1080 deg/s": {"segment_speed": float(np.radians(1080.0))}}
 MOCAP = Path(__file__).resolve().parents[1] / ".." / "shared" / "mocap"
 
 
@@ -30,7 +35,7 @@ def row(label, b, extra=""):
 
 
 def main(argv) -> None:
-    only = set(argv)
+    only = set(argv) or {"interval L only", "default"}
     print("| example | preset | variant | status | steps | solve s | objective | L dev | COM off path mm | max deg (body) | p99 deg |")
     print("|---|---|---|---|---:|---:|---:|---:|---:|---|---:|")
     for ex in ("broad-jump", "twist-jumps"):

@@ -68,7 +68,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                transition_poses=None,
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
-               callback=None, segment_speed=None, spin_budget: float | None = None) -> Solution:
+               callback=None, segment_speed=None, rigid_spin: bool = True) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
@@ -84,9 +84,10 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     'sketch' (the sketch as it is, with the transition poses blended in). ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True.
-    ``segment_speed`` (rad/s) and ``spin_budget`` (kg m^2/s) bound how far each body turns
-    between frames (off by default; :func:`~sketchmotion.problem.build.segment_rotation_terms`);
-    the motion's between-frames figures are in ``Solution.quality()['between_frames']``."""
+    ``segment_speed`` (rad/s) bounds how fast each body turns between frames (off by default;
+    :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
+    flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
+    between-frames figures are in ``Solution.quality()['between_frames']``."""
     if backend not in ("torch", "casadi"):
         raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
     if start not in ("crouch", "sketch"):
@@ -115,7 +116,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     elif transition_poses is None and prior is not None and use_prior:
         transition_poses = suggest_transition_poses(motion, detection, resolve_prior(prior), used)
     pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses,
-                       segment_speed=segment_speed, spin_budget=spin_budget)
+                       segment_speed=segment_speed, rigid_spin=rigid_spin)
     if warm_start is None:
         q0 = crouch_start(pb) if start == "crouch" else with_transition_poses(pb, pb.q_sketch)
         p0 = state = None

@@ -156,17 +156,48 @@ def test_segment_rotation_rows_measure_the_angle_against_the_bound():
 
 
 def test_segment_speeds_by_body_and_segment_kind():
-    from sketchmotion.problem.build import segment_rotation_terms, segment_speeds
+    from sketchmotion.problem.build import segment_rotation_term, segment_speeds
     ch = sm.preset("adult-male")
     s = segment_speeds(ch, {"hand": 30.0, "l_hand": 40.0, "default": 20.0})
     assert s[ch.body_index("l_hand")] == 40.0 and s[ch.body_index("r_hand")] == 30.0
     assert s[ch.body_index("thorax")] == 20.0
-    (only,) = segment_rotation_terms(ch, 30.0, [("ground", 0, 9)], 10, {"hand": 30.0})
+    only = segment_rotation_term(ch, 30.0, 10, {"hand": 30.0})
     assert only.bodies == (ch.body_index("l_hand"), ch.body_index("r_hand")) and only.intervals == tuple(range(9))
     assert only.max_angles == pytest.approx((1.0, 1.0))
+    assert segment_rotation_term(ch, 30.0, 10, 1000.0).max_angles[0] == pytest.approx(np.radians(170.0))
     for bad, match in (({"wing": 3.0}, "'wing'"), (-1.0, "positive"), ({"hand": True}, "positive")):
         with pytest.raises(ValueError, match=match):
             segment_speeds(ch, bad)
-    with pytest.raises(ValueError, match="spin_budget"):
-        segment_rotation_terms(ch, 30.0, [], 10, None, spin_budget=0.0)
-    assert segment_rotation_terms(ch, 30.0, [], 10, None) == []
+    assert segment_rotation_term(ch, 30.0, 10, None) is None
+
+
+PRESETS = ("adult-male", "adult-female", "child", "stiff-knee", "three-legged")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", PRESETS)
+@pytest.mark.parametrize("example", ["broad-jump", "twist-jumps"])
+def test_the_examples_hold_their_physics_between_the_frames(example, preset):
+    """Every shipped example on every preset, default options: the flight angular momentum read
+    by central differences of the rigid bodies stays within 1% of its mean |L| (0.02 kg m^2/s
+    where |L| < 2), the COM of the motion interpolated C2 (8 samples per frame) within 3 mm of
+    the flight's ballistic path, segments turn at most 40 degrees per 1/30 s at the 99th
+    percentile and never more than 90; the frame-level checks as strict as before."""
+    from sketchmotion.solve.report import quality
+    sol = sm.synthesize(example, character=preset, progress=False)
+    assert sol.report.status == "converged", sol.report.message
+    qual = sol.quality()
+    b = qual["between_frames"]
+    assert b["flights"] and all("angular_momentum_deviation" in f for f in b["flights"])
+    for f in b["flights"]:
+        if f["angular_momentum_magnitude"] >= 2.0:
+            assert f["angular_momentum_relative"] <= 0.01, f
+        else:
+            assert f["angular_momentum_deviation"] <= 0.02, f
+        assert f["smooth_com_off_path"] <= 3e-3, f
+    r = b["segment_rotation"]
+    assert r["p99_deg_per_30th_s"] <= 40.0 and r["max_deg_per_30th_s"] <= 90.0, r
+    # the frame-level checks (tests/test_solve.py's tolerances)
+    assert qual["flight_com_acceleration_error"] <= 1e-3 and qual["flight_angular_momentum_drift"] <= 1e-4
+    assert qual["contact_slide"] <= 1e-3 and qual["penetration"] <= 1e-3
+    assert quality(sol.problem, sol.motion.q, 16)["between_frames"]["substeps"] == 16

@@ -10,13 +10,20 @@ from sketchmotion.problem import build_problem, evaluate
 from sketchmotion.solve.casadi_solver import IpoptOptions, kkt_residual, solve_casadi
 
 
+# The DOF velocity weight of the small problems here: at the default 0.5 torch's tight
+# continuation stops at a KKT residual of about 3e-3 of the objective gradient on them (5e-5 at
+# 0.1, the weight these comparisons were measured with), so the two solvers are compared on
+# the problems they both solve to their tolerances.
+SMALL_PROBLEMS_DOF_VELOCITY = 0.1
+
+
 @pytest.fixture(scope="module")
 def short():
     sk = load_sketch(example_path("broad-jump"))
     # free ends (no rest poses): pinned to standing at frames 0 and 11 around a squat at frame 5
     # the problem has two minima 20% apart, which the two solvers reach one each
     return build_problem(Sketch(sk.character, 12, sk.fps, (Keyframe(5, {"pelvis:ty": 0.85}),), parts=sk.parts),
-                         weights={"rest": 0.0})
+                         weights={"rest": 0.0, "dof_velocity": SMALL_PROBLEMS_DOF_VELOCITY})
 
 
 def test_ipopt_runs_on_the_same_problem_and_reports_like_torch(short):
@@ -111,7 +118,8 @@ def short_jump():
     y = sk.keyframes[0].values["pelvis:ty"]
     keys = tuple(Keyframe(f, {"pelvis:tx": 0.0, "pelvis:ty": y + dy, "pelvis:tz": z})
                  for f, dy, z in ((6, 0.0, 0.0), (10, 0.15, 0.2), (14, 0.0, 0.4)))
-    return build_problem(Sketch(sk.character, 24, sk.fps, keys, "short jump", sk.parts))
+    return build_problem(Sketch(sk.character, 24, sk.fps, keys, "short jump", sk.parts),
+                         weights={"dof_velocity": SMALL_PROBLEMS_DOF_VELOCITY})
 
 
 @pytest.fixture(scope="module")

@@ -173,3 +173,30 @@ def test_motion_commands_read_deepmimic_clips(tmp_path, capsys):
     (tmp_path / "notes.txt").write_text("hello")
     rc, _, err = run(["detect", str(tmp_path / "notes.txt")], capsys)
     assert rc == 2 and "not a DeepMimic clip" in err
+
+
+@needs_mocap
+def test_physics_reports_the_between_frames_figures(capsys, tmp_path):
+    """--substeps K: the JSON carries the between-frames figures (the API's, per detected
+    flight) and stderr says them; a captured person turns at most a few tens of degrees per
+    1/30 s at the 99th percentile."""
+    from sketchmotion.detect import detect
+    from sketchmotion.kinematics.between import between_frames
+    path = MOCAP / "sfu_0005_2FeetJump001.bvh"
+    rc, out, err = run(["physics", str(path), "--json", "--no-plot", "--substeps", "4"], capsys)
+    doc = json.loads(out)["between_frames"]
+    m = load_bvh(path).motion
+    ref = between_frames(m.character, m.q, m.fps, [(s.kind, s.first, s.last) for s in detect(m).stages], 4)
+    assert rc == 0 and doc["substeps"] == 4 and len(doc["flights"]) == len(ref["flights"]) > 5
+    assert doc["flight_smooth_com_off_path"] == pytest.approx(ref["flight_smooth_com_off_path"], rel=1e-12)
+    assert 5.0 < doc["segment_rotation"]["p99_deg_per_30th_s"] < 40.0
+    assert "segment rotation per frame" in err and "smooth COM (x4)" in err
+
+
+@pytest.mark.parametrize("bad", ["0", "-2", "1001", "2.5", "many"])
+def test_physics_refuses_absurd_substeps_before_reading_the_file(bad, capsys, tmp_path):
+    with pytest.raises(SystemExit) as e:
+        main(["physics", str(tmp_path / "missing.bvh"), "--substeps", bad])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--substeps takes a whole number of samples per frame from 1 to 1000" in err
+    assert not (tmp_path / "missing_physics.png").exists()

@@ -168,11 +168,14 @@ def test_torch_and_casadi_evaluate_the_same_problem(name):
     from sketchmotion.problem import CenterOfPressure
     from sketchmotion.problem.casadi_eval import casadi_problem_function
     sk = one_foot_hop() if name == "one-foot hop" else load_sketch(example_path(name.split(",")[0]))
-    rotation = {"segment_speed": 20.0, "spin_budget": 0.003} if "rotation" in name else {}
-    pb = build_problem(sk, weights={"pressure": 10.0} if "pressure" in name else None, **rotation)
-    if rotation:
-        kinds = [t.name for t in pb.inequalities if type(t).__name__ == "SegmentRotation"]
-        assert kinds == ["segment_rotation", "segment_rotation:flight1", "segment_rotation:flight3"]
+    rotation = {"segment_speed": 20.0} if "rotation" in name else {}
+    weights = {"pressure": 10.0} if "pressure" in name else {"rotation": 0.0} if rotation else None
+    pb = build_problem(sk, weights=weights, **rotation)
+    if rotation:                       # the hard bound and the flights' spin rows
+        assert [t.name for t in pb.inequalities if type(t).__name__ == "SegmentRotation"] == ["segment_rotation"]
+        assert [t.name for t in pb.equalities if type(t).__name__ == "FlightSpin"] == ["flight_spin:1", "flight_spin:3"]
+        hard = next(t for t in pb.inequalities if type(t).__name__ == "SegmentRotation")
+        pb.objectives.append(replace(hard, name="segment_rotation:soft", weight=3.0))    # and the soft form
     if "pressure" in name:
         cops = [o for o in pb.objectives if isinstance(o, CenterOfPressure)]
         assert len(cops) == 3                                   # every ground stage
@@ -229,7 +232,7 @@ def test_quaternion_norm_and_row_scales():
     for t in pb.equalities:
         block = s[off:off + sizes[t.name]]
         linear = t.name.startswith(("ground_linear", "flight_momentum")) or t.name.startswith("at_rest") and "linear" in t.name
-        expect = M if linear else 0.1 * M if "angmom" in t.name or "angular" in t.name else 1.0
+        expect = M if linear else 0.1 * M if "angmom" in t.name or "angular" in t.name or "spin" in t.name else 1.0
         assert np.all(block == expect), t.name
         off += sizes[t.name]
 

@@ -37,8 +37,8 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, pressure, 
     from sketchmotion.solve import residuals
     monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
     if pressure == "rotation":
-        short_problem = _short(segment_speed=5.0)
-        assert any(type(t).__name__ == "SegmentRotation" for t in short_problem.inequalities)
+        short_problem = _short(segment_speed=5.0)                    # soft: among the objectives
+        assert any(type(t).__name__ == "SegmentRotation" for t in short_problem.objectives)
     elif pressure:
         short_problem = _short({"pressure": 10.0})
         assert any(type(o).__name__ == "CenterOfPressure" for o in short_problem.objectives)
@@ -93,6 +93,40 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, pressure, 
     # J d, the transpose of rmatvec
     d = rng.normal(size=dense.shape[1])
     assert np.abs(lin.matvec(d) - dense @ d).max() <= 1e-10 * np.abs(dense @ d).max()
+
+
+def _hop(**kw):
+    """A 16-frame hop (ground 0-3, flight 4-12, ground 13-15): small enough for a dense Jacobian,
+    with a flight's spin rows and, with ``segment_speed``, the segment-rotation rows."""
+    sk = load_sketch(example_path("broad-jump"))
+    y0 = sk.character.default_q()[1]
+    hop = Sketch(sk.character, 16, sk.fps, (Keyframe(3, {"pelvis:tx": 0.0, "pelvis:ty": y0, "pelvis:tz": 0.0}),
+                                            Keyframe(8, {"pelvis:tx": 0.0, "pelvis:ty": y0 + 0.12, "pelvis:tz": 0.15}),
+                                            Keyframe(13, {"pelvis:tx": 0.0, "pelvis:ty": y0, "pelvis:tz": 0.3})),
+                 parts=sk.parts)
+    return build_problem(hop, **kw)
+
+
+@pytest.mark.parametrize("kw", [{}, {"segment_speed": 6.0}, {"segment_speed": 6.0, "weights": {"rotation": 0.0}}],
+                         ids=["spin", "spin, soft rotation", "spin, hard rotation"])
+def test_the_flight_spin_and_rotation_rows_have_the_dense_jacobian(kw):
+    """The flight's spin rows read every body's rotation at three frames (their Jacobian from
+    each body's derivatives along the world axes); the segment-rotation rows two (forward-mode
+    products through the rotations): both equal the dense Jacobian, as rows and as the
+    Gauss-Newton matrix, at a random point of a hop."""
+    pb = _hop(**kw)
+    assert [t.name for t in pb.equalities if type(t).__name__ == "FlightSpin"] == ["flight_spin:1"]
+    R = Residuals(pb)
+    rng = np.random.default_rng(11)
+    z = R.join(pb.q_sketch + rng.normal(scale=0.2, size=pb.q_sketch.shape), pb.initial_params + rng.normal(size=pb.n_params))
+    z = torch.as_tensor(R.space.start(z.numpy()))
+    lin = R.jacobian(z)
+    dense = torch.autograd.functional.jacobian(R, z).numpy() @ R.space.P(z.numpy()).toarray()
+    assert np.abs(lin.values.numpy() - R(z).numpy()).max() <= 1e-12 * np.abs(R(z).numpy()).max()
+    assert np.abs(lin.J.toarray() - dense).max() <= 1e-10 * np.abs(dense).max()
+    w = rng.uniform(0.0, 2.0, size=R.m)
+    ref = dense.T @ (w[:, None] * dense)
+    assert np.abs(lin.gauss_newton(w).toarray() - ref).max() <= 1e-10 * np.abs(ref).max()
 
 
 def test_linearizing_at_an_evaluated_point_reuses_its_kinematics(short_problem):
@@ -298,9 +332,10 @@ def test_the_prior_crouches_deeper_and_extends_at_takeoff_where_the_heuristic_st
     its takeoff frame; CMU's and SFU's standing jumps 39 / 14 and 21 / 16 on average), where the
     heuristic leaves the hips bent; both crouches lead with the knees, the trunk inclined like
     real jumpers' (17-37 deg from the vertical at the deepest knee). Angles from joint positions
-    (:func:`~sketchmotion.transitions.leg_flexion`). Measured: deepest knee / hip 97 / 106 deg,
-    lowest COM 0.68 of standing, takeoff 28 / 4, trunk 26 deg; heuristic 90 / 84, 0.76, 37 / 36,
-    trunk 19 deg."""
+    (:func:`~sketchmotion.transitions.leg_flexion`). Measured (DOF velocity weight 0.5): deepest
+    knee / hip 95 / 107 deg, lowest COM 0.69 of standing, takeoff 28 / 5; heuristic 90 / 90,
+    0.75, 36 / 29 (at weight 0.1: 97 / 106, 0.68, 28 / 4 against 90 / 84, 0.76, 37 / 36: the
+    smoother motion narrows the heuristic's gap at takeoff)."""
     from sketchmotion.transitions import leg_flexion
     heuristic = sm.synthesize("broad-jump", use_prior=False, progress=False)
     ch = broad_jump.problem.character
@@ -309,10 +344,10 @@ def test_the_prior_crouches_deeper_and_extends_at_takeoff_where_the_heuristic_st
     (kp, hp), (kh, hh) = leg_flexion(ch, broad_jump.motion.q), leg_flexion(ch, heuristic.motion.q)
     low = lambda sol: center_of_mass(ch, sol.motion.tensor()).numpy()[a0:b0 + 1, 1].min() / stand  # noqa: E731
     assert kp[a0:b0 + 1].max() >= 80                                         # a deep crouch with the prior,
-    assert kp[a0:b0 + 1].max() >= kh[a0:b0 + 1].max() + 5                   # deeper than without: the knees
+    assert kp[a0:b0 + 1].max() >= kh[a0:b0 + 1].max() + 4                   # deeper than without: the knees
     assert low(broad_jump) <= low(heuristic) - 0.05                           # and the COM
     assert kp[b0] <= 40 and hp[b0] <= 15                                      # extended at takeoff
-    assert hh[b0] >= 30                                                       # the hips bent without it
+    assert hh[b0] >= 25 and hh[b0] >= hp[b0] + 20                              # the hips bent without it
     for (k, h) in ((kp, hp), (kh, hh)):                                       # no fold onto the thighs
         assert h[a0:b0 + 1].max() <= 1.15 * k[a0:b0 + 1].max()
     assert broad_jump.report.prior_examples and not heuristic.report.prior_examples

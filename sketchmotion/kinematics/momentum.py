@@ -72,13 +72,14 @@ def _check_fps(fps) -> None:
 class Moments(NamedTuple):
     """What the momentum of a sampled motion needs of its mass points (:func:`mass_moments`):
     the COM ``C`` (3, T) of each frame and ``Q`` (3, T - 1), the integral of ``x_t x x_{t+1}``
-    over the mass for each pair of neighbouring frames; optionally ``R`` (3, 3, B, T), every
-    body's world rotation (level order), for the terms that bound how far a body turns between
-    frames. Each depends on one frame or one pair: the solver differentiates them per frame, not
-    per colour."""
+    over the mass for each pair of neighbouring frames; optionally ``R`` (3, 3, B, K), every
+    body's world rotation (level order) at the frames ``R_frames`` (K,; None: every frame), for
+    the terms that read how bodies turn between frames. Each depends on one frame or one pair:
+    the solver differentiates them per frame, not per colour."""
     C: torch.Tensor
     Q: torch.Tensor
     R: torch.Tensor | None = None
+    R_frames: torch.Tensor | None = None
 
 
 def mass_moments(ch: Character, Y: torch.Tensor) -> Moments:

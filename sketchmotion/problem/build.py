@@ -14,7 +14,7 @@ from ..detect.geometry import surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
-                    FlightMomentum, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm,
+                    FlightMomentum, FlightSpin, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm,
                     SegmentRotation)
 
 # objective weights: kg m^2 per frame (the mass displacement of each frame's pose from the
@@ -25,12 +25,14 @@ from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd
 # at the waist, the opposite of what the paper says the metric does (the broad jump with the
 # prior: knee / hip 96 / 139 deg, the trunk 57 deg from the vertical; from the sketch at 0.1:
 # 97 / 106, 26 deg; 0.3: 81 / 81, shallower and stiffer; 0.03: 108 / 114 in 77 steps). DOF
-# velocity 0.1 (was 0.01, when the consecutive-frame mass displacement also smoothed): at 0.01
-# the broad jump takes 108 steps.
+# velocity 0.5: at 0.1 the child's broad jump whips its arms and legs through 50-67 degrees a
+# frame mid-flight and the stiff-knee and three-legged characters' limbs turn 100-120 degrees in
+# a frame (benchmarks/between_frames_bench.py); at 0.01 the broad jump takes 108 steps.
 # Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
 # angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
-DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.1, "sketch": 0.001, "static_balance": 10.0,
-                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0}
+DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.5, "sketch": 0.001, "static_balance": 10.0,
+                   "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0,
+                   "rotation": 100.0}
 # weights['pressure'] (per m^2 of the centre of pressure's distance outside the supporting soles,
 # times F_y / M g, per interval of a ground stage: :class:`CenterOfPressure`) is off by default:
 # at 10 it keeps the broad jump's push over the feet (frames more than 5 cm outside: 0.17
@@ -38,9 +40,6 @@ DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.1, "sketch": 0.00
 # push?").
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
-# A useful segment_speed (rad/s; off by default): per 1/30 s captured performers' segments turn
-# 17-36 degrees at the 99th percentile and about 50 at most (benchmarks/between_frames_bench.py)
-CAPTURED_SEGMENT_SPEED = float(np.radians(1200.0))
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
 
 
@@ -76,43 +75,19 @@ def segment_speeds(ch, segment_speed) -> np.ndarray | None:
     return np.array(speeds, dtype=np.float64)
 
 
-def flight_turn_limits(ch, fps: float, budget: float) -> np.ndarray:
-    """(B,) rad per frame: how far each body may turn between two flight frames so that the
-    interval momentum's reading of its spin (its mass points moving straight: ``sin th / th`` of
-    the rigid body's) stays within ``budget`` kg m^2/s of a rigid body's, ``I th^3 fps / 6`` with
-    I the body's largest principal moment of inertia about its COM."""
-    inertia = np.array([np.linalg.eigvalsh(np.asarray(b.inertia, dtype=np.float64)).max() for b in ch.bodies])
-    with np.errstate(divide="ignore"):
-        return np.cbrt(6.0 * budget / (np.maximum(inertia, 0.0) * fps))
-
-
-def segment_rotation_terms(ch, fps: float, stages, T: int, segment_speed=None,
-                           spin_budget: float | None = None) -> list[SegmentRotation]:
-    """The :class:`SegmentRotation` bounds: :func:`segment_speeds` over every interval (the angle
-    per frame capped at 170 degrees, where the row's scale still holds) and, with ``spin_budget``
-    (kg m^2/s), the tighter :func:`flight_turn_limits` over each flight's intervals (the two that
-    span its ends included)."""
-    if spin_budget is not None and not (isinstance(spin_budget, numbers.Real) and spin_budget > 0):
-        raise ValueError(f"spin_budget must be a positive number of kg m^2/s, got {spin_budget!r}")
+def segment_rotation_term(ch, fps: float, T: int, segment_speed=None, weight: float = 0.0) -> SegmentRotation | None:
+    """The :class:`SegmentRotation` bound of :func:`segment_speeds` over every interval (the
+    angle per frame capped at 170 degrees, where the row's scale still holds; soft with
+    ``weight`` > 0), None without one."""
     speeds = segment_speeds(ch, segment_speed)
-    if T < 2 or (speeds is None and spin_budget is None):
-        return []
-    cap = np.full(ch.n_bodies, np.inf) if speeds is None else \
-        np.where(np.isfinite(speeds), np.minimum(speeds / fps, np.radians(170.0)), np.inf)
-    out = []
+    if speeds is None or T < 2:
+        return None
+    cap = np.where(np.isfinite(speeds), np.minimum(speeds / fps, np.radians(170.0)), np.inf)
     bodies = [k for k in range(ch.n_bodies) if np.isfinite(cap[k])]
-    if bodies:
-        out.append(SegmentRotation("segment_rotation", tuple(range(T - 1)), tuple(bodies),
-                                   tuple(float(cap[k]) for k in bodies)))
-    if spin_budget is None:
-        return out
-    tight = np.minimum(np.minimum(cap, flight_turn_limits(ch, fps, spin_budget)), np.radians(170.0))
-    bodies = [k for k in range(ch.n_bodies) if np.isfinite(tight[k]) and tight[k] < cap[k]]
-    for i, (kind, a, b) in enumerate(stages):
-        if kind == "flight" and bodies:
-            out.append(SegmentRotation(f"segment_rotation:flight{i}", tuple(range(max(a - 1, 0), min(b, T - 2) + 1)),
-                                       tuple(bodies), tuple(float(tight[k]) for k in bodies)))
-    return out
+    if not bodies:
+        return None
+    return SegmentRotation("segment_rotation", tuple(range(T - 1)), tuple(bodies), tuple(float(cap[k]) for k in bodies),
+                           weight=weight if weight > 0 else 1.0)
 
 
 def sole_points(body, tol: float = 0.01) -> np.ndarray:
@@ -214,7 +189,7 @@ def _swing_margin(ch, b, contacts, stages, R, p, soles) -> tuple[float, ...]:
 
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
                   roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None,
-                  segment_speed=None, spin_budget: float | None = None) -> Problem:
+                  segment_speed=None, rigid_spin: bool = True) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
     at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
     with their shape conditions, ground clearance of the soles, and the objective terms.
@@ -229,8 +204,10 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     planted foot can make, while the momentum equalities themselves stay hard).
     ``segment_speed`` (rad/s; a number, or a dict of body names or segment kinds to rad/s with
     an optional ``'default'``; None, the default: no bound) is the fastest each body may turn
-    between two frames, and ``spin_budget`` (kg m^2/s) bounds the bodies' turns inside flights by
-    their inertia (:func:`segment_rotation_terms`, :class:`SegmentRotation`)."""
+    between two frames, a penalty of ``weights['rotation']`` per squared radian past it (0: a hard
+    bound; :func:`segment_rotation_term`). With ``rigid_spin`` (the default) each flight frame's
+    angular momentum read rigidly by central differences equals the flight's L too
+    (:class:`FlightSpin`)."""
     if shape not in ("hard", "soft"):
         raise ValueError(f"shape must be 'hard' or 'soft', got {shape!r}")
     check_weights(weights)
@@ -296,9 +273,12 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             ends = tuple(k for k in (s.first - 1, s.last) if 0 <= k < T - 1)
             if ends:
                 pb.equalities.append(FlightMomentum(f"flight_momentum:{i}", ends, s.first, com, scale=M))
-            pb.equalities.append(FlightAngularMomentum(
-                f"flight_angmom:{i}", tuple(range(max(s.first - 1, 0), min(s.last, T - 2) + 1)),
-                pb.add_param(f"flight{i}.L", 3), scale=0.1 * M))
+            spans = tuple(range(max(s.first - 1, 0), min(s.last, T - 2) + 1))
+            pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", spans, pb.add_param(f"flight{i}.L", 3),
+                                                       scale=0.1 * M))
+            inner = tuple(f for f in frames if 0 < f < T - 1)
+            if rigid_spin and inner:
+                pb.equalities.append(FlightSpin(f"flight_spin:{i}", inner, scale=0.1 * M))
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
@@ -354,7 +334,9 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         pb.objectives.append(Keyframe(f"transition:{int(f)}", (int(f),) * len(joint_dofs), tuple(joint_dofs),
                                       tuple(float(pose[d]) for d in joint_dofs), hard=False,
                                       weight=w["transition"]))
-    pb.inequalities += segment_rotation_terms(ch, fps, pb.stages, T, segment_speed, spin_budget)
+    rotation = segment_rotation_term(ch, fps, T, segment_speed, w["rotation"])
+    if rotation is not None:           # soft by default: as a hard bound the solves crawl along it
+        (pb.objectives if w["rotation"] > 0 else pb.inequalities).append(rotation)
     for name in ch.bodies_of("foot", "toes"):
         b = ch.body_index(name)
         soles = sole_points(ch.bodies[b])

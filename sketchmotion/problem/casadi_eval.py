@@ -16,9 +16,11 @@ import numpy as np
 
 from ..kinematics.casadi_twin import _dm, _world, casadi_functions
 from ..kinematics.fk import tables
-from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from .terms import (COS_FLOOR, GRAVITY, SERIES_BELOW, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape,
+                    FlightAngularMomentum, FlightCOM, FlightMomentum, FlightSpin,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows, rows_at)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows, rows_at,
+                    theta_over_sin_series)
 
 
 def _frame_functions(ch):
@@ -97,6 +99,9 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             r = ca.vec(val[:, f] - S)
         elif isinstance(t, CurveEnd):
             r = par(t.param)[t.entries] - _dm(t.value)
+        elif isinstance(t, FlightSpin):
+            spin = _spin_function(ch, pb.fps)
+            r = ca.vec(spin.map(len(f))(R9[:, [k - 1 for k in f]], R9[:, f], R9[:, [k + 1 for k in f]]))
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols.numpy()
             sq = Q[cols.reshape(-1).tolist(), :] ** 2                    # (4J, T)
@@ -118,11 +123,7 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
         elif isinstance(t, CenterOfPressure):
             ineqs.append(_pressure(t, pb, par, C, M))
         elif isinstance(t, SegmentRotation):
-            a, b = t.coefficients()
-            f = list(t.intervals)
-            tr = ca.vertcat(*[ca.sum1(R9[9 * k:9 * k + 9, f] * R9[9 * k:9 * k + 9, [i + 1 for i in f]])
-                              for k in t.bodies])                                # (J, F)
-            ineqs.append(ca.vec(_dm(np.repeat(a[:, None], len(f), 1)) * tr - _dm(np.repeat(b[:, None], len(f), 1))))
+            ineqs.append(_segment_rotation(t, R9))
         else:
             raise NotImplementedError(f"the CasADi backend does not support the inequality term {type(t).__name__}")
     obj = 0
@@ -135,6 +136,8 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
             v = ca.sumsqr(ca.fmin(_curve_shape(par(o.param)) / _dm(o.units()), 0))
         elif isinstance(o, CenterOfPressure):
             v = ca.sumsqr(ca.fmin(_pressure(o, pb, par, C, M), 0))
+        elif isinstance(o, SegmentRotation):
+            v = ca.sumsqr(ca.fmin(_segment_rotation(o, R9), 0))
         elif o.kind == "mass_displacement":
             v = ca.sum2(md.map(T)(Q, qs))
         elif o.kind == "dof_velocity":
@@ -152,6 +155,41 @@ def casadi_problem_function(pb: Problem) -> ca.Function:
     return ca.Function("problem", [Q, P], [ca.vertcat(*eqs) if eqs else ca.MX(0, 1),
                                           ca.vertcat(*ineqs) if ineqs else ca.MX(0, 1), obj],
                        ["q", "params"], ["equalities", "inequalities", "objective"])
+
+
+def _segment_rotation(t: SegmentRotation, R9: ca.MX):
+    """The term's rows, interval after interval (its bodies' rows each), as the torch evaluator's."""
+    a, b = t.coefficients()
+    f = list(t.intervals)
+    tr = ca.vertcat(*[ca.sum1(R9[9 * k:9 * k + 9, f] * R9[9 * k:9 * k + 9, [i + 1 for i in f]])
+                      for k in t.bodies])                                # (J, F)
+    return ca.vec(_dm(np.repeat(a[:, None], len(f), 1)) * tr - _dm(np.repeat(b[:, None], len(f), 1)))
+
+
+def _theta_over_sin(c):
+    """theta / sin(theta) from cos(theta), as the torch evaluator's (series near 0)."""
+    u = 1 - c
+    cs = ca.fmax(ca.fmin(c, 1 - SERIES_BELOW), COS_FLOOR)
+    return ca.if_else(u < SERIES_BELOW, theta_over_sin_series(ca.fmax(ca.fmin(u, SERIES_BELOW), 0)),
+                      ca.acos(cs) / ca.sqrt(1 - cs * cs))
+
+
+def _spin_function(ch, fps: float) -> ca.Function:
+    """Per flight frame, from the rotations (9B each, column-major per body) of the frame before,
+    the frame and the frame after: the three rows of :class:`FlightSpin`."""
+    from .torch_eval import spin_tables
+    cov, inertia = spin_tables(ch)
+    B = ch.n_bodies
+    R09, R19, R29 = (ca.SX.sym(n, 9 * B) for n in ("R0", "R1", "R2"))
+    vee = lambda A: ca.vertcat(A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1])  # noqa: E731
+    out = ca.SX.zeros(3)
+    for b in range(B):
+        R0, R1, R2 = (ca.reshape(x[9 * b:9 * b + 9], 3, 3) for x in (R09, R19, R29))
+        Mr = R2 @ R0.T
+        lam = _theta_over_sin(0.5 * (Mr[0, 0] + Mr[1, 1] + Mr[2, 2] - 1)) * 0.5 * vee(Mr)
+        S = _dm(cov[b])
+        out += R1 @ _dm(inertia[b]) @ R1.T @ lam - vee(R1 @ S @ R0.T) - vee(R2 @ S @ R1.T)
+    return ca.Function("spin", [R09, R19, R29], [out * (0.5 * fps)])
 
 
 def _pressure(t: CenterOfPressure, pb: Problem, par, C, M: float):

@@ -82,6 +82,33 @@ class FlightAngularMomentum:
 
 
 @dataclass(frozen=True)
+class FlightSpin:
+    """At each flight frame t in ``frames`` (with both neighbours), the angular momentum read
+    rigidly about the frame (each body's COM and orientation by central differences: the spin
+    ``R_t I_b R_t^T log(R_{t+1} R_{t-1}^T) / 2h``) equals the average of the interval momenta on
+    either side (the mass points moving straight), which the flight holds at its L. The COMs'
+    parts agree by construction, so the rows (3 per frame) are the spins' difference,
+    ``sum_b (R_t I_b R_t^T Lambda_b / 2 - (vee(A_{t-1}) + vee(A_t)) / 2) fps`` with
+    ``A_s = R_{s+1} S_b R_s^T - R_s S_b R_{s+1}^T`` (S_b the mass covariance about the body's
+    COM). Two discretisations then read the same constant L: one that straight-line mass points
+    satisfy while limbs whip round between frames no longer does. ``scale`` as
+    :class:`FlightAngularMomentum`'s."""
+    name: str
+    frames: tuple[int, ...]
+    scale: float = 1.0
+
+
+def theta_over_sin_series(u):
+    """theta / sin(theta) for small ``u = 1 - cos(theta)`` (below 1e-2: error under 1e-12),
+    plain arithmetic for torch tensors and CasADi expressions alike."""
+    return 1.0 + u * (1.0 / 3.0 + u * (2.0 / 15.0 + u * (2.0 / 35.0 + u * 8.0 / 315.0)))
+
+
+SERIES_BELOW = 1e-2          # u = 1 - cos(theta) under which theta / sin(theta) is its series
+COS_FLOOR = -0.99            # cos(theta) floor (172 degrees): theta / sin(theta) grows without bound at 180
+
+
+@dataclass(frozen=True)
 class GroundMomentum:
     """Linear (``quantity='linear'``) or angular momentum over a constrained stage's ``intervals``
     follows the curve S of figure 6: a C1 piecewise cubic through knots p1..p4 at the fractions
@@ -147,11 +174,13 @@ class SegmentRotation:
     interval by interval and body by body, are ``(cos th - cos m) / sin m >= 0`` with
     ``cos th = (tr(R_t^T R_{t+1}) - 1) / 2``: smooth everywhere and about ``m - th`` radians near
     the bound. It keeps the frames a fine enough sampling of the motion for the interval momentum
-    to mean what it says (:mod:`sketchmotion.kinematics.between`)."""
+    to mean what it says (:mod:`sketchmotion.kinematics.between`). Listed among the inequalities
+    it is hard; among the objectives it is soft: ``weight`` times the squared shortfalls."""
     name: str
     intervals: tuple[int, ...]
     bodies: tuple[int, ...]
     max_angles: tuple[float, ...]
+    weight: float = 1.0
 
     def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
         """(a, b) (J,): the rows are ``a tr(R_t^T R_{t+1}) - b``."""

@@ -11,9 +11,12 @@ from ..kinematics import (LevelStates, Moments, displacement_residuals, interval
                           mass_points, tables, world_states_by_level)
 from ..kinematics.dual import constant
 from ..kinematics.fk import homogeneous
-from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+from ..kinematics.rotations import matmul_cm
+from .terms import (COS_FLOOR, GRAVITY, SERIES_BELOW, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape,
+                    FlightAngularMomentum, FlightCOM, FlightMomentum, FlightSpin,
                     GroundClearance,
-                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows)
+                    GroundMomentum, Keyframe, Problem, QuaternionNorm, SegmentRotation, curve_basis, pressure_rows,
+                    theta_over_sin_series)
 
 
 @dataclass
@@ -164,15 +167,81 @@ def _pressure(problem, t, q, params, com):
     return torch.stack(rows, dim=1).reshape(-1)
 
 
-def _segment_rotation(problem: Problem, t: SegmentRotation, R: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    """:class:`SegmentRotation`'s rows from the bodies' world rotations R (3, 3, B, T), level order."""
-    if R.shape[2] != problem.character.n_bodies:
-        raise ValueError("segment rotations need every body's rotation, the states hold some bodies only")
+def _held(rot, frames: torch.Tensor) -> torch.Tensor:
+    """The rotations (3, 3, B, F) at ``frames`` from :func:`evaluate`'s (R, the frames it holds)."""
+    R, held = rot
+    return R[..., frames if held is None else torch.searchsorted(held, frames)]
+
+
+def _segment_rotation(problem: Problem, t: SegmentRotation, rot, like: torch.Tensor) -> torch.Tensor:
+    """:class:`SegmentRotation`'s rows from the bodies' world rotations (R (3, 3, B, K) level
+    order, the frames it holds)."""
     f, lvl, a, b = _constants(t, lambda: (_long(t.intervals), tables(problem.character).perm[list(t.bodies)],
                                           *map(_f64, t.coefficients())))
-    Rb = R[:, :, lvl]
-    tr = (Rb[:, :, :, f] * Rb[:, :, :, f + 1]).sum((0, 1))               # (J, F): tr(R_t^T R_t+1)
+    R0, R1 = _held(rot, f)[:, :, lvl], _held(rot, f + 1)[:, :, lvl]
+    tr = (R0 * R1).sum((0, 1))                                           # (J, F): tr(R_t^T R_t+1)
     return (constant(a[:, None], like) * tr - constant(b[:, None], like)).T.reshape(-1)
+
+
+def theta_over_sin(c: torch.Tensor) -> torch.Tensor:
+    """theta / sin(theta) from c = cos(theta): its series near 0 (the coefficients of
+    :func:`~.terms.theta_over_sin_series`), the closed form elsewhere (each branch fed inputs
+    where it is finite, so neither mode of differentiation meets a NaN); numbers enter as
+    :func:`constant` duals (native under the solver's forward mode)."""
+    k = lambda v: constant(v, c)  # noqa: E731
+    one = k(1.0)
+    u = one - c
+    near = u < k(SERIES_BELOW)
+    un = torch.where(near, u, k(0.0))
+    series = one + un * (k(1 / 3) + un * (k(2 / 15) + un * (k(2 / 35) + un * k(8 / 315))))
+    cs = torch.where(near, k(0.0), torch.maximum(c, k(COS_FLOOR)))
+    return torch.where(near, series, torch.acos(cs) / torch.sqrt(one - cs * cs))
+
+
+def _vee(A: torch.Tensor) -> torch.Tensor:
+    """(3, ...) vee(A - A^T) of matrices A (3, 3, ...)."""
+    return torch.stack([A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1]])
+
+
+def spin_tables(ch) -> tuple[np.ndarray, np.ndarray]:
+    """Each body's mass covariance about its COM and its inertia there (B, 3, 3), body frame,
+    body order."""
+    tb = tables(ch)
+    m, c, S2 = tb.masses.numpy(), tb.coms.numpy(), tb.second_moments.numpy()
+    cov = S2 - m[:, None, None] * np.einsum("bi,bj->bij", c, c)
+    return cov, np.trace(cov, axis1=1, axis2=2)[:, None, None] * np.eye(3) - cov
+
+
+def spin_constants(problem: Problem, t: FlightSpin):
+    """A :class:`FlightSpin` term's frames (F,) and its bodies' covariances and inertias as
+    (3, 3, B, 1) tensors, level order."""
+    def make():
+        order = tables(problem.character).level_order.numpy()
+        cov, inertia = spin_tables(problem.character)
+        return (_long(t.frames),) + tuple(_f64(x[order]).permute(1, 2, 0)[..., None] for x in (cov, inertia))
+    return _constants(t, make)
+
+
+def spin_parts(R0, R1, R2, cov, inertia, fps: float, like) -> torch.Tensor:
+    """Each body's share (3, B, F) of :class:`FlightSpin`'s rows from its rotations at the frames
+    before, at and after each row's frame (3, 3, B, F)."""
+    T = lambda A: A.transpose(0, 1)  # noqa: E731
+    half = constant(0.5, like)
+    Mr = matmul_cm(R2, T(R0))                                            # R_t+1 R_t-1^T
+    cth = half * (Mr[0, 0] + Mr[1, 1] + Mr[2, 2] - constant(1.0, like))
+    lam = theta_over_sin(cth) * (half * _vee(Mr))                        # (3, B, F) rotation vectors
+    S, inertia = constant(cov, like), constant(inertia, like)
+    chord = _vee(matmul_cm(matmul_cm(R1, S), T(R0))) + _vee(matmul_cm(matmul_cm(R2, S), T(R1)))
+    body = (R1 * lam[:, None]).sum(0)                                   # R_t^T lam
+    spin = (R1 * (inertia * body[None]).sum(1)[None]).sum(1)            # R_t I R_t^T lam
+    return (spin - chord) * constant(0.5 * float(fps), like)
+
+
+def _flight_spin(problem: Problem, t: FlightSpin, rot, like: torch.Tensor) -> torch.Tensor:
+    """:class:`FlightSpin`'s rows from the bodies' world rotations (as :func:`_segment_rotation`)."""
+    f, cov, inertia = spin_constants(problem, t)
+    parts = spin_parts(_held(rot, f - 1), _held(rot, f), _held(rot, f + 1), cov, inertia, problem.fps, like)
+    return parts.sum(1).T.reshape(-1)
 
 
 def curve_shape(knots: torch.Tensor) -> torch.Tensor:
@@ -252,6 +321,14 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         Y = all_points() if Y is None else Y
         moments = mass_moments(ch, Y)
     com, mom = moments.C.T, interval_momentum(ch, moments, fps)      # (T, 3); intervals (T - 1, 3)
+
+    def rotations():
+        """(R (3, 3, B, K), the frames it holds or None for all) for the terms that read turns."""
+        if moments.R is not None:
+            return moments.R, moments.R_frames
+        if st.perm is not None:
+            raise ValueError("terms that read how bodies turn need every body's rotation, the states hold some only")
+        return X[:, :3], None
     g = torch.as_tensor(GRAVITY, dtype=q.dtype)
     eq, ineq, obj = {}, {}, {}
     contacts = _contact_residuals(problem, X, pos, q)
@@ -275,6 +352,8 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             r = (mom.angular[f] - param(problem, params, t.param)).reshape(-1)
         elif isinstance(t, (GroundMomentum, CurveEnd)):
             r = grouped[t.name]
+        elif isinstance(t, FlightSpin):
+            r = _flight_spin(problem, t, rotations(), q)
         elif isinstance(t, QuaternionNorm):
             cols = tables(ch).quat_cols
             r = ((q[:, cols] ** 2).sum(-1) - constant(1.0, q)).reshape(-1) if cols.numel() else q.new_zeros(0)
@@ -294,7 +373,7 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
         elif isinstance(t, CenterOfPressure):
             ineq[t.name] = _pressure(problem, t, q, params, com)
         elif isinstance(t, SegmentRotation):
-            ineq[t.name] = _segment_rotation(problem, t, moments.R if moments.R is not None else X[:, :3], q)
+            ineq[t.name] = _segment_rotation(problem, t, rotations(), q)
         else:
             raise NotImplementedError(f"the torch evaluator does not know the inequality term {type(t).__name__}")
     qs = torch.as_tensor(problem.q_sketch, dtype=q.dtype)
@@ -304,6 +383,10 @@ def evaluate(problem: Problem, q: torch.Tensor, params: torch.Tensor, states: Le
             continue
         if isinstance(o, CenterOfPressure):
             obj[o.name] = constant(np.sqrt(o.weight), q) * torch.clamp(_pressure(problem, o, q, params, com), max=0.0)
+            continue
+        if isinstance(o, SegmentRotation):
+            rows = _segment_rotation(problem, o, rotations(), q)
+            obj[o.name] = constant(np.sqrt(o.weight), q) * torch.clamp(rows, max=0.0)
             continue
         if o.kind == "mass_displacement":
             Y = all_points() if Y is None else Y

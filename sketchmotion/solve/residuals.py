@@ -1,10 +1,11 @@
 """The problem as one vector function of z = [q.flatten(), params] with a sparse Jacobian in the
 solver's step space.
 
-Every term's residual at a row "anchored" at frame a depends only on the poses of frames a and
-a + 1 (the momentum of the interval between them is anchored at a) and on at most one named
-parameter block. So the Jacobian is block-banded, and colouring the columns by (frame mod 2,
-step coordinate) plus (index inside a parameter block) lets ``2 n_t + max block size``
+Every term's residual at a row "anchored" at frame a depends only on the poses of frames a - 1
+to a + 1 (the momentum of the interval a..a+1 is anchored at a; a flight's rigid spin reading at
+frame a reads its two neighbours) and on at most one named parameter block. So the Jacobian is
+block-banded, and colouring the columns by (frame mod 3, step coordinate) plus (index inside a
+parameter block) lets ``3 n_t + max block size``
 forward-mode products (``torch.func.jvp`` under ``vmap``) recover it exactly, whatever the
 number of frames: the cost grows linearly with the motion's length. The rows of one frame's
 transforms, mass points or quaternions (mass displacement, DOF velocity, closeness to the sketch,
@@ -27,12 +28,15 @@ import scipy.sparse as sp
 import torch
 
 from ..problem import Keyframe, Problem, evaluate, term_sizes
+from ..problem.terms import rows_at
+from ..problem.torch_eval import spin_constants, spin_parts
 from ..kinematics import (LevelStates, Moments, mass_moments, mass_points, moment_tangents,
                           tables, world_states_by_level)
 from ..kinematics.axes import CoordinateAxes
-from ..kinematics.rotations import cross
+from ..kinematics.rotations import cross, matmul_cm
 from ..kinematics.dual import is_transformed
 from ..problem.terms import (BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum,
+                             FlightSpin,
                              GroundClearance, GroundMomentum, QuaternionNorm, SegmentRotation)
 from ..rotations import quat_multiply
 
@@ -42,11 +46,11 @@ from ..rotations import quat_multiply
 # products (mass displacement alone is 212 of the human's 383 rows per frame); so do the
 # contacts, clearances, quaternion norms and ball limits (:meth:`Residuals._split_separable`).
 SEPARABLE = {"mass_displacement": "unary", "dof_velocity": "pair", "sketch": "unary"}
-# Frames a coupled row may touch: its anchor frame a and the next (the momentum of the interval
-# a..a+1); the columns are coloured by frame mod WINDOW, and the Gauss-Newton matrix couples
-# frames t-1..t+1. (With central differences, rows of frames a-1..a+1, it was 3: the band then
-# 3 frames wide, 40% more colours.)
-WINDOW = 2
+# Frames a coupled row may touch: a - 1 .. a + 1 around its anchor a (the interval momentum
+# a..a+1; a flight's FlightSpin rows at a); the columns are coloured by frame mod WINDOW, and the
+# Gauss-Newton matrix couples frames t-2..t+2. (At 2, two-frame rows only, the broad jump's
+# unchanged problem solved in 1 / 1.17 of the time.)
+WINDOW = 3
 # frames per chunk of the Gauss-Newton products, which then stay in cache (one pass over the 585
 # frames of 16 broad jumps took twice as long)
 FRAME_CHUNK = 64
@@ -156,13 +160,73 @@ class Residuals:
         self.row_scale = torch.cat([1.0 / self.eq_scale.reshape(-1), 1.0 / self.ineq_scale.reshape(-1),
                                     torch.ones(self.mo, dtype=torch.float64)])
         self._split_separable()
-        self._rotations = any(isinstance(t, SegmentRotation) for t in self._coupled.inequalities)
+        self._split_spins()
+        # the frames whose rotations the coupled turn terms read (None: no such term)
+        turns = [t for t in [*self._pushed.equalities, *self._pushed.inequalities, *self._pushed.objectives]
+                 if isinstance(t, SegmentRotation)]
+        held = set()
+        for t in turns:                   # a turn over interval a: frames a, a + 1
+            at = np.asarray(rows_at(t))
+            held.update(at.tolist() + (at + 1).tolist())
+        self._rotations = torch.as_tensor(sorted(held), dtype=torch.long) if turns else None
         self._step_axes()
         self._build_pattern()
         # the last few points evaluated (z, transforms, mass points, unscaled rows): the solver
         # linearizes at the trial it accepts, whose forward kinematics and separable rows are then
         # known
         self._recent: list[tuple] = []
+
+    def _split_spins(self):
+        """The coupled rows whose Jacobian the forward-mode products push through the mass
+        points' moments (``_pushed``), apart from the :class:`FlightSpin` rows, which read every
+        body's rotation at three frames: theirs come from each body's derivatives along the
+        world axes (:meth:`_spin_jacobian`, nine products per term instead of one per colour).
+        ``_spin_at``: per spin term, its rows' positions among the coupled rows."""
+        c = self._coupled
+        sizes = {**self.eq_sizes, **self.ineq_sizes, **self.obj_sizes}
+        self._spins, start, pushed_pos = [], 0, []
+        for t in [*c.equalities, *c.inequalities, *c.objectives]:
+            rows = np.arange(start, start + sizes[t.name])
+            if isinstance(t, FlightSpin):
+                self._spins.append((t, rows))
+            else:
+                pushed_pos.append(rows)
+            start += sizes[t.name]
+        self._pushed_at = np.concatenate(pushed_pos) if pushed_pos else np.zeros(0, np.int64)
+        self._pushed = replace(c, equalities=[t for t in c.equalities if not isinstance(t, FlightSpin)])
+
+    def _spin_jacobian(self, t: FlightSpin, R: torch.Tensor, W: torch.Tensor):
+        """A :class:`FlightSpin` term's rows (unscaled) and their compressed Jacobian columns
+        (n_colours, rows) from the bodies' rotations R (3, 3, B, T, level order) and each step
+        coordinate's world axis W (n_t, 3, T): each body's share of the rows is differentiated
+        along the three world axes at each of the row's three frames (all bodies at once, each
+        share reading its own body only), then a coordinate's derivative is the sum over the
+        bodies it turns of its axis against those."""
+        pb, nt = self.problem, self.space.nt
+        f, cov, inertia = spin_constants(pb, t)
+        Rs = tuple(R[..., f + k] for k in (-1, 0, 1))                       # (3, 3, B, F)
+        parts = lambda *r: spin_parts(*r, cov, inertia, pb.fps, r[0])      # noqa: E731
+        values = parts(*Rs).sum(1).T.reshape(-1)
+        skew = torch.zeros(3, 3, 3, dtype=R.dtype)                            # [e_a]x
+        for a, (i, j) in enumerate(((1, 2), (2, 0), (0, 1))):
+            skew[a, j, i], skew[a, i, j] = 1.0, -1.0
+        # the nine directions (frame s, axis a): [e_a]x R_s at frame s, nothing at the others
+        turned = [matmul_cm(skew[a][:, :, None, None], Rs[s]) for s in range(3) for a in range(3)]
+        zero = torch.zeros_like(Rs[0])
+        tangents = tuple(torch.stack([turned[3 * s + a] if k == s else zero for s in range(3) for a in range(3)])
+                         for k in range(3))
+        G = torch.func.vmap(lambda *d: torch.func.jvp(parts, Rs, d)[1])(*tangents)
+        G = G.reshape(3, 3, *G.shape[1:])                                  # (frame, axis, row, B, F)
+        turns = self._moves * (~self._axis_trans)[:, None].to(R.dtype)     # (n_t, B)
+        F = len(f)
+        JV = torch.zeros(self.n_colours, F * 3, dtype=R.dtype)
+        rows = (torch.arange(F)[:, None] * 3 + torch.arange(3)).reshape(1, F, 3)
+        for s in range(3):
+            fr = f + s - 1
+            d = torch.einsum("kb,arbf,kaf->kfr", turns, G[s], W[:, :, fr])   # (n_t, F, 3)
+            colour = ((fr % WINDOW) * nt)[None, :, None] + torch.arange(nt)[:, None, None]
+            JV.index_put_((colour.expand(nt, F, 3), rows.expand(nt, F, 3)), d, accumulate=True)
+        return values, JV
 
     def _step_axes(self):
         """Per step coordinate: its column of the character's :class:`CoordinateAxes`, whether
@@ -374,18 +438,27 @@ class Residuals:
 
         vM = (by_colour((dM[0], frames[0])), by_colour((dM[1], frames[1]), (dM[2], frames[2])))
         primal = tuple(mass_moments(ch, Y))[:2]
-        if self._rotations:               # the bodies' rotations, for the segment-rotation rows
-            primal += (X[:, :3],)
-            vM += (by_colour((self._rotation_tangents(X[:, :3], tan.W), frames[0])),)
+        held = None
+        if self._rotations is not None:   # the bodies' rotations at the frames the turn terms read
+            held = self._rotations
+            Rh = X[:, :3][..., held]
+            primal += (Rh,)
+            vM += (by_colour((self._rotation_tangents(Rh, tan.W[..., held]), held.numpy())),)
         # the coupled terms read the mass points' moments (and rotations) and z only (the
         # transforms' rows are separable)
         none = LevelStates(X[:, :, :0], perm=torch.full((ch.n_bodies,), -1, dtype=torch.long))
-        f = lambda zz, MM: _rows(self._coupled, zz, none, moments=Moments(*MM))  # noqa: E731
+        f = lambda zz, MM: _rows(self._pushed, zz, none, moments=Moments(*MM, R_frames=held))  # noqa: E731
 
         def push(vz, vM):
             return torch.func.jvp(f, (z, primal), (vz, vM))
 
         vals_c, JV = torch.func.vmap(push, out_dims=(None, 0))(seeds, vM)
+        if self._spins:
+            vals_p, JV_p = vals_c, JV
+            vals_c, JV = vals_p.new_empty(self.mc), JV_p.new_empty(self.n_colours, self.mc)
+            vals_c[self._pushed_at], JV[:, self._pushed_at] = vals_p, JV_p
+            for t, at in self._spins:
+                vals_c[at], JV[:, at] = self._spin_jacobian(t, X[:, :3], tan.W)
         values = torch.empty(self.m, dtype=torch.float64)
         values[self._c_rows] = vals_c
         values[self._s_rows] = known[2][self._s_rows] if known else _rows(self._separate, z, LevelStates(X), Y)
@@ -550,6 +623,8 @@ class Residuals:
                 add(t.frames, 3, t.param)
             elif isinstance(t, (FlightMomentum, FlightAngularMomentum, GroundMomentum)):
                 add(t.intervals, 3, t.param)      # interval a: frames a, a + 1, inside a's window
+            elif isinstance(t, FlightSpin):
+                add(t.frames, 3)                  # frame a: frames a - 1, a, a + 1
             elif isinstance(t, CurveEnd):
                 add([-1] * 3, 1, t.param)         # parameters only: no frame
             else:
@@ -570,6 +645,8 @@ class Residuals:
                 add([-1] * 9, 1, o.param)
             elif isinstance(o, CenterOfPressure):
                 add(o.intervals, 5, o.linear)
+            elif isinstance(o, SegmentRotation):
+                add(o.intervals, len(o.bodies))
             elif o.kind == "static_balance":
                 add(o.frames, 2)
             else:

@@ -41,7 +41,7 @@ from .residuals import Residuals
 DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "flight_angmom": 1e-6,
                       "ground_linear": 1e-5, "ground_angular": 1e-6, "quaternion_norm": 1e-9,
                       "clearance": 1e-5, "curve_shape": 1e-3, "at_rest": 1e-6,
-                      "ball_limit": 1e-6}
+                      "ball_limit": 1e-6, "flight_spin": 1e-6, "segment_rotation": 1e-6}
 
 
 @dataclass
@@ -51,7 +51,7 @@ class SolveOptions:
     # The numbers in the comments below were measured when each setting was chosen, under the
     # objective of that time; they explain the choice, they are not today's results (with the
     # current objective the broad jump converges in 24 steps to 31.60: README, "Benchmarks").
-    max_iterations: int = 60
+    max_iterations: int = 150
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     # Converged: near feasible and the objective moves by under rel_gain of itself a step (see the
     # loop). 1e-4 stopped most solves only where a storm of refused trials (a remodelled model
