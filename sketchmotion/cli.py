@@ -149,7 +149,8 @@ def _between(motion, substeps: int) -> dict:
     return between_frames(motion.character, motion.q, motion.fps, stages, substeps)
 
 
-def _print_between(b: dict, out=sys.stderr) -> None:
+def _print_between(b: dict) -> None:
+    out = sys.stderr
     r = b["segment_rotation"]
     print(f"segment rotation per frame: max {r['max_deg']:.1f} deg ({r['max_deg_per_s']:.0f} deg/s, "
           f"{r['max_body']}, frames {r['max_frame']}-{r['max_frame'] + 1}), 99th percentile {r['p99_deg']:.1f} deg "
@@ -159,9 +160,9 @@ def _print_between(b: dict, out=sys.stderr) -> None:
             continue
         off = f" smooth COM (x{b['substeps']}) off its ballistic path {1000 * f['smooth_com_off_path']:.2f} mm" \
             if "smooth_com_off_path" in f else ""
+        rel = f" ({100 * f['angular_momentum_relative']:.2f}%)" if f["angular_momentum_magnitude"] >= 2.0 else ""
         print(f"flight {f['first']}-{f['last']}: L by central differences |L| {f['angular_momentum_magnitude']:.3f}, "
-              f"deviation {f['angular_momentum_deviation']:.4f} kg m^2/s ({100 * f['angular_momentum_relative']:.2f}%);"
-              + off, file=out)
+              f"deviation {f['angular_momentum_deviation']:.4f} kg m^2/s{rel};" + off, file=out)
 
 
 def _substeps(text: str) -> int:

@@ -13,7 +13,11 @@ from sketchmotion.solve.casadi_solver import IpoptOptions, kkt_residual, solve_c
 # The DOF velocity weight of the small problems here: at the default 0.5 torch's tight
 # continuation stops at a KKT residual of about 3e-3 of the objective gradient on them (5e-5 at
 # 0.1, the weight these comparisons were measured with), so the two solvers are compared on
-# the problems they both solve to their tolerances.
+# the problems they both solve to their tolerances. The short jump is compared without the
+# flight's spin rows (FlightSpin): with them IPOPT's minimum and torch's from there are 6e-6
+# apart in objective and 0.02 mm in COM but one joint 0.14 rad apart, and IPOPT started at
+# torch's cold solution moves its COM by 11.5 mm (both converged): a flat direction these
+# comparisons do not pin, left open.
 SMALL_PROBLEMS_DOF_VELOCITY = 0.1
 
 
@@ -119,7 +123,7 @@ def short_jump():
     keys = tuple(Keyframe(f, {"pelvis:tx": 0.0, "pelvis:ty": y + dy, "pelvis:tz": z})
                  for f, dy, z in ((6, 0.0, 0.0), (10, 0.15, 0.2), (14, 0.0, 0.4)))
     return build_problem(Sketch(sk.character, 24, sk.fps, keys, "short jump", sk.parts),
-                         weights={"dof_velocity": SMALL_PROBLEMS_DOF_VELOCITY})
+                         weights={"dof_velocity": SMALL_PROBLEMS_DOF_VELOCITY}, rigid_spin=False)
 
 
 @pytest.fixture(scope="module")

@@ -232,7 +232,8 @@ def test_quaternion_norm_and_row_scales():
     for t in pb.equalities:
         block = s[off:off + sizes[t.name]]
         linear = t.name.startswith(("ground_linear", "flight_momentum")) or t.name.startswith("at_rest") and "linear" in t.name
-        expect = M if linear else 0.1 * M if "angmom" in t.name or "angular" in t.name or "spin" in t.name else 1.0
+        expect = M if linear else 0.1 * M if "angmom" in t.name or "angular" in t.name else 0.01 * M if "spin" in t.name \
+            else 1.0
         assert np.all(block == expect), t.name
         off += sizes[t.name]
 

@@ -107,21 +107,21 @@ def _hop(**kw):
     return build_problem(hop, **kw)
 
 
-@pytest.mark.parametrize("kw", [{}, {"segment_speed": 6.0}, {"segment_speed": 6.0, "weights": {"rotation": 0.0}}],
-                         ids=["spin", "spin, soft rotation", "spin, hard rotation"])
-def test_the_flight_spin_and_rotation_rows_have_the_dense_jacobian(kw):
+def test_the_flight_spin_and_rotation_rows_have_the_dense_jacobian():
     """The flight's spin rows read every body's rotation at three frames (their Jacobian from
     each body's derivatives along the world axes); the segment-rotation rows two (forward-mode
     products through the rotations): both equal the dense Jacobian, as rows and as the
-    Gauss-Newton matrix, at a random point of a hop."""
-    pb = _hop(**kw)
+    Gauss-Newton matrix, at a random point of a hop (the bound hard here; soft, its rows are
+    among test_coloured_jacobian_equals_the_dense_one's)."""
+    pb = _hop(segment_speed=6.0, weights={"rotation": 0.0})
+    assert [t.name for t in pb.inequalities if type(t).__name__ == "SegmentRotation"] == ["segment_rotation"]
     assert [t.name for t in pb.equalities if type(t).__name__ == "FlightSpin"] == ["flight_spin:1"]
     R = Residuals(pb)
     rng = np.random.default_rng(11)
     z = R.join(pb.q_sketch + rng.normal(scale=0.2, size=pb.q_sketch.shape), pb.initial_params + rng.normal(size=pb.n_params))
     z = torch.as_tensor(R.space.start(z.numpy()))
     lin = R.jacobian(z)
-    dense = torch.autograd.functional.jacobian(R, z).numpy() @ R.space.P(z.numpy()).toarray()
+    dense = torch.autograd.functional.jacobian(R, z, vectorize=True).numpy() @ R.space.P(z.numpy()).toarray()
     assert np.abs(lin.values.numpy() - R(z).numpy()).max() <= 1e-12 * np.abs(R(z).numpy()).max()
     assert np.abs(lin.J.toarray() - dense).max() <= 1e-10 * np.abs(dense).max()
     w = rng.uniform(0.0, 2.0, size=R.m)

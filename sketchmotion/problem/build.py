@@ -278,7 +278,9 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                                        scale=0.1 * M))
             inner = tuple(f for f in frames if 0 < f < T - 1)
             if rigid_spin and inner:
-                pb.equalities.append(FlightSpin(f"flight_spin:{i}", inner, scale=0.1 * M))
+                # a tenth of the angular momentum's unit: its rows are differences of two readings,
+                # small with small gradients, and at 0.1 M the final projection took 21 steps
+                pb.equalities.append(FlightSpin(f"flight_spin:{i}", inner, scale=0.01 * M))
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
