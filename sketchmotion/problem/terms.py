@@ -98,10 +98,11 @@ class FlightSpin:
     scale: float = 1.0
 
 
-def theta_over_sin_series(u):
+def theta_over_sin_series(u, k=float):
     """theta / sin(theta) for small ``u = 1 - cos(theta)`` (below 1e-2: error under 1e-12),
-    plain arithmetic for torch tensors and CasADi expressions alike."""
-    return 1.0 + u * (1.0 / 3.0 + u * (2.0 / 15.0 + u * (2.0 / 35.0 + u * 8.0 / 315.0)))
+    plain arithmetic for torch tensors and CasADi expressions alike; ``k`` makes each number a
+    constant of u's kind (the torch evaluator's forward-mode duals)."""
+    return k(1.0) + u * (k(1 / 3) + u * (k(2 / 15) + u * (k(2 / 35) + u * k(8 / 315))))
 
 
 SERIES_BELOW = 1e-2          # u = 1 - cos(theta) under which theta / sin(theta) is its series

@@ -184,8 +184,8 @@ def _segment_rotation(problem: Problem, t: SegmentRotation, rot, like: torch.Ten
 
 
 def theta_over_sin(c: torch.Tensor) -> torch.Tensor:
-    """theta / sin(theta) from c = cos(theta): its series near 0 (the coefficients of
-    :func:`~.terms.theta_over_sin_series`), the closed form elsewhere (each branch fed inputs
+    """theta / sin(theta) from c = cos(theta): its series near 0
+    (:func:`~.terms.theta_over_sin_series`), the closed form elsewhere (each branch fed inputs
     where it is finite, so neither mode of differentiation meets a NaN); numbers enter as
     :func:`constant` duals (native under the solver's forward mode)."""
     k = lambda v: constant(v, c)  # noqa: E731
@@ -193,7 +193,7 @@ def theta_over_sin(c: torch.Tensor) -> torch.Tensor:
     u = one - c
     near = u < k(SERIES_BELOW)
     un = torch.where(near, u, k(0.0))
-    series = one + un * (k(1 / 3) + un * (k(2 / 15) + un * (k(2 / 35) + un * k(8 / 315))))
+    series = theta_over_sin_series(un, k)
     cs = torch.where(near, k(0.0), torch.maximum(c, k(COS_FLOOR)))
     return torch.where(near, series, torch.acos(cs) / torch.sqrt(one - cs * cs))
 
