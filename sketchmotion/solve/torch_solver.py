@@ -51,7 +51,7 @@ class SolveOptions:
     # The numbers in the comments below were measured when each setting was chosen, under the
     # objective of that time; they explain the choice, they are not today's results (with the
     # current objective the broad jump converges in 24 steps to 31.60: README, "Benchmarks").
-    max_iterations: int = 150
+    max_iterations: int = 60
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
     # Converged: near feasible and the objective moves by under rel_gain of itself a step (see the
     # loop). 1e-4 stopped most solves only where a storm of refused trials (a remodelled model
