@@ -47,9 +47,16 @@ def _states(ch: Character, q: np.ndarray):
     return fk.R.numpy(), fk.p.numpy()
 
 
-def _relative_angles(R: np.ndarray, lag: int = 1) -> np.ndarray:
-    """(T - lag, B) rotation angle (rad) of each body's world orientation from frame t to t + lag."""
-    M = np.einsum("tbij,tbkj->tbik", R[lag:], R[:-lag])
+def _coms(ch: Character, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Every body's COM (T, B, 3) and the whole body's (T, 3) from the bodies' world rotations R
+    (T, B, 3, 3) and origins p (T, B, 3)."""
+    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
+    return c, np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
+
+
+def _relative_angles(R: np.ndarray) -> np.ndarray:
+    """(T - 1, B) rotation angle (rad) of each body's world orientation from frame t to t + 1."""
+    M = np.einsum("tbij,tbkj->tbik", R[1:], R[:-1])
     c = np.clip((np.trace(M, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
     # arccos loses precision near 0: atan2 of |vee(M - M^T)| / 2 (= sin) and the cosine
     s = 0.5 * np.linalg.norm(np.stack([M[..., 2, 1] - M[..., 1, 2], M[..., 0, 2] - M[..., 2, 0],
@@ -80,9 +87,8 @@ def rigid_angular_momentum(ch: Character, q, fps: float, states=None) -> np.ndar
     R, p = _states(ch, q) if states is None else states
     if len(R) < 3:
         raise ValueError(f"central differences need at least 3 frames, got {len(R)}")
-    m, com, inertia = ch.masses, ch.coms, ch.inertias           # (B,), (B, 3), (B, 3, 3)
-    c = np.einsum("tbij,bj->tbi", R, com) + p                     # (T, B, 3) body COMs
-    C = np.einsum("b,tbi->ti", m, c) / m.sum()
+    m, inertia = ch.masses, ch.inertias                          # (B,), (B, 3, 3)
+    c, C = _coms(ch, R, p)
     h2 = 2.0 / fps
     dc, dC = (c[2:] - c[:-2]) / h2, (C[2:] - C[:-2]) / h2
     Mrel = np.einsum("tbij,tbkj->tbik", R[2:], R[:-2])            # world rotation over t-1 .. t+1
@@ -118,10 +124,7 @@ def smooth_com(ch: Character, q, substeps: int = DEFAULT_SUBSTEPS) -> tuple[np.n
     if len(q) < 3:
         raise ValueError(f"a C2 interpolation needs at least 3 frames, got {len(q)}")
     qs = _spline_q(ch, q, K)
-    R, p = _states(ch, qs)
-    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
-    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
-    return C, np.arange(len(qs)) / K
+    return _coms(ch, *_states(ch, qs))[1], np.arange(len(qs)) / K
 
 
 def ballistic_fit(C: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -146,9 +149,7 @@ def between_frames(ch: Character, q, fps: float, stages, substeps: int = DEFAULT
     flights = [(int(a), int(b)) for kind, a, b in stages if kind == "flight"]
     L = rigid_angular_momentum(ch, q, fps, states) if T >= 3 else np.zeros((0, 3))
     Cs, s = smooth_com(ch, q, K) if flights and T >= 3 else (None, None)
-    R, p = states
-    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
-    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
+    C = _coms(ch, *states)[1]
     per = []
     for a, b in flights:
         f = np.arange(max(a, 1), min(b, T - 2) + 1)          # frames with both neighbours
