@@ -155,6 +155,7 @@ class PoseStore:
             app = con.execute("PRAGMA application_id").fetchone()[0]
             version = con.execute("PRAGMA user_version").fetchone()[0]
             tables = self._tables(con)
+            have = {r[1] for r in con.execute("PRAGMA table_info(examples)")}
         except sqlite3.DatabaseError as e:
             raise StoreError(f"{self.path}: not a pose store (damaged or not an SQLite file: {e})") from None
         if app != APPLICATION_ID:
@@ -162,6 +163,13 @@ class PoseStore:
                              f"{', tables ' + ', '.join(tables) if tables else ''}); refusing to touch it")
         if version > SCHEMA_VERSION:
             raise StoreError(f"{self.path}: written by a newer sketchmotion (schema {version} > {SCHEMA_VERSION})")
+        if have != _COLUMNS[version]:
+            what = (f"has columns {', '.join(sorted(have))}" if have else "has no examples table")
+            fits = [v for v, cols in _COLUMNS.items() if cols == have]
+            raise StoreError(f"{self.path}: inconsistent pose store: it says schema {version} but its examples table "
+                             f"{what}" + (f" (those of schema {fits[0]})" if fits else "")
+                             + "; refusing to migrate or touch it (restore a backup, or rebuild it with "
+                               "'sketchmotion prior build')")
         return version
 
     def _check_and_migrate(self) -> None:
@@ -305,6 +313,10 @@ def _migrate_0_to_1(con: sqlite3.Connection) -> None:
 
 
 _MIGRATIONS = {0: _migrate_0_to_1}
+# each schema's columns of the examples table: a file whose table does not match its version is
+# inconsistent (a half-applied migration by hand, a version pragma reset) and is refused
+_COLUMNS = {0: {"id", "created", "source", "features", "mass_points"}}
+_COLUMNS[1] = _COLUMNS[0] | {"label", "skeleton", "takeoff_pose", "landing_pose", "meta"}
 
 
 def _migrate_copy(path: Path, version: int, connect) -> None:
@@ -332,6 +344,6 @@ def _migrate_copy(path: Path, version: int, connect) -> None:
     except BaseException as e:
         for p in (tmp, Path(str(tmp) + "-wal"), Path(str(tmp) + "-shm")):
             p.unlink(missing_ok=True)
-        if isinstance(e, StoreError):
+        if isinstance(e, (StoreError, sqlite3.Error)):
             raise StoreError(f"{path}: migration from schema {version} failed, file left as it was: {e}") from None
         raise

@@ -3,15 +3,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .errors import SketchmotionError
+from .limits import CLIP_FRAMES_MAX, SKETCH_FRAMES_MAX
 
 
-def _load_motion(path: str, character: str | None = None, scale: float | None = None):
+def _load_motion(path: str, character: str | None = None, scale: float | None = None,
+                 max_frames: int | None = None):
     """(Motion, import report or None) from a BVH file, a DeepMimic clip (a .txt file, or
     'deepmimic:NAME' for one that pybullet ships), or a sketch file or example's name (its
     interpolated motion: look at a sketch, or at its stages, before synthesizing it), with an
@@ -32,15 +36,15 @@ def _load_motion(path: str, character: str | None = None, scale: float | None = 
             path = str(clips[name])
         return load_deepmimic(path), None
     ch = resolve_character(character) if character else None
-    if _names_sketch(path):
+    if _names_sketch(path) or path.lower().endswith((".json", ".toml")):   # the sketch reader's errors
         from .retarget import retarget_sketch
         from .synthesis import resolve_sketch
         if scale is not None:
             raise SketchmotionError("--scale applies to BVH files; a sketch is in metres")
-        sk = resolve_sketch(path)
+        sk = resolve_sketch(path, max_frames=max_frames)
         return (retarget_sketch(sk, ch) if ch is not None else sk).interpolate(), None
     from .io.bvh import load_bvh
-    imp = load_bvh(path, character=ch, scale=scale)
+    imp = load_bvh(path, character=ch, scale=scale, max_frames=max_frames)
     return imp.motion, imp.report
 
 
@@ -72,7 +76,7 @@ def cmd_info(args) -> int:
 
     target = args.target
     if target.lower().endswith(".bvh") or _names_deepmimic(target):
-        motion, report = _load_motion(target, args.character, args.scale)
+        motion, report = _load_motion(target, args.character, args.scale, args.max_frames)
         info = {"file": target, "frames": motion.n_frames, "fps": motion.fps,
                 "duration_s": motion.duration, "character": motion.character.summary()}
         if report is not None:
@@ -155,14 +159,26 @@ def _print_between(b: dict) -> None:
     print(f"segment rotation per frame: max {r['max_deg']:.1f} deg ({r['max_deg_per_s']:.0f} deg/s, "
           f"{r['max_body']}, frames {r['max_frame']}-{r['max_frame'] + 1}), 99th percentile {r['p99_deg']:.1f} deg "
           f"({r['p99_deg_per_30th_s']:.1f} per 1/30 s)", file=out)
-    for f in b["flights"]:
-        if "angular_momentum_deviation" not in f:
-            continue
+    shown = [f for f in b["flights"] if "angular_momentum_deviation" in f]
+    if len(shown) > 8:
+        print(f"{len(shown)} flights; the 8 with the largest angular momentum deviation (all in --json):", file=out)
+        shown = sorted(shown, key=lambda f: -f["angular_momentum_deviation_read"])[:8]
+    for f in shown:
         off = f" smooth COM (x{b['substeps']}) off its ballistic path {1000 * f['smooth_com_off_path']:.2f} mm" \
             if "smooth_com_off_path" in f else ""
         rel = f" ({100 * f['angular_momentum_relative']:.2f}%)" if f["angular_momentum_magnitude"] >= 2.0 else ""
         print(f"flight {f['first']}-{f['last']}: L by central differences |L| {f['angular_momentum_magnitude']:.3f}, "
               f"deviation {f['angular_momentum_deviation']:.4f} kg m^2/s{rel};" + off, file=out)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {text!r}")
+    return n
 
 
 def _substeps(text: str) -> int:
@@ -176,7 +192,7 @@ def _substeps(text: str) -> int:
 
 
 def cmd_physics(args) -> int:
-    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    motion, _ = _load_motion(args.motion, args.character, args.scale, args.max_frames)
     phys = motion.physics()
     between = _between(motion, args.substeps)
     if args.json:
@@ -186,15 +202,17 @@ def cmd_physics(args) -> int:
             "total_mass_kg": motion.character.total_mass}
         doc.update({k: v.tolist() for k, v in phys.items()})
         doc["between_frames"] = between
-        text = json.dumps(doc)
+        _write_out(args.output, [json.dumps(doc)])
     else:
         cols = ["frame", "time_s"] + [f"{k}_{a}" for k in phys for a in "xyz"]
-        data = np.column_stack([np.arange(motion.n_frames), motion.times] + [phys[k] for k in phys])
-        text = ",".join(cols) + "\n" + "\n".join(",".join(f"{x:.9g}" for x in row) for row in data) + "\n"
-    if args.output:
-        Path(args.output).write_text(text)
-    else:
-        sys.stdout.write(text)
+
+        def rows():                        # a block of rows at a time: long clips stay small
+            yield ",".join(cols) + "\n"
+            for a in range(0, motion.n_frames, 4096):
+                b = min(a + 4096, motion.n_frames)
+                data = np.column_stack([np.arange(a, b), motion.times[a:b]] + [phys[k][a:b] for k in phys])
+                yield "".join(",".join(f"{x:.9g}" for x in row) + "\n" for row in data)
+        _write_out(args.output, rows())
     if not args.no_plot:
         from .render import plot_physics
         # by default beside the table when it goes to a file, else in the working directory
@@ -206,12 +224,29 @@ def cmd_physics(args) -> int:
     return 0
 
 
+def _write_out(path: str | None, pieces) -> None:
+    """Text pieces to ``path`` (atomically: a temporary file renamed into place) or stdout."""
+    if not path:
+        for piece in pieces:
+            sys.stdout.write(piece)
+        return
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    try:
+        with open(tmp, "w") as f:
+            for piece in pieces:
+                f.write(piece)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def cmd_render(args) -> int:
     from .render import render_motion, save_frames
     from .render.video import check_output
 
     out = check_output(args.output)          # before any frame is rendered
-    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    motion, _ = _load_motion(args.motion, args.character, args.scale, args.max_frames)
     frames = _frame_range(args.frames, motion.n_frames)
     step = args.every or max(1, int(round(motion.fps / args.fps)))
     idx = list(frames)[::step]
@@ -230,7 +265,7 @@ def cmd_detect(args) -> int:
     from .detect import detect
     from .detect.fall import FREE_FALL_TOL, not_falling_freely
 
-    motion, _ = _load_motion(args.motion, args.character, args.scale)
+    motion, _ = _load_motion(args.motion, args.character, args.scale, args.max_frames)
     if args.ground.lower() == "auto":
         ground: float | str | None = "auto"
     elif args.ground.lower() == "none":
@@ -287,6 +322,7 @@ def _weights(items: list[str]) -> dict:
 
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
+    from .io.outdir import RunFolder
     from .problem.build import check_weights
     from .render import plot_physics, save_figure
     from .solve import SolveOptions
@@ -296,8 +332,9 @@ def cmd_synthesize(args) -> int:
     if args.free_ends:
         weights["rest"] = 0.0
     check_weights(weights)                          # before anything is written
+    names = ["motion.bvh", "report.json", "momentum.png", "poses.png"] + (["motion.mp4"] if args.render else [])
+    run = RunFolder(args.output, names)             # writable, no folder in a file's place: before the solve
     out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
     prior = None if args.no_prior else "default"
     if args.prior_store and not args.no_prior:
         from .prior import default_prior
@@ -310,21 +347,23 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
-                     weights=weights or None, start=args.start, progress=not args.quiet)
-    write_bvh(sol.motion, out / "motion.bvh")
-    sol.save_report(out / "report.json")
-    det = sol.detection
-    plot_physics(sol.motion.physics(), sol.motion.fps, out / "momentum.png", title=f"{sol.motion.name} (synthesized)",
-                 stages=det.stage_bands() if det is not None else ())
-    save_figure(sol.poses_figure(), out / "poses.png")
+                     weights=weights or None, start=args.start, progress=not args.quiet,
+                     max_frames=args.max_frames)
     r = sol.report
     print(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
           + (f" ({r.message})" if r.message else ""), file=sys.stderr)
-    if args.render:
-        from .render import render_motion, save_frames
-        markers = det.markers() if det is not None else ()
-        imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
-        save_frames(imgs, out / "motion.mp4", fps=sol.motion.fps)
+    det = sol.detection
+    with run:                                      # all of this run's files, or the folder as it was
+        write_bvh(sol.motion, run.path("motion.bvh"))
+        sol.save_report(run.path("report.json"))
+        plot_physics(sol.motion.physics(), sol.motion.fps, run.path("momentum.png"),
+                     title=f"{sol.motion.name} (synthesized)", stages=det.stage_bands() if det is not None else ())
+        save_figure(sol.poses_figure(), run.path("poses.png"))
+        if args.render:
+            from .render import render_motion, save_frames
+            markers = det.markers() if det is not None else ()
+            imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
+            save_frames(imgs, run.path("motion.mp4"), fps=sol.motion.fps)
     print(f"wrote {out}: motion.bvh, report.json, momentum.png, poses.png" + (", motion.mp4" if args.render else ""),
           file=sys.stderr)
     return 0 if r.status == "converged" or not r.violated else 3
@@ -409,6 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
     def motion_opts(sp):
         sp.add_argument("--character", help="preset name or character file; default: built from the BVH (or the sketch's)")
         sp.add_argument("--scale", type=float, help="metres per BVH unit (default: detected)")
+        sp.add_argument("--max-frames", type=_positive_int, metavar="N",
+                        help=f"refuse clips longer than N frames (default {CLIP_FRAMES_MAX:,}; sketches {SKETCH_FRAMES_MAX:,})")
 
     s = sub.add_parser("info", help="summary of a preset, character file, sketch or BVH motion")
     s.add_argument("target", help="preset (adult-male, ...), .json/.toml character or sketch, example, .bvh, "
@@ -479,6 +520,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "begins and ends in it where it is at rest there)")
     s.add_argument("--prior-store", help="the prior's SQLite store (default: the user data directory)")
     s.add_argument("--max-iterations", type=int, help="solver iterations (default: the backend's)")
+    s.add_argument("--max-frames", type=_positive_int, metavar="N",
+                   help=f"refuse sketches longer than N frames (default {SKETCH_FRAMES_MAX:,})")
     s.add_argument("--weight", action="append", metavar="NAME=VALUE",
                    help="an objective weight (repeatable; the names are sketchmotion.problem.DEFAULT_WEIGHTS'), "
                         "e.g. pressure=10 keeps the push under the feet (off by default)")
@@ -497,8 +540,17 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line for a person: sketchmotion's own without the source location."""
+    from .limits import LimitWarning
+    text = f"sketchmotion: warning: {message}" if issubclass(category, LimitWarning) else \
+        warnings.formatwarning(message, category, filename, lineno, line).rstrip()
+    print(text, file=file or sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    warnings.showwarning = _show_warning
     try:
         return args.func(args)
     except (SketchmotionError, ValueError, OSError, LookupError, RuntimeError, NotImplementedError) as e:

@@ -36,6 +36,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from .character import Character, character_from_dict, character_to_dict, preset, resolve_character
 from .character.presets import PRESETS
 from .errors import CharacterError, CharacterFileError, SketchError
+from .limits import (ANGLE_RAD, FPS, POSITION_M, SKETCH_FRAMES_WARN, check_frames, fps_in_range,
+                     warn_sketch_size)
 from .rotations import hemisphere_continuous
 
 SKETCH_FORMAT = "sketchmotion-sketch"
@@ -52,7 +54,11 @@ class Motion:
     name: str = ""
 
     def __post_init__(self):
-        q = np.array(self.q, dtype=np.float64)
+        q = self.q
+        # a read-only float64 array is adopted as it is (a long clip's poses are not copied)
+        if not (isinstance(q, np.ndarray) and q.dtype == np.float64 and not q.flags.writeable
+                and q.flags.c_contiguous):
+            q = np.array(q, dtype=np.float64)
         if q.ndim != 2 or q.shape[1] != self.character.n_dofs:
             raise ValueError(f"q must have shape (T, {self.character.n_dofs}) for character "
                              f"{self.character.name!r}, got {q.shape}")
@@ -64,6 +70,8 @@ class Motion:
                              f"{self.character.dof_names[bad[1]]!r}")
         if not (np.isfinite(self.fps) and self.fps > 0):
             raise ValueError(f"fps must be positive, got {self.fps}")
+        if not fps_in_range(self.fps):
+            raise ValueError(f"fps {self.fps:g} is outside {FPS[0]:g} .. {FPS[1]:,.0f} frames per second")
         q.setflags(write=False)
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "fps", float(self.fps))
@@ -85,12 +93,9 @@ class Motion:
 
     def physics(self) -> dict[str, np.ndarray]:
         """COM, COM velocity, linear and angular momentum per frame (numpy, SI, world frame)."""
-        from .kinematics import motion_momentum
+        from .kinematics.chunked import motion_physics
 
-        with torch.no_grad():
-            m = motion_momentum(self.character, self.tensor(), self.fps)
-        return {"com": m.com.numpy(), "com_velocity": m.com_velocity.numpy(),
-                "linear_momentum": m.linear.numpy(), "angular_momentum": m.angular.numpy()}
+        return motion_physics(self.character, self.q, self.fps)
 
     def frames(self, start: int, stop: int) -> "Motion":
         return Motion(self.character, self.q[start:stop], self.fps, self.name)
@@ -121,10 +126,13 @@ class Sketch:
     character_ref: str | None = field(default=None, compare=False)
 
     def __post_init__(self):
-        if not isinstance(self.n_frames, (int, np.integer)) or self.n_frames < 1:
-            raise SketchError(f"a sketch needs a positive whole number of frames, got {self.n_frames!r}")
-        if not (isinstance(self.fps, (int, float)) and math.isfinite(self.fps) and self.fps > 0):
+        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, (int, np.integer)) or self.n_frames < 1:
+            raise SketchError(f"frames: a sketch needs a positive whole number of frames, got {self.n_frames!r}")
+        if isinstance(self.fps, bool) or not (isinstance(self.fps, (int, float)) and math.isfinite(self.fps)
+                                              and self.fps > 0):
             raise SketchError(f"fps must be a positive number, got {self.fps!r}")
+        if not fps_in_range(self.fps):
+            raise SketchError(f"fps: {self.fps:g} is outside {FPS[0]:g} .. {FPS[1]:,.0f} frames per second")
         kfs = tuple(sorted((_check_keyframe(self.character, self.n_frames, k) for k in self.keyframes),
                            key=lambda k: k.frame))
         frames = [k.frame for k in kfs]
@@ -209,7 +217,10 @@ def _check_keyframe(ch: Character, n_frames: int, k: Keyframe) -> Keyframe:
         raise SketchError(f"keyframe frame must be a whole number, got {k.frame!r}")
     if not 0 <= k.frame < n_frames:
         raise SketchError(f"keyframe at frame {k.frame} lies outside the motion (frames 0..{n_frames - 1})")
-    if not isinstance(k.values, dict) or not k.values:
+    if not isinstance(k.values, dict):
+        raise SketchError(f"keyframe at frame {k.frame}: values must be an object of DOF name: value "
+                          f"(e.g. {{\"pelvis:ty\": 0.9}}), got {type(k.values).__name__} {_short(k.values)}")
+    if not k.values:
         raise SketchError(f"keyframe at frame {k.frame} sets no values")
     out = {}
     for name, v in k.values.items():
@@ -234,10 +245,20 @@ def _check_keyframe(ch: Character, n_frames: int, k: Keyframe) -> Keyframe:
                               f"joint as '{name.split(':')[0]}:quat': [w, x, y, z]")
         if not _finite(v):
             raise SketchError(f"keyframe {k.frame}: {name!r} must be a finite number, got {v!r}")
+        translation = name.split(":")[1] in ("tx", "ty", "tz")
+        bound = POSITION_M if translation else ANGLE_RAD
+        if abs(v) > bound:
+            raise SketchError(f"keyframe {k.frame}: {name!r} = {v:g} is beyond {bound:g} "
+                              f"{'m' if translation else 'rad'}")
         out[name] = float(v)
     if not isinstance(k.hard, bool):
         raise SketchError(f"keyframe {k.frame}: 'hard' must be true or false, got {k.hard!r}")
     return Keyframe(int(k.frame), out, k.hard)
+
+
+def _short(x) -> str:
+    r = repr(x)
+    return r if len(r) <= 40 else r[:37] + "..."
 
 
 def _finite(x) -> bool:
@@ -249,8 +270,10 @@ def _suggest(name: str, options) -> str:
     return f"; did you mean {', '.join(map(repr, close))}?" if close else ""
 
 
-def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, source: str = "sketch") -> Sketch:
-    """Build a Sketch from its file form (see the module docstring)."""
+def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, source: str = "sketch",
+                     max_frames: int | None = None) -> Sketch:
+    """Build a Sketch from its file form (see the module docstring); more than ``max_frames``
+    frames (default :data:`~sketchmotion.limits.SKETCH_FRAMES_MAX`) are refused."""
     def fail(field, msg):
         raise SketchError(f"{source}: {field}: {msg}")
 
@@ -281,6 +304,14 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
     for key in ("fps", "frames"):
         if key not in data:
             fail(key, "missing")
+        if isinstance(data[key], bool) or not isinstance(data[key], (int, float)):
+            fail(key, f"expected a number, got {_short(data[key])}")
+    if isinstance(data["frames"], int):
+        try:
+            check_frames(data["frames"], max_frames, SKETCH_FRAMES_WARN, "the sketch", "max_frames (--max-frames)")
+        except ValueError as e:
+            fail("frames", str(e))
+        warn_sketch_size(data["frames"], source)
     kfs = data.get("keyframes", [])
     if not isinstance(kfs, list):
         fail("keyframes", "expected a list")
@@ -299,14 +330,18 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
         raise SketchError(f"{source}: {e}") from None
 
 
-def load_sketch(path: str | os.PathLike) -> Sketch:
-    """Read a sketch file (.json or .toml)."""
+def load_sketch(path: str | os.PathLike, max_frames: int | None = None) -> Sketch:
+    """Read a sketch file (.json or .toml); see :func:`sketch_from_dict` for ``max_frames``."""
     path = Path(path)
     try:
         raw = path.read_bytes().decode("utf-8")
+        if not raw.strip():
+            raise SketchError(f"{path}: the file is empty (a sketch is a JSON or TOML object)")
         data = tomllib.loads(raw) if path.suffix.lower() == ".toml" else json.loads(raw)
     except OSError as e:
         raise SketchError(f"{path}: cannot read: {e.strerror}") from None
     except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
         raise SketchError(f"{path}: not a valid sketch file: {e}") from None
-    return sketch_from_dict(data, base_dir=path.parent, source=str(path))
+    except RecursionError:
+        raise SketchError(f"{path}: not a sketch: its values are nested too deeply") from None
+    return sketch_from_dict(data, base_dir=path.parent, source=str(path), max_frames=max_frames)

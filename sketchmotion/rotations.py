@@ -49,11 +49,12 @@ def hemisphere_continuous(q: np.ndarray, axis: int = 0) -> np.ndarray:
     return np.moveaxis(q, 0, axis)
 
 
-def matrix_to_euler(R: np.ndarray, order: str) -> np.ndarray:
+def matrix_to_euler(R: np.ndarray, order: str, previous: np.ndarray | None = None) -> np.ndarray:
     """R: (T, ..., 3, 3) -> (T, ..., 3) radians for a 3-letter intrinsic ``order``, continuous in T.
 
     Each frame has two Euler solutions; we keep the one closest to the previous frame and
-    unwrap by multiples of 2*pi, so the curves have no 360 degree jumps.
+    unwrap by multiples of 2*pi, so the curves have no 360 degree jumps. ``previous`` (..., 3),
+    the angles of the frame before R[0], continues a sequence converted in pieces.
     """
     R = np.asarray(R, dtype=np.float64)
     order = order.upper()
@@ -64,10 +65,13 @@ def matrix_to_euler(R: np.ndarray, order: str) -> np.ndarray:
     # the other branch of a Tait-Bryan decomposition
     b = np.stack([a[..., 0] + np.pi, np.pi - a[..., 1], a[..., 2] + np.pi], axis=-1)
     out = np.empty_like(a)
-    out[0] = a[0]
     two_pi = 2.0 * np.pi
-    for t in range(1, shape[0]):
-        prev = out[t - 1]
+    first = 0
+    if previous is None:
+        out[0] = a[0]
+        first = 1
+    for t in range(first, shape[0]):
+        prev = out[t - 1] if t else np.asarray(previous, dtype=np.float64)
         ca = a[t] + two_pi * np.round((prev - a[t]) / two_pi)
         cb = b[t] + two_pi * np.round((prev - b[t]) / two_pi)
         use_b = np.sum((cb - prev) ** 2, axis=-1) < np.sum((ca - prev) ** 2, axis=-1)
@@ -75,20 +79,20 @@ def matrix_to_euler(R: np.ndarray, order: str) -> np.ndarray:
     return out
 
 
-def matrix_to_axes(R: np.ndarray, axes: str) -> np.ndarray:
+def matrix_to_axes(R: np.ndarray, axes: str, previous: np.ndarray | None = None,
+                   full_angles: bool = False):
     """Angles about a 1-3 letter intrinsic ``axes`` sequence that best reproduce R.
 
     Exact when R lies in that family (a hinge's rotation about its own axis, say); for
     fewer than three axes the missing axes are appended and their angles dropped.
+    ``previous`` and ``full_angles`` continue a sequence converted in pieces: the three angles
+    of the frame before, and (angles, the three angles of the last frame) returned.
     """
     axes = axes.upper()
     full = axes + "".join(c for c in _AXES if c not in axes)
-    if len(axes) == 3:
-        return matrix_to_euler(R, full)
-    # append the missing axes so that the sequence is Tait-Bryan (or proper if needed)
-    seq = full[:3] if len(set(full[:3])) == 3 else full
-    ang = matrix_to_euler(R, seq)
-    return ang[..., : len(axes)]
+    # append the missing axes so that the sequence is Tait-Bryan
+    ang = matrix_to_euler(R, full, previous)
+    return (ang[..., : len(axes)], ang[-1]) if full_angles else ang[..., : len(axes)]
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:

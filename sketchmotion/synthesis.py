@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from .detect import Detection, detect
-from .errors import SketchError
+from .errors import CharacterError, SketchError
+from .limits import SKETCH_FRAMES_WARN, check_frames, total_mass_problem, warn_sketch_size
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
 from .problem.build import check_weights
@@ -20,16 +21,22 @@ from .problem.initial import crouch_start, with_transition_poses
 from .solve import Solution, SolveOptions, solve_torch
 
 
-def resolve_sketch(sketch) -> Sketch:
-    """A :class:`Sketch` from a Sketch, an example's name or a sketch file path."""
+def resolve_sketch(sketch, max_frames: int | None = None) -> Sketch:
+    """A :class:`Sketch` from a Sketch, an example's name or a sketch file path; more than
+    ``max_frames`` frames (default :data:`~sketchmotion.limits.SKETCH_FRAMES_MAX`) are refused."""
     if isinstance(sketch, Sketch):
+        try:
+            check_frames(sketch.n_frames, max_frames, SKETCH_FRAMES_WARN, f"sketch {sketch.name!r}", "max_frames")
+        except ValueError as e:
+            raise SketchError(str(e)) from None
+        warn_sketch_size(sketch.n_frames, f"sketch {sketch.name!r}")
         return sketch
     if isinstance(sketch, (str, os.PathLike)):
         from .examples import example_names, example_path
         if str(sketch) in example_names():
-            return load_sketch(example_path(str(sketch)))
+            return load_sketch(example_path(str(sketch)), max_frames)
         if Path(sketch).exists():
-            return load_sketch(sketch)
+            return load_sketch(sketch, max_frames)
         raise SketchError(f"{sketch!s}: neither a sketch file nor an example ({', '.join(example_names())})")
     raise TypeError(f"sketch must be a Sketch, an example name or a path, got {type(sketch).__name__}")
 
@@ -68,7 +75,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                transition_poses=None,
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
-               callback=None, segment_speed=None, rigid_spin: bool = True) -> Solution:
+               callback=None, segment_speed=None, rigid_spin: bool = True,
+               max_frames: int | None = None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
@@ -84,6 +92,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     'sketch' (the sketch as it is, with the transition poses blended in). ``options`` tune the solver
     (SolveOptions for torch, :class:`~sketchmotion.solve.casadi_solver.IpoptOptions` for casadi); a
     ``callback(info)`` sees every iteration and may stop the solve by returning True.
+    ``max_frames`` raises the limit on the sketch's frames
+    (:data:`~sketchmotion.limits.SKETCH_FRAMES_MAX`; longer than
+    :data:`~sketchmotion.limits.SKETCH_FRAMES_WARN` warns with the estimated memory and time).
     ``segment_speed`` (rad/s) bounds how fast each body turns between frames (off by default;
     :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
     flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
@@ -100,11 +111,12 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         kind = SolveOptions if backend == "torch" else IpoptOptions
         if not isinstance(options, kind):
             raise TypeError(f"options for the {backend} backend must be {kind.__name__}, got {type(options).__name__}")
-    sk = resolve_sketch(sketch)
+    sk = resolve_sketch(sketch, max_frames)
     if character is not None:
         from .character import resolve_character
         from .retarget import retarget_sketch
-        sk = retarget_sketch(sk, resolve_character(character))
+        sk = retarget_sketch(sk, _weighed(resolve_character(character)))
+    _weighed(sk.character)
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
     motion, detection = sketch_contacts(sk)
@@ -150,6 +162,14 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
     return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)
+
+
+def _weighed(ch):
+    """``ch``, or a CharacterError when its total mass is outside the bounds of a character."""
+    problem = total_mass_problem(ch.total_mass)
+    if problem:
+        raise CharacterError(f"character {ch.name!r}: {problem}")
+    return ch
 
 
 def _check_prior(prior) -> None:

@@ -252,3 +252,32 @@ def test_equation_7_scaling():
     np.testing.assert_allclose(out - default_b, 0.7 * (pts - default_a))
     both = rescale(np.stack([pts, pts]), default_a, default_b)                   # takeoff and landing
     np.testing.assert_allclose(both[1], out)
+
+
+def _set_version(path, version):
+    con = sqlite3.connect(path)
+    con.execute(f"PRAGMA user_version = {version}")
+    con.commit()
+    con.close()
+
+
+def _refused_untouched(path, match):
+    before = path.read_bytes()
+    with pytest.raises(StoreError, match=match):
+        PoseStore(path)
+    assert path.read_bytes() == before
+    assert not list(path.parent.glob("*.migrating*"))
+
+
+def test_a_store_whose_version_and_table_disagree_is_refused_untouched(rng, tmp_path):
+    # a schema-1 file whose user_version reads 0: migrating it would add columns it has
+    path = tmp_path / "inconsistent.sqlite"
+    with PoseStore(path) as st:
+        st.add_many(random_examples(rng, 2))
+    _set_version(path, 0)
+    _refused_untouched(path, r"inconsistent pose store: it says schema 0 .*those of schema 1")
+    # a version-1 pragma over a schema-0 table likewise
+    old = tmp_path / "v0_as_v1.sqlite"
+    _v0_store(old, [(1.0, "mocap", e.features.tobytes(), e.mass_points.tobytes()) for e in random_examples(rng, 1)])
+    _set_version(old, 1)
+    _refused_untouched(old, "says schema 1 .*those of schema 0")

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import CharacterError, CharacterFileError
+from ..limits import total_mass_problem
 from .model import JOINT_TYPES, SEGMENT_KINDS, Body, Box, Capsule, Character, Joint
 
 FORMAT = "sketchmotion-character"
@@ -82,6 +83,8 @@ def load_character(path: str | os.PathLike) -> Character:
             data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError, tomllib.TOMLDecodeError) as e:
         raise CharacterFileError(f"not valid {path.suffix.lstrip('.') or 'JSON'}: {e}", path=str(path)) from None
+    except RecursionError:
+        raise CharacterFileError("not a character: its values are nested too deeply", path=str(path)) from None
     return character_from_dict(data, path=str(path))
 
 
@@ -153,6 +156,8 @@ def character_from_dict(data: Any, path: str | None = None) -> Character:
         else:
             fail(f"{f}.inertia", "expected [ixx, iyy, izz] or a 3x3 list of lists (kg m^2)")
         shapes = []
+        if not isinstance(b.get("shapes", []), list):
+            fail(f"{f}.shapes", "expected a list of {'capsule': {...}} or {'box': {...}}")
         for k, s in enumerate(b.get("shapes", [])):
             sf = f"{f}.shapes[{k}]"
             if isinstance(s, dict) and set(s) == {"capsule"} and isinstance(s["capsule"], dict):
@@ -188,6 +193,9 @@ def character_from_dict(data: Any, path: str | None = None) -> Character:
     meta = data.get("meta", {})
     if not isinstance(meta, dict):
         fail("meta", "expected an object")
+    problem = total_mass_problem(sum(b.mass for b in bodies))
+    if problem:
+        fail("bodies[*].mass", problem)
     try:
         return Character(name, tuple(bodies), tuple((str(k), str(v)) for k, v in meta.items()))
     except CharacterError as e:

@@ -16,6 +16,7 @@ from functools import cached_property
 import numpy as np
 
 from ..errors import CharacterError
+from ..limits import BODY_MASS_KG, BODY_SIZE_M, POSITION_M, SHAPE_MIN_M
 
 JOINT_TYPES = ("free", "ball", "euler", "fixed")
 SEGMENT_KINDS = (
@@ -130,7 +131,25 @@ class Body:
             raise CharacterError(f"body {self.name!r}: segment must be one of {SEGMENT_KINDS}")
         if self.mass < 0 or not np.isfinite(self.mass):
             raise CharacterError(f"body {self.name!r}: mass must be >= 0, got {self.mass}")
+        if self.mass > BODY_MASS_KG:
+            raise CharacterError(f"body {self.name!r}: mass {self.mass:g} kg is more than {BODY_MASS_KG:,.0f} kg")
+        # the root's offset is where the default pose stands (a position), every other a bone
+        root_far = self.parent is None and np.all(np.isfinite(self.offset)) and np.linalg.norm(self.offset) <= POSITION_M
+        for what, v in (("offset", self.offset), ("com", self.com)) + tuple((f"site {n!r}", p) for n, p in self.sites):
+            if (what == "offset" and root_far) or (np.all(np.isfinite(v)) and np.linalg.norm(v) <= BODY_SIZE_M):
+                continue
+            raise CharacterError(f"body {self.name!r}: {what} {tuple(v)} is more than "
+                                 f"{POSITION_M if what == 'offset' and self.parent is None else BODY_SIZE_M:g} m long")
+        for s in self.shapes:
+            size, pts = ((s.radius, (s.p0, s.p1)) if isinstance(s, Capsule) else (min(s.half), (s.center,)))
+            far = max(np.linalg.norm(p) for p in pts) + (s.radius if isinstance(s, Capsule) else max(s.half))
+            if not SHAPE_MIN_M <= size or not far <= BODY_SIZE_M:
+                raise CharacterError(f"body {self.name!r}: a {type(s).__name__.lower()} must measure at least "
+                                     f"{SHAPE_MIN_M:g} m and reach at most {BODY_SIZE_M:g} m from the joint, got {s}")
         I = np.asarray(self.inertia, dtype=float)
+        if I.shape == (3, 3) and not (np.all(np.isfinite(I)) and np.abs(I).max() <= BODY_MASS_KG * BODY_SIZE_M ** 2):
+            raise CharacterError(f"body {self.name!r}: inertia entries must be within "
+                                 f"{BODY_MASS_KG * BODY_SIZE_M ** 2:g} kg m^2")
         if I.shape != (3, 3) or not np.allclose(I, I.T, atol=1e-12):
             raise CharacterError(f"body {self.name!r}: inertia must be a symmetric 3x3 matrix")
         if np.linalg.eigvalsh(I).min() < -1e-12:

@@ -4,12 +4,11 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
-import torch
 from scipy.ndimage import gaussian_filter1d
 
 from ..character.model import Capsule
 from ..errors import DetectionError
-from ..kinematics import forward_kinematics
+from ..kinematics.chunked import world_states
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
 from .fall import com_heights, fitted_fall
@@ -90,9 +89,7 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
         raise DetectionError("no constrainable parts: give at least one body name")
     idx = [ch.body_index(p) for p in parts]
     bodies = [ch.bodies[i] for i in idx]
-    with torch.no_grad():
-        fk = forward_kinematics(ch, motion.tensor())
-    R, p = fk.R.numpy()[:, idx], fk.p.numpy()[:, idx]
+    R, p = world_states(ch, motion.q, idx)
     if smooth > 0:
         R, p = _smooth(R, p, smooth)
     e_used = float(e)

@@ -9,9 +9,8 @@ the animator drew; synthesis makes it g.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from ..kinematics import center_of_mass
+from ..kinematics.chunked import com_path
 
 G = 9.81
 MIN_FRAMES = 4             # a parabola through 3 frames fits any 3 heights
@@ -20,8 +19,7 @@ FREE_FALL_TOL = 3.0        # m/s^2 either side of -g: capture noise and the de L
 
 def com_heights(motion) -> np.ndarray:
     """(T,) the height of the whole-body COM (the character's mass model) in every frame."""
-    with torch.no_grad():
-        return center_of_mass(motion.character, motion.tensor()).numpy()[:, 1]
+    return com_path(motion.character, motion.q)[:, 1]
 
 
 def fitted_fall(y: np.ndarray, fps: float, first: int, last: int) -> float | None:

@@ -12,6 +12,7 @@ Errors are :class:`~sketchmotion.errors.BVHError` with the line number.
 """
 from __future__ import annotations
 
+import io
 import os
 import re
 import warnings
@@ -24,6 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from ..character.model import Character
 from ..errors import BVHError, CharacterError
+from ..limits import (ANGLE_RAD, BODY_SIZE_M, CLIP_FRAMES_WARN, FPS, MAX_DEPTH, POSITION_M, TOTAL_MASS_KG,
+                      check_frames, warn_clip_size)
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_axes, matrix_to_euler, matrix_to_quat
 
@@ -60,6 +63,7 @@ class BVHFile:
     frame_time: float
     frames: np.ndarray          # (F, C) in file units and degrees
     path: str | None = None
+    frame_lines: np.ndarray | None = None   # (F,) the file line of each frame
 
     @property
     def channel_start(self) -> np.ndarray:
@@ -70,30 +74,151 @@ class BVHFile:
         return self.frames[:, s[j]:s[j + 1]]
 
 
-def _tokens(lines: list[str], path):
-    """(token, line number) for the HIERARCHY part, and the index of the MOTION line."""
-    toks = []
-    for i, line in enumerate(lines):
+_BLOCK = 4096                 # frame lines converted to numbers at a time
+_MAX_FILE_UNITS = 1e6         # an OFFSET beyond this is no bone in any length unit (m .. mm)
+_MAX_POSITION_UNITS = 1e9     # nor a position channel (1e5 m in mm is 1e8)
+
+
+def parse_bvh(text: str, path: str | None = None, max_frames: int | None = None) -> BVHFile:
+    """Parse BVH text. Raises BVHError naming the line for every malformed input."""
+    return _parse(io.StringIO(text), path, len(text), max_frames)
+
+
+def read_bvh_file(path: str | os.PathLike, max_frames: int | None = None) -> BVHFile:
+    """Read a BVH file line by line (memory: the frame values, about the file's size)."""
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, encoding="utf-8", errors="strict", newline=None) as f:
+            return _parse(f, str(path), size, max_frames)
+    except UnicodeDecodeError as e:
+        raise BVHError(f"not a text file ({e.reason})", path=str(path)) from None
+    except OSError as e:
+        raise BVHError(f"cannot read: {e.strerror}", path=str(path)) from None
+
+
+def _parse(stream, path, size, max_frames) -> BVHFile:
+    toks, motion_line, n_lines = [], None, 0
+    for line in stream:
+        n_lines += 1
         s = line.strip()
         if s.upper() == "MOTION":
-            return toks, i
+            motion_line = n_lines
+            break
         for t in s.replace("{", " { ").replace("}", " } ").split():
-            toks.append((t, i + 1))
-    raise BVHError("no MOTION section (file truncated?)", line=len(lines), path=path)
+            toks.append((t, n_lines))
+    if motion_line is None:
+        raise BVHError("no MOTION section (file truncated?)", line=n_lines, path=path)
+    joints = _hierarchy(toks, motion_line, path)
+    n_ch = sum(len(j.channels) for j in joints)
+    header = []
+    ln = motion_line
+    for line in stream:
+        ln += 1
+        if line.strip():
+            header.append((ln, line.strip()))
+            if len(header) == 2:
+                break
+    if len(header) < 2:
+        raise BVHError("MOTION needs 'Frames:' and 'Frame Time:' lines", line=ln, path=path)
+    (k0, l0), (k1, l1) = header
+    n_frames = _header(k0, l0, r"frames", "Frames", int, "a whole number", path)
+    if n_frames <= 0:
+        raise BVHError(f"Frames: {n_frames}: a motion needs at least one frame", line=k0, path=path)
+    try:
+        check_frames(n_frames, max_frames, CLIP_FRAMES_WARN, "the clip", "max_frames (--max-frames)")
+    except ValueError as e:
+        raise BVHError(str(e), line=k0, path=path) from None
+    if size is not None and n_frames * max(n_ch, 1) * 2 > size:
+        raise BVHError(f"Frames: says {n_frames} but the file ({size:,} bytes) has room for at most "
+                       f"{size // (2 * max(n_ch, 1)):,} frames of {n_ch} values (truncated?)", line=k0, path=path)
+    frame_time = _header(k1, l1, r"frame\s+time", "Frame Time", float, "a number", path)
+    lo, hi = 1.0 / FPS[1], 1.0 / FPS[0]
+    if not (np.isfinite(frame_time) and frame_time > 0):
+        raise BVHError(f"Frame Time must be positive, found {frame_time}", line=k1, path=path)
+    if not lo <= frame_time <= hi:
+        raise BVHError(f"Frame Time must be between {lo:g} and {hi:g} s ({FPS[0]:g} to {FPS[1]:,.0f} fps), "
+                       f"found {frame_time:g}", line=k1, path=path)
+    warn_clip_size(n_frames, n_ch, path or "BVH")
+    frames = np.empty((n_frames, n_ch))
+    lines_at = np.empty(n_frames, np.int64)
+    bounds = _channel_bounds(joints)
+    block: list = []
+    count = 0
+    for line in stream:
+        ln += 1
+        parts = line.split()
+        if not parts:
+            continue
+        if count + len(block) >= n_frames:
+            raise BVHError(f"Frames: says {n_frames} but more frame lines follow", line=ln, path=path)
+        if len(parts) != n_ch:
+            raise BVHError(f"frame line has {len(parts)} values, the hierarchy has {n_ch} channels", line=ln, path=path)
+        lines_at[count + len(block)] = ln
+        block.append(parts)
+        if len(block) == _BLOCK:
+            _fill(frames, count, block, lines_at, bounds, path)
+            count += len(block)
+            block = []
+    if block:
+        _fill(frames, count, block, lines_at, bounds, path)
+        count += len(block)
+    if count < n_frames:
+        raise BVHError(f"Frames: says {n_frames} but only {count} frame lines follow (truncated?)", line=ln, path=path)
+    return BVHFile(joints, frame_time, frames, path, lines_at)
 
 
-def parse_bvh(text: str, path: str | None = None) -> BVHFile:
-    """Parse BVH text. Raises BVHError naming the line for every malformed input."""
-    lines = text.splitlines()
-    toks, motion_line = _tokens(lines, path)
+def _header(k, text, pattern, label, kind, what, path):
+    m = re.fullmatch(pattern + r"\s*:?\s*(\S+)", text, re.IGNORECASE)
+    if not m:
+        raise BVHError(f"expected '{label}: {'N' if kind is int else 't'}', found {text[:40]!r}", line=k, path=path)
+    try:
+        return kind(m.group(1))
+    except ValueError:
+        raise BVHError(f"{label}: expected {what}, found {m.group(1)!r}", line=k, path=path) from None
+
+
+def _channel_bounds(joints) -> np.ndarray:
+    """Per channel, the largest magnitude a value may have (degrees, or file units)."""
+    return np.array([np.degrees(ANGLE_RAD) if c.endswith("rotation") else _MAX_POSITION_UNITS
+                     for j in joints for c in j.channels])
+
+
+def _fill(frames, start, block, lines_at, bounds, path) -> None:
+    """Frame lines (lists of strings) as numbers into ``frames[start:]``, checked."""
+    try:
+        vals = np.array(block, dtype=np.float64)
+    except ValueError:
+        for k, parts in enumerate(block):
+            for p in parts:
+                try:
+                    float(p)
+                except ValueError:
+                    raise BVHError(f"non-numeric value {p!r}", line=int(lines_at[start + k]), path=path) from None
+        raise
+    bad = ~np.isfinite(vals)
+    if bad.any():
+        r = int(np.argwhere(bad)[0][0])
+        raise BVHError("non-finite value (nan/inf) in frame data", line=int(lines_at[start + r]), path=path)
+    over = np.abs(vals) > bounds
+    if over.any():
+        r, c = (int(x) for x in np.argwhere(over)[0])
+        unit = "degrees" if bounds[c] < _MAX_POSITION_UNITS else "file units"
+        raise BVHError(f"channel {c + 1}: value {vals[r, c]:g} is beyond {bounds[c]:g} {unit}",
+                       line=int(lines_at[start + r]), path=path)
+    frames[start:start + len(vals)] = vals
+
+
+def _hierarchy(toks, motion_line, path) -> list[BVHJoint]:
+    """The joints of the HIERARCHY tokens, parents first (iterative: no recursion limit; nesting
+    deeper than :data:`~sketchmotion.limits.MAX_DEPTH` is refused)."""
     pos = 0
 
     def take(expect=None):
         nonlocal pos
         if pos >= len(toks):
             raise BVHError(f"unexpected end of HIERARCHY{f', expected {expect!r}' if expect else ''}"
-                           " (a closing '}' missing?)",
-                           line=motion_line + 1, path=path)
+                           " (a closing '}' missing?)", line=motion_line, path=path)
         t, ln = toks[pos]
         pos += 1
         if expect is not None and t.upper() != expect.upper():
@@ -108,19 +233,22 @@ def parse_bvh(text: str, path: str | None = None) -> BVHFile:
             raise BVHError(f"{what}: expected a number, found {t!r}", line=ln, path=path) from None
         if not np.isfinite(v):
             raise BVHError(f"{what}: value {t!r} is not finite", line=ln, path=path)
+        if abs(v) > _MAX_FILE_UNITS:
+            raise BVHError(f"{what}: {v:g} is beyond {_MAX_FILE_UNITS:g} file units (no bone is that long "
+                           "in any length unit)", line=ln, path=path)
         return v
 
     joints: list[BVHJoint] = []
+    stack: list[int] = []
 
-    def joint_body(name, parent, line):
+    def open_joint(name, parent, line):
         take("{")
         take("OFFSET")
-        off = np.array([number("OFFSET") for _ in range(3)])
-        j = BVHJoint(name, parent, off, [], line)
+        j = BVHJoint(name, parent, np.array([number("OFFSET") for _ in range(3)]), [], line)
         joints.append(j)
-        me = len(joints) - 1
-        t, ln = take()
-        if t.upper() == "CHANNELS":
+        stack.append(len(joints) - 1)
+        if pos < len(toks) and toks[pos][0].upper() == "CHANNELS":
+            take()
             nt, nln = take()
             if not nt.isdigit():
                 raise BVHError(f"CHANNELS: expected a channel count, found {nt!r}", line=nln, path=path)
@@ -137,101 +265,45 @@ def parse_bvh(text: str, path: str | None = None) -> BVHFile:
                 raise BVHError(f"CHANNELS says {n} but lists more channel names", line=nln, path=path)
             if len(set(j.channels)) != len(j.channels):
                 raise BVHError(f"joint {name!r} repeats a channel", line=nln, path=path)
-            t, ln = take()
         elif parent == -1:
+            ln = toks[pos][1] if pos < len(toks) else motion_line
             raise BVHError(f"root joint {name!r} needs CHANNELS", line=ln, path=path)
-        while t.upper() != "}":
-            if t.upper() == "JOINT":
-                cname, cln = take()
-                if cname in ("{", "}"):
-                    raise BVHError("JOINT without a name", line=cln, path=path)
-                joint_body(cname, me, cln)
-            elif t.upper() == "END":
-                take("Site")
-                take("{")
-                take("OFFSET")
-                joints[me].end_sites.append(np.array([number("End Site OFFSET") for _ in range(3)]))
-                take("}")
-            else:
-                raise BVHError(f"expected JOINT, End Site or '}}', found {t!r}", line=ln, path=path)
-            t, ln = take()
 
     if not toks or toks[0][0].upper() != "HIERARCHY":
         raise BVHError("file must start with HIERARCHY", line=toks[0][1] if toks else 1, path=path)
     pos = 1
-    t, ln = take("ROOT")
+    take("ROOT")
     rname, rln = take()
-    joint_body(rname, -1, rln)
+    open_joint(rname, -1, rln)
+    while stack:
+        t, ln = take()
+        if t == "}":
+            stack.pop()
+        elif t.upper() == "JOINT":
+            cname, cln = take()
+            if cname in ("{", "}"):
+                raise BVHError("JOINT without a name", line=cln, path=path)
+            if len(stack) >= MAX_DEPTH:
+                raise BVHError(f"joint {cname!r} is nested {len(stack) + 1} levels deep, more than {MAX_DEPTH}: "
+                               "not a character's hierarchy", line=cln, path=path)
+            open_joint(cname, stack[-1], cln)
+        elif t.upper() == "END":
+            take("Site")
+            take("{")
+            take("OFFSET")
+            joints[stack[-1]].end_sites.append(np.array([number("End Site OFFSET") for _ in range(3)]))
+            take("}")
+        else:
+            raise BVHError(f"expected JOINT, End Site or '}}', found {t!r}", line=ln, path=path)
     if pos != len(toks):
         raise BVHError(f"unexpected {toks[pos][0]!r} after the root joint's closing brace "
                        "(only one ROOT is supported)", line=toks[pos][1], path=path)
     names = [j.name for j in joints]
     if len(set(names)) != len(names):
-        dup = next(n for n in names if names.count(n) > 1)
+        seen: set = set()
+        dup = next(n for n in names if n in seen or seen.add(n))
         raise BVHError(f"joint name {dup!r} is used twice", line=joints[names.index(dup)].line, path=path)
-
-    # ---- MOTION ----
-    i = motion_line + 1
-    rest = [(k, lines[k].strip()) for k in range(i, len(lines)) if lines[k].strip()]
-    if len(rest) < 2:
-        raise BVHError("MOTION needs 'Frames:' and 'Frame Time:' lines", line=len(lines), path=path)
-    def header(k, text, pattern, label, kind, what):
-        m = re.fullmatch(pattern + r"\s*:?\s*(\S+)", text, re.IGNORECASE)
-        if not m:
-            raise BVHError(f"expected '{label}: {'N' if kind is int else 't'}', found {text[:40]!r}", line=k + 1,
-                           path=path)
-        try:
-            return kind(m.group(1))
-        except ValueError:
-            raise BVHError(f"{label}: expected {what}, found {m.group(1)!r}", line=k + 1, path=path) from None
-
-    (k0, l0), (k1, l1) = rest[0], rest[1]
-    n_frames = header(k0, l0, r"frames", "Frames", int, "a whole number")
-    if n_frames <= 0:
-        raise BVHError(f"Frames: {n_frames}: a motion needs at least one frame", line=k0 + 1, path=path)
-    frame_time = header(k1, l1, r"frame\s+time", "Frame Time", float, "a number")
-    if not (np.isfinite(frame_time) and frame_time > 0):
-        raise BVHError(f"Frame Time must be positive, found {frame_time}", line=k1 + 1, path=path)
-    n_ch = sum(len(j.channels) for j in joints)
-    data_lines = rest[2:]
-    if len(data_lines) < n_frames:
-        raise BVHError(f"Frames: says {n_frames} but only {len(data_lines)} frame lines follow (truncated?)",
-                       line=len(lines), path=path)
-    if len(data_lines) > n_frames:
-        raise BVHError(f"Frames: says {n_frames} but {len(data_lines)} frame lines follow",
-                       line=data_lines[n_frames][0] + 1, path=path)
-    values = []
-    for k, s in data_lines:
-        parts = s.split()
-        if len(parts) != n_ch:
-            raise BVHError(f"frame line has {len(parts)} values, the hierarchy has {n_ch} channels",
-                           line=k + 1, path=path)
-        values.append(parts)
-    try:
-        frames = np.array(values, dtype=np.float64).reshape(n_frames, n_ch)
-    except ValueError:
-        for k, parts in zip((k for k, _ in data_lines), values):
-            for p in parts:
-                try:
-                    float(p)
-                except ValueError:
-                    raise BVHError(f"non-numeric value {p!r}", line=k + 1, path=path) from None
-        raise
-    if not np.all(np.isfinite(frames)):
-        r = int(np.argwhere(~np.isfinite(frames))[0][0])
-        raise BVHError("non-finite value (nan/inf) in frame data", line=data_lines[r][0] + 1, path=path)
-    return BVHFile(joints, frame_time, frames, path)
-
-
-def read_bvh_file(path: str | os.PathLike) -> BVHFile:
-    path = Path(path)
-    try:
-        text = path.read_text(errors="strict")
-    except UnicodeDecodeError as e:
-        raise BVHError(f"not a text file ({e.reason})", path=str(path)) from None
-    except OSError as e:
-        raise BVHError(f"cannot read: {e.strerror}", path=str(path)) from None
-    return parse_bvh(text, str(path))
+    return joints
 
 
 # ---------------------------------------------------------------------------------------------
@@ -262,35 +334,44 @@ class BVHImport:
     report: ImportReport
 
 
-def _local_transforms(bvh: BVHFile):
-    """Per joint: translation (F, 3) in file units and rotation matrices (F, 3, 3); and the
-    position-channel mode of non-root joints ('replace' or 'add')."""
-    F = bvh.frames.shape[0]
+_CHUNK = 8192                 # frames converted at a time (bounded memory on long clips)
+
+
+def _position_mode(bvh: BVHFile) -> str:
+    """How position channels of non-root joints combine with their OFFSET, decided from frame
+    0: 'replace' (Bandai) when most of them equal the OFFSET there, else 'add'."""
     votes = []
-    chans = [bvh.joint_channels(j) for j in range(len(bvh.joints))]
     for j, jt in enumerate(bvh.joints):
         if j and jt.has_position:
-            pos = _position_values(jt, chans[j][0])
+            pos = _position_values(jt, bvh.joint_channels(j)[0])
             votes.append(bool(np.allclose(pos, jt.offset, atol=1e-3 * max(1.0, np.linalg.norm(jt.offset)))
                               and np.linalg.norm(jt.offset) > 1e-9))
-    mode = "replace" if votes and sum(votes) * 2 > len(votes) else "add"
+    return "replace" if votes and sum(votes) * 2 > len(votes) else "add"
+
+
+def _translation(bvh: BVHFile, j: int, mode: str, rows=slice(None)) -> np.ndarray:
+    """Joint j's local translation (F', 3) in file units over ``rows``."""
+    jt = bvh.joints[j]
+    if not jt.has_position:
+        return np.broadcast_to(jt.offset, (len(bvh.frames[rows]), 3))
+    pos = _position_values(jt, bvh.joint_channels(j)[rows])
+    return pos if (j and mode == "replace") else jt.offset + pos
+
+
+def _local_transforms(bvh: BVHFile, mode: str, rows=slice(None)):
+    """Per joint: translation (F', 3) in file units and rotation matrices (F', 3, 3) over ``rows``."""
     trans, rots = [], []
     for j, jt in enumerate(bvh.joints):
-        c = chans[j]
-        if jt.has_position:
-            pos = _position_values(jt, c)
-            t = pos if (j and mode == "replace") else jt.offset + pos
-        else:
-            t = np.broadcast_to(jt.offset, (F, 3))
+        c = bvh.joint_channels(j)[rows]
         order = jt.rotation_order
         if order:
             cols = [k for k, n in enumerate(jt.channels) if n.endswith("rotation")]
             R = Rotation.from_euler(order.upper(), c[:, cols], degrees=True).as_matrix()
         else:
-            R = np.broadcast_to(np.eye(3), (F, 3, 3))
-        trans.append(np.asarray(t, dtype=np.float64))
+            R = np.broadcast_to(np.eye(3), (len(c), 3, 3))
+        trans.append(np.asarray(_translation(bvh, j, mode, rows), dtype=np.float64))
         rots.append(np.asarray(R, dtype=np.float64))
-    return trans, rots, mode
+    return trans, rots
 
 
 def _position_values(jt: BVHJoint, c: np.ndarray) -> np.ndarray:
@@ -301,48 +382,55 @@ def _position_values(jt: BVHJoint, c: np.ndarray) -> np.ndarray:
     return out
 
 
-def _merge_ground_root(bvh: BVHFile, trans, rots):
+def _ground_root(bvh: BVHFile, mode: str) -> int:
     """Bandai-style files: a ground-projected root whose only child is the pelvis with its own
-    time-varying translation. Returns the joint index that becomes the free root."""
+    time-varying translation. Returns the joint index that becomes the free root (0 if none)."""
     kids = [k for k, j in enumerate(bvh.joints) if j.parent == 0]
     if len(kids) == 1 and bvh.joints[kids[0]].has_position and not bvh.joints[0].end_sites:
-        k = kids[0]
-        if np.ptp(trans[k], axis=0).max() > 1e-6 * max(1.0, np.abs(trans[k]).max()):
-            trans[k] = trans[0] + np.einsum("fij,fj->fi", rots[0], trans[k])
-            rots[k] = rots[0] @ rots[k]
-            return k
+        t = _translation(bvh, kids[0], mode)
+        if np.ptp(t, axis=0).max() > 1e-6 * max(1.0, np.abs(t).max()):
+            return kids[0]
     return 0
 
 
-def _world_positions(bvh: BVHFile, trans, rots, root: int, stride: int) -> np.ndarray:
+def _merge_root(trans, rots, root: int) -> None:
+    """Fold the ground-projected root into the pelvis ``root`` (in place)."""
+    if root:
+        trans[root] = trans[0] + np.einsum("fij,fj->fi", rots[0], trans[root])
+        rots[root] = rots[0] @ rots[root]
+
+
+def _world_positions(bvh: BVHFile, trans, rots, root: int) -> np.ndarray:
     """World positions (F', P, 3) in file units of the joints from ``root`` on and of their end
-    sites (numpy FK, every ``stride``-th frame); the root comes first."""
+    sites (numpy FK); the root comes first."""
     J = len(bvh.joints)
-    sel = slice(None, None, stride)
     Rw: list = [None] * J
     pw: list = [None] * J
     pts = []
     for j in range(root, J):
         if j == root:
-            Rw[j], pw[j] = rots[j][sel], trans[j][sel]
+            Rw[j], pw[j] = rots[j], trans[j]
         else:
             p = bvh.joints[j].parent
             if Rw[p] is None:
                 continue
-            Rw[j] = Rw[p] @ rots[j][sel]
-            pw[j] = pw[p] + np.einsum("fij,fj->fi", Rw[p], trans[j][sel])
+            Rw[j] = Rw[p] @ rots[j]
+            pw[j] = pw[p] + np.einsum("fij,fj->fi", Rw[p], trans[j])
         pts.append(pw[j])
         pts += [pw[j] + np.einsum("fij,j->fi", Rw[j], e) for e in bvh.joints[j].end_sites]
     return np.stack(pts, axis=1)
 
 
-def detect_units(bvh: BVHFile, trans=None, rots=None, root=None) -> tuple[str, float]:
-    """The length unit of a file, from its median pelvis height above its lowest joint."""
-    if trans is None:
-        trans, rots, _ = _local_transforms(bvh)
-        root = _merge_ground_root(bvh, trans, rots)
+def detect_units(bvh: BVHFile, mode: str | None = None, root: int | None = None) -> tuple[str, float]:
+    """The length unit of a file, from its median pelvis height above its lowest joint (over
+    about 200 evenly spread frames)."""
+    mode = _position_mode(bvh) if mode is None else mode
+    root = _ground_root(bvh, mode) if root is None else root
     F = bvh.frames.shape[0]
-    pw = _world_positions(bvh, trans, rots, root, max(1, F // 200))
+    rows = slice(None, None, max(1, F // 200))
+    trans, rots = _local_transforms(bvh, mode, rows)
+    _merge_root(trans, rots, root)
+    pw = _world_positions(bvh, trans, rots, root)
     rootpos = pw[:, 0]
     h = float(np.median(rootpos[:, 1] - pw[:, :, 1].min(axis=1)))
     if h <= 0:  # lying or upside-down clips: fall back to the skeleton's extent
@@ -354,24 +442,27 @@ def detect_units(bvh: BVHFile, trans=None, rots=None, root=None) -> tuple[str, f
 
 
 def load_bvh(path: str | os.PathLike, character: Character | None = None, scale: float | None = None,
-             weight: float = 73.0, sex: str = "male") -> BVHImport:
+             weight: float = 73.0, sex: str = "male", max_frames: int | None = None) -> BVHImport:
     """Read a BVH file as a Motion.
 
     Without ``character`` the character is built from the hierarchy (de Leva masses assigned
     by segment, total ``weight`` kg). With one, joints are matched to bodies by name and each
     joint's rotation is expressed in that body's DOFs. ``scale`` (metres per file unit)
-    overrides the unit detection.
+    overrides the unit detection. ``max_frames`` raises the limit on a clip's frames
+    (:data:`~sketchmotion.limits.CLIP_FRAMES_MAX`).
     """
-    bvh = read_bvh_file(path)
+    bvh = read_bvh_file(path, max_frames)
     return bvh_to_motion(bvh, character, scale, weight, sex)
 
 
 def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float | None = None,
                   weight: float = 73.0, sex: str = "male") -> BVHImport:
-    trans, rots, mode = _local_transforms(bvh)
-    root = _merge_ground_root(bvh, trans, rots)
+    if not (isinstance(weight, (int, float)) and TOTAL_MASS_KG[0] <= weight <= TOTAL_MASS_KG[1]):
+        raise ValueError(f"weight must be {TOTAL_MASS_KG[0]:g} to {TOTAL_MASS_KG[1]:,.0f} kg, got {weight!r}")
+    mode = _position_mode(bvh)
+    root = _ground_root(bvh, mode)
     if scale is None:
-        units, scale = detect_units(bvh, trans, rots, root)
+        units, scale = detect_units(bvh, mode, root)
     else:
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError(f"scale must be a positive number of metres per file unit, got {scale}")
@@ -380,17 +471,29 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
     keep = [root] + [j for j in range(root + 1, len(bvh.joints))]
     offsets = {}
     for j in keep[1:]:
-        t = trans[j]
+        t = _translation(bvh, j, mode)
         dev = float(np.abs(t - t[0]).max())
         if dev > 1e-4 * max(1.0, float(np.abs(t[0]).max())):
             report.dropped_translations[bvh.joints[j].name] = dev * scale
         offsets[j] = t.mean(axis=0) if dev > 0 else t[0]
+        for o, what in [(offsets[j], "OFFSET")] + [(e, "End Site OFFSET") for e in bvh.joints[j].end_sites]:
+            if np.linalg.norm(o) * scale > BODY_SIZE_M:
+                raise BVHError(f"joint {bvh.joints[j].name!r}: {what} {np.linalg.norm(o) * scale:.4g} m long, more "
+                               f"than {BODY_SIZE_M:g} m (units read as {units}, {scale:g} m each)",
+                               line=bvh.joints[j].line, path=bvh.path)
+    root_t0 = _translation(bvh, root, mode, slice(0, 1))[0]
+    if root:
+        root_t0 = _translation(bvh, 0, mode, slice(0, 1))[0] + _translation(bvh, root, mode, slice(0, 1))[0]
+    if np.abs(root_t0 * scale).max() > POSITION_M:
+        raise BVHError(f"frame 0: the root is {np.abs(root_t0 * scale).max():.4g} m from the origin, more than "
+                       f"{POSITION_M:g} m (units read as {scale:g} m each)",
+                       line=None if bvh.frame_lines is None else int(bvh.frame_lines[0]), path=bvh.path)
     built = character is None
     if built:
         from .bvh_character import character_from_bvh
         character = character_from_bvh(bvh, keep, root, {j: o * scale for j, o in offsets.items()},
-                                       trans[root][0] * scale, weight, sex, report)
-    q = _to_q(bvh, character, keep, trans[root] * scale, rots)
+                                       root_t0 * scale, weight, sex, report)
+    q = _to_q(bvh, character, keep, root, mode, scale)
     if built:
         from .bvh_character import add_soles
         character = add_soles(character, q)
@@ -398,10 +501,13 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
     if abs(fps - round(fps)) < 1e-4 * fps:   # 0.0333333 s is 30 fps, printed with few digits
         fps = float(round(fps))
     name = Path(bvh.path).stem if bvh.path else ""
+    q.setflags(write=False)                  # a read-only array: Motion adopts it without a copy
     return BVHImport(character, Motion(character, q, fps, name), report)
 
 
-def _to_q(bvh: BVHFile, ch: Character, keep, root_t, rots) -> np.ndarray:
+def _to_q(bvh: BVHFile, ch: Character, keep, root: int, mode: str, scale: float) -> np.ndarray:
+    """The character's DOFs (F, n) from the file's channels, converted :data:`_CHUNK` frames at a
+    time; root translations beyond :data:`~sketchmotion.limits.POSITION_M` are refused."""
     by_name = {bvh.joints[j].name: j for j in keep}
     missing = [b.name for b in ch.bodies if b.name not in by_name and b.joint.type != "fixed"]
     if missing:
@@ -410,18 +516,34 @@ def _to_q(bvh: BVHFile, ch: Character, keep, root_t, rots) -> np.ndarray:
                              "read it without a character to build one from its hierarchy")
     F = bvh.frames.shape[0]
     q = np.zeros((F, ch.n_dofs))
-    for b, s in zip(ch.bodies, ch.q_start[:-1]):
-        j = b.joint
-        if j.type == "fixed":
-            continue
-        R = rots[by_name[b.name]]
-        if j.type == "free":
-            q[:, s:s + 3] = root_t
-            q[:, s + 3:s + 7] = hemisphere_continuous(matrix_to_quat(R))
-        elif j.type == "ball":
-            q[:, s:s + 4] = hemisphere_continuous(matrix_to_quat(R))
-        else:
-            q[:, s:s + len(j.axes)] = matrix_to_axes(R, j.axes)
+    last: dict = {}                                    # Euler angles continue across chunks
+    for a in range(0, F, _CHUNK):
+        rows = slice(a, min(a + _CHUNK, F))
+        trans, rots = _local_transforms(bvh, mode, rows)
+        _merge_root(trans, rots, root)
+        root_t = trans[root] * scale
+        far = np.abs(root_t).max(axis=1) > POSITION_M
+        if far.any():
+            f = a + int(np.argmax(far))
+            line = int(bvh.frame_lines[f]) if bvh.frame_lines is not None else None
+            raise BVHError(f"frame {f}: the root is {np.abs(root_t[f - a]).max():.4g} m from the origin, more than "
+                           f"{POSITION_M:g} m (units read as {scale:g} m each)", line=line, path=bvh.path)
+        for b, s in zip(ch.bodies, ch.q_start[:-1]):
+            j = b.joint
+            if j.type == "fixed":
+                continue
+            R = rots[by_name[b.name]]
+            if j.type == "free":
+                q[rows, s:s + 3] = root_t
+                q[rows, s + 3:s + 7] = matrix_to_quat(R)
+            elif j.type == "ball":
+                q[rows, s:s + 4] = matrix_to_quat(R)
+            else:
+                q[rows, s:s + len(j.axes)], last[b.name] = matrix_to_axes(R, j.axes, last.get(b.name), True)
+    for b, s in zip(ch.bodies, ch.q_start[:-1]):       # one sign along the whole clip
+        if b.joint.type in ("free", "ball"):
+            c = s + 3 if b.joint.type == "free" else s
+            q[:, c:c + 4] = hemisphere_continuous(q[:, c:c + 4])
     return q
 
 

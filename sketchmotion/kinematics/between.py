@@ -20,17 +20,20 @@ from __future__ import annotations
 import numbers
 
 import numpy as np
-import torch
 from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
 from ..character.model import Character
-from .fk import forward_kinematics, tables
+from .chunked import CHUNK, world_states
+from .fk import tables
 from .momentum import GRAVITY
 
 MAX_SUBSTEPS = 1000          # samples per frame of the smooth interpolant, at most
 DEFAULT_SUBSTEPS = 8
 SMALL_L = 2.0                # kg m^2/s: below it the flight L deviation is read in absolute terms
+# frames read on each side of a flight: a C2 spline's dependence on a knot k frames away falls
+# as (2 - sqrt 3)^k = 0.27^k, so this window gives the whole motion's spline to 1e-9 of its size
+SPLINE_MARGIN = 16
 
 
 def check_substeps(substeps) -> int:
@@ -42,9 +45,7 @@ def check_substeps(substeps) -> int:
 
 
 def _states(ch: Character, q: np.ndarray):
-    with torch.no_grad():
-        fk = forward_kinematics(ch, torch.as_tensor(np.array(q, dtype=np.float64)))
-    return fk.R.numpy(), fk.p.numpy()
+    return world_states(ch, q)
 
 
 def _coms(ch: Character, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -69,10 +70,17 @@ def segment_rotation(ch: Character, q, fps: float, R: np.ndarray | None = None) 
     largest (degrees per frame, deg/s, its body and the interval's first frame) and the 99th
     percentile over all bodies and intervals, also per 1/30 s (deg/s / 30), the unit captured
     people are compared in."""
-    R = _states(ch, q)[0] if R is None else R
-    if len(R) < 2:
-        raise ValueError(f"segment rotation needs at least 2 frames, got {len(R)}")
-    ang = np.degrees(_relative_angles(R))                        # (T - 1, B)
+    q = np.asarray(q, dtype=np.float64)
+    T = len(q) if R is None else len(R)
+    if T < 2:
+        raise ValueError(f"segment rotation needs at least 2 frames, got {T}")
+    if R is not None:
+        ang = np.degrees(_relative_angles(R))                    # (T - 1, B)
+    else:                                                        # chunks overlapping by a frame
+        ang = np.empty((T - 1, ch.n_bodies))
+        for a in range(0, T - 1, CHUNK):
+            b = min(a + CHUNK, T - 1)
+            ang[a:b] = np.degrees(_relative_angles(_states(ch, q[a:b + 1])[0]))
     t, b = np.unravel_index(int(np.argmax(ang)), ang.shape)
     p99 = float(np.percentile(ang, 99))
     return {"max_deg": float(ang[t, b]), "max_deg_per_s": float(ang[t, b] * fps), "max_body": ch.bodies[b].name,
@@ -144,18 +152,18 @@ def between_frames(ch: Character, q, fps: float, stages, substeps: int = DEFAULT
     K = check_substeps(substeps)
     q = np.asarray(q, dtype=np.float64)
     T = len(q)
-    states = _states(ch, q)
-    out = {"substeps": K, "segment_rotation": segment_rotation(ch, q, fps, states[0])}
+    out = {"substeps": K, "segment_rotation": segment_rotation(ch, q, fps)}
     flights = [(int(a), int(b)) for kind, a, b in stages if kind == "flight"]
-    L = rigid_angular_momentum(ch, q, fps, states) if T >= 3 else np.zeros((0, 3))
-    Cs, s = smooth_com(ch, q, K) if flights and T >= 3 else (None, None)
-    C = _coms(ch, *states)[1]
     per = []
     for a, b in flights:
+        lo, hi = max(a - SPLINE_MARGIN, 0), min(b + 1 + SPLINE_MARGIN, T)   # the flight's window
+        qw = q[lo:hi]
+        states = _states(ch, qw)
+        C = _coms(ch, *states)[1]
         f = np.arange(max(a, 1), min(b, T - 2) + 1)          # frames with both neighbours
         entry = {"first": a, "last": b}
         if len(f) >= 2:
-            Lf = L[f - 1]
+            Lf = rigid_angular_momentum(ch, qw, fps, states)[f - lo - 1]
             mean = Lf.mean(0)
             mag = float(np.linalg.norm(mean))
             dev = float(np.linalg.norm(Lf - mean, axis=1).max())
@@ -163,13 +171,15 @@ def between_frames(ch: Character, q, fps: float, stages, substeps: int = DEFAULT
                          angular_momentum_deviation=dev, angular_momentum_relative=dev / mag if mag > 0 else 0.0,
                          angular_momentum_deviation_read=dev / mag if mag >= SMALL_L else dev)
         if b - a >= 2:
+            Cs, s = smooth_com(ch, qw, K)
+            s = s + lo
             fr = np.arange(a, b + 1)
-            c0, v0 = ballistic_fit(C[fr], (fr - a) / fps)
+            c0, v0 = ballistic_fit(C[fr - lo], (fr - a) / fps)
             inside = (s >= a) & (s <= b)
             tau = (s[inside] - a) / fps
             path = c0 + np.outer(tau, v0) + 0.5 * np.outer(tau ** 2, GRAVITY)
             entry["smooth_com_off_path"] = float(np.linalg.norm(Cs[inside] - path, axis=1).max())
-            entry["frame_com_off_path"] = float(np.linalg.norm(C[fr] - path[::K], axis=1).max())
+            entry["frame_com_off_path"] = float(np.linalg.norm(C[fr - lo] - path[::K], axis=1).max())
         per.append(entry)
     out["flights"] = per
     out["flight_angular_momentum_deviation"] = max((e.get("angular_momentum_deviation_read", 0.0) for e in per),
