@@ -76,6 +76,8 @@ def load_character(path: str | os.PathLike) -> Character:
         raw = path.read_bytes()
     except OSError as e:
         raise CharacterFileError(f"cannot read: {e.strerror}", path=str(path)) from None
+    if not raw.strip():
+        raise CharacterFileError("the file is empty (a character is a JSON or TOML object)", path=str(path))
     try:
         if path.suffix.lower() == ".toml":
             data = tomllib.loads(raw.decode("utf-8"))

@@ -113,7 +113,8 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     cands = [spread_subset(s, 6) for s in samples]
     owner = np.concatenate([np.full(len(s), k) for k, s in enumerate(cands)])
     local = np.concatenate(cands)
-    traj = np.einsum("tpij,pj->tpi", R[:, owner], local) + p[:, owner]
+    # part by part: gathering R[:, owner] would copy a rotation per candidate and frame
+    traj = np.concatenate([np.einsum("tij,pj->tpi", R[:, k], c) + p[:, k, None] for k, c in enumerate(cands)], axis=1)
     # a sliding point is on the floor (within e): a foot skimming over it is swinging, not gliding
     on_floor = np.ones(traj.shape[:2], bool) if floor is None else traj[..., 1] - floor <= e_used
 
