@@ -38,8 +38,8 @@ CLIP_FRAMES_WARN, CLIP_FRAMES_MAX = 200_000, 5_000_000
 _SOLVE_MB_PER_FRAME, _SOLVE_S_PER_FRAME = 1.75, 0.15
 # physics and detection on a long clip (benchmarks/long_clip_bench.py): peak bytes and seconds
 # per channel value of the file
-_CLIP_BYTES_PER_VALUE = 40.0
-_CLIP_S_PER_MVALUE = 12.0
+_CLIP_BYTES_PER_VALUE = 52.0
+_CLIP_S_PER_MVALUE = 22.0
 
 
 class LimitWarning(UserWarning):

@@ -397,3 +397,24 @@ def test_ctrl_c_during_start_up_ends_quietly(tmp_path):
     os.kill(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130 and "interrupted" in err and "Traceback" not in err, err
+
+
+def test_absurd_deepmimic_clips_are_refused(tmp_path):
+    from sketchmotion.io.deepmimic import DeepMimicError, deepmimic_character, load_deepmimic
+    frame = [1 / 30] + deepmimic_character().default_q().tolist()      # duration, then the pose
+    ok = tmp_path / "ok.txt"
+    ok.write_text(json.dumps({"Frames": [frame] * 5}))
+    assert load_deepmimic(ok).n_frames == 5
+
+    def zero_root_quaternion(f):
+        f[4:8] = [0.0] * 4
+
+    for edit, msg in ((lambda f: f.__setitem__(0, 1e-300), "duration 1e-300 s is outside"),
+                      (lambda f: f.__setitem__(2, 1e300), "beyond 100000"),
+                      (zero_root_quaternion, "zero quaternion")):
+        frames = [list(frame) for _ in range(5)]
+        edit(frames[1])
+        p = tmp_path / "bad.txt"
+        p.write_text(json.dumps({"Frames": frames}))
+        with pytest.raises(DeepMimicError, match=msg):
+            load_deepmimic(p)

@@ -21,6 +21,7 @@ from ..character.deleva import box_inertia
 from ..character.model import Body, Box, Capsule, Character, Joint
 from ..character.presets import _I
 from ..errors import SketchmotionError
+from ..limits import FPS, POSITION_M, fps_in_range
 from ..motion import Motion
 from ..rotations import hemisphere_continuous
 
@@ -105,10 +106,19 @@ def load_deepmimic(path: str | os.PathLike, fps: float | None = None) -> Motion:
     if not np.all(np.isfinite(frames)):
         raise DeepMimicError(f"{path}: non-finite values")
     dt = frames[:-1, 0]
+    lo, hi = 1.0 / FPS[1], 1.0 / FPS[0]
     if np.any(dt <= 0):
         raise DeepMimicError(f"{path}: frame durations must be positive")
+    if np.any((dt < lo) | (dt > hi)):
+        k = int(np.argmax((dt < lo) | (dt > hi)))
+        raise DeepMimicError(f"{path}: Frames[{k}]: duration {dt[k]:g} s is outside {lo:g} .. {hi:g} s")
+    big = np.abs(frames[:, 1:]).max(axis=1) > POSITION_M
+    if big.any():
+        raise DeepMimicError(f"{path}: Frames[{int(np.argmax(big))}]: a value beyond {POSITION_M:g} (m or rad)")
     t = np.concatenate([[0.0], np.cumsum(dt)])
     fps = float(fps or round(1.0 / np.median(dt)))
+    if not fps_in_range(fps):
+        raise DeepMimicError(f"{path}: fps {fps:g} is outside {FPS[0]:g} .. {FPS[1]:,.0f}")
     ts = np.arange(0.0, t[-1] + 1e-9, 1.0 / fps)
     ch = deepmimic_character()
     pose = frames[:, 1:]
@@ -119,6 +129,8 @@ def load_deepmimic(path: str | os.PathLike, fps: float | None = None) -> Motion:
             q[:, s:s + 3] = np.stack([np.interp(ts, t, pose[:, s + k]) for k in range(3)], axis=1)
             s += 3
         if j.type in ("free", "ball"):
+            if np.linalg.norm(pose[:, s:s + 4], axis=1).min() < 1e-9:
+                raise DeepMimicError(f"{path}: a zero quaternion for {b.name!r}")
             quats = hemisphere_continuous(pose[:, s:s + 4] / np.linalg.norm(pose[:, s:s + 4], axis=1, keepdims=True))
             q[:, s:s + 4] = hemisphere_continuous(
                 Slerp(t, Rotation.from_quat(quats, scalar_first=True))(ts).as_quat(scalar_first=True))
