@@ -134,9 +134,13 @@ class Body:
         if self.mass > BODY_MASS_KG:
             raise CharacterError(f"body {self.name!r}: mass {self.mass:g} kg is more than {BODY_MASS_KG:,.0f} kg")
         # the root's offset is where the default pose stands (a position), every other a bone
-        root_far = self.parent is None and np.all(np.isfinite(self.offset)) and np.linalg.norm(self.offset) <= POSITION_M
+        # (the largest component first: the norm of a 1e308 vector overflows)
+        def within(v, bound):
+            return bool(np.all(np.abs(v) <= bound) and np.linalg.norm(v) <= bound)
+
+        root_far = self.parent is None and within(self.offset, POSITION_M)
         for what, v in (("offset", self.offset), ("com", self.com)) + tuple((f"site {n!r}", p) for n, p in self.sites):
-            if (what == "offset" and root_far) or (np.all(np.isfinite(v)) and np.linalg.norm(v) <= BODY_SIZE_M):
+            if (what == "offset" and root_far) or within(v, BODY_SIZE_M):
                 continue
             raise CharacterError(f"body {self.name!r}: {what} {tuple(v)} is more than "
                                  f"{POSITION_M if what == 'offset' and self.parent is None else BODY_SIZE_M:g} m long")
