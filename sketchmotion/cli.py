@@ -322,7 +322,7 @@ def _weights(items: list[str]) -> dict:
 
 def cmd_synthesize(args) -> int:
     from .io.bvh import write_bvh
-    from .io.outdir import RunFolder
+    from .io.outdir import RUN_FILES, RunFolder
     from .problem.build import check_weights
     from .render import plot_physics, save_figure
     from .solve import SolveOptions
@@ -332,8 +332,8 @@ def cmd_synthesize(args) -> int:
     if args.free_ends:
         weights["rest"] = 0.0
     check_weights(weights)                          # before anything is written
-    names = ["motion.bvh", "report.json", "momentum.png", "poses.png"] + (["motion.mp4"] if args.render else [])
-    run = RunFolder(args.output, names)             # writable, no folder in a file's place: before the solve
+    # writable, no folder where a file goes: checked before the solve
+    run = RunFolder(args.output, [n for n in RUN_FILES if args.render or n != "motion.mp4"])
     out = Path(args.output)
     prior = None if args.no_prior else "default"
     if args.prior_store and not args.no_prior:

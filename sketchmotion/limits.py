@@ -59,10 +59,10 @@ def total_mass_problem(total: float) -> str | None:
     return None
 
 
-def check_frames(n: int, limit: int | None, warn_above: int, what: str, option: str) -> int:
-    """The hard frame limit (``limit``, default per kind) as an int; raises ValueError past it."""
+def check_frames(n: int, limit: int | None, default: int, what: str, option: str) -> int:
+    """The hard frame limit (``limit``, else ``default``) as an int; raises ValueError past it."""
     if limit is None:
-        limit = SKETCH_FRAMES_MAX if warn_above == SKETCH_FRAMES_WARN else CLIP_FRAMES_MAX
+        limit = default
     if isinstance(limit, bool) or not isinstance(limit, int) or limit < 1:
         raise ValueError(f"{option} must be a positive whole number of frames, got {limit!r}")
     if n > limit:

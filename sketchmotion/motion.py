@@ -36,7 +36,7 @@ from scipy.spatial.transform import Rotation, Slerp
 from .character import Character, character_from_dict, character_to_dict, preset, resolve_character
 from .character.presets import PRESETS
 from .errors import CharacterError, CharacterFileError, SketchError
-from .limits import (ANGLE_RAD, FPS, POSITION_M, SKETCH_FRAMES_WARN, check_frames, fps_in_range,
+from .limits import (ANGLE_RAD, FPS, POSITION_M, SKETCH_FRAMES_MAX, check_frames, fps_in_range,
                      warn_sketch_size)
 from .rotations import hemisphere_continuous
 
@@ -308,7 +308,7 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
             fail(key, f"expected a number, got {_short(data[key])}")
     if isinstance(data["frames"], int):
         try:
-            check_frames(data["frames"], max_frames, SKETCH_FRAMES_WARN, "the sketch", "max_frames (--max-frames)")
+            check_frames(data["frames"], max_frames, SKETCH_FRAMES_MAX, "the sketch", "max_frames (--max-frames)")
         except ValueError as e:
             fail("frames", str(e))
         warn_sketch_size(data["frames"], source)

@@ -13,7 +13,7 @@ import numpy as np
 
 from .detect import Detection, detect
 from .errors import CharacterError, SketchError
-from .limits import SKETCH_FRAMES_WARN, check_frames, total_mass_problem, warn_sketch_size
+from .limits import SKETCH_FRAMES_MAX, check_frames, total_mass_problem, warn_sketch_size
 from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
 from .problem.build import check_weights
@@ -26,7 +26,7 @@ def resolve_sketch(sketch, max_frames: int | None = None) -> Sketch:
     ``max_frames`` frames (default :data:`~sketchmotion.limits.SKETCH_FRAMES_MAX`) are refused."""
     if isinstance(sketch, Sketch):
         try:
-            check_frames(sketch.n_frames, max_frames, SKETCH_FRAMES_WARN, f"sketch {sketch.name!r}", "max_frames")
+            check_frames(sketch.n_frames, max_frames, SKETCH_FRAMES_MAX, f"sketch {sketch.name!r}", "max_frames")
         except ValueError as e:
             raise SketchError(str(e)) from None
         warn_sketch_size(sketch.n_frames, f"sketch {sketch.name!r}")

@@ -267,3 +267,53 @@ def test_cmu_clip_com_height():
         C = center_of_mass(imp.character, imp.motion.tensor()[1:]).numpy()
     # a standing adult's COM is roughly 0.55 of stature above the floor; the clip's floor is y~0
     assert 0.75 < np.median(C[:, 1]) < 1.1
+
+
+GROUND_ROOT = """HIERARCHY
+ROOT ground
+{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+  JOINT hips
+  {
+    OFFSET 0 0 0
+    CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
+    JOINT l_leg
+    {
+      OFFSET 10 -5 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      End Site
+      {
+        OFFSET 0 -90 0
+      }
+    }
+    JOINT r_leg
+    {
+      OFFSET -10 -5 0
+      CHANNELS 3 Zrotation Xrotation Yrotation
+      End Site
+      {
+        OFFSET 0 -90 0
+      }
+    }
+  }
+}
+MOTION
+Frames: 3
+Frame Time: 0.0333333
+50 0 0 0 0 90 10 95 0 0 0 0 0 0 0 0 0 0
+50 0 0 0 0 90 20 96 0 0 0 0 0 0 0 0 0 0
+50 0 0 0 0 90 30 97 0 0 0 0 0 0 0 0 0 0
+"""
+
+
+def test_a_turned_ground_root_folds_into_the_pelvis(tmp_path):
+    """Bandai-style files: the ground root's turn applies to the pelvis translation, in the
+    poses and in the built character's rest position alike."""
+    p = tmp_path / "g.bvh"
+    p.write_text(GROUND_ROOT)
+    imp = load_bvh(p)
+    assert imp.report.merged_root == "ground" and imp.report.units == "cm"
+    # ground at x = 50 cm turned 90 deg about y: the pelvis at (10, 95, 0) lands at (50, 95, -10)
+    np.testing.assert_allclose(imp.motion.q[0, :3], [0.5, 0.95, -0.1], atol=1e-12)
+    np.testing.assert_allclose(imp.character.bodies[0].offset, imp.motion.q[0, :3], atol=1e-12)

@@ -282,7 +282,6 @@ def test_chunked_reading_equals_the_whole_motion(monkeypatch):
     m1, p1, d1, b1 = everything()
     monkeypatch.setattr(bvh, "_CHUNK", 7)
     monkeypatch.setattr(chunked, "CHUNK", 7)
-    monkeypatch.setattr(between, "CHUNK", 7)
     m2, p2, d2, b2 = everything()
     np.testing.assert_allclose(m2.q, m1.q, rtol=0, atol=1e-12)
     for k in p1:
@@ -304,6 +303,7 @@ def test_a_flight_window_gives_the_whole_motions_spline():
     """The between-frames figures read each flight through a window of SPLINE_MARGIN frames on
     either side; on a motion much longer than that they equal the reading of the whole."""
     import sketchmotion.kinematics.between as between
+    from sketchmotion.kinematics.chunked import world_states
     ch = preset("adult-male")
     rng = np.random.default_rng(3)
     T = 160
@@ -312,7 +312,7 @@ def test_a_flight_window_gives_the_whole_motions_spline():
     stages = [("ground", 0, 69), ("flight", 70, 89), ("ground", 90, T - 1)]
     windowed = between.between_frames(ch, q, 30.0, stages)["flights"][0]
     Cs, s = between.smooth_com(ch, q, 8)                     # the whole motion's spline
-    C = between._coms(ch, *between._states(ch, q))[1]
+    C = between._coms(ch, *world_states(ch, q))[1]
     fr = np.arange(70, 90)
     c0, v0 = between.ballistic_fit(C[fr], (fr - 70) / 30.0)
     inside = (s >= 70) & (s <= 89)
@@ -362,20 +362,23 @@ def test_run_folder_checks_before_the_work_and_swaps_in_one_step(tmp_path):
     assert not list(tmp_path.glob(".out.sm-*")) and (target / "motion.bvh").read_text() == "newest"
 
 
-def test_synthesize_cli_writes_one_runs_folder(tmp_path, capsys):
+def test_synthesize_cli_writes_one_runs_folder(tmp_path, capsys, monkeypatch):
+    import sketchmotion.synthesis
     out = tmp_path / "out"
     # validation fails: no folder is made
     rc, _, err = cli(["synthesize", "broad-jump", "-o", out, "--weight", "nonsense=1"], capsys)
     assert rc == 2 and not out.exists()
     (out / "motion.bvh").mkdir(parents=True)
-    t = time.time()
+    solved = []
+    real = sketchmotion.synthesis.synthesize
+    monkeypatch.setattr(sketchmotion.synthesis, "synthesize", lambda *a, **k: solved.append(1) or real(*a, **k))
     rc, _, err = cli(["synthesize", "broad-jump", "-o", out, "--quiet", "--no-prior"], capsys)
-    assert rc == 2 and "motion.bvh: is a folder" in err and time.time() - t < 20   # before the solve
+    assert rc == 2 and "motion.bvh: is a folder" in err and not solved           # before the solve
     assert not list(out.glob("*.tmp"))
     (out / "motion.bvh").rmdir()
     (out / "motion.mp4").write_text("a previous run's video")
     rc, _, err = cli(["synthesize", "broad-jump", "-o", out, "--quiet", "--no-prior", "--max-iterations", "2"], capsys)
-    assert rc in (0, 3), err
+    assert rc in (0, 3) and solved, err
     assert sorted(p.name for p in out.iterdir()) == ["momentum.png", "motion.bvh", "poses.png", "report.json"]
 
 

@@ -138,9 +138,9 @@ class Body:
         def within(v, bound):
             return bool(np.all(np.abs(v) <= bound) and np.linalg.norm(v) <= bound)
 
-        root_far = self.parent is None and within(self.offset, POSITION_M)
+        root_placed = self.parent is None and within(self.offset, POSITION_M)
         for what, v in (("offset", self.offset), ("com", self.com)) + tuple((f"site {n!r}", p) for n, p in self.sites):
-            if (what == "offset" and root_far) or within(v, BODY_SIZE_M):
+            if (what == "offset" and root_placed) or within(v, BODY_SIZE_M):
                 continue
             raise CharacterError(f"body {self.name!r}: {what} {tuple(v)} is more than "
                                  f"{POSITION_M if what == 'offset' and self.parent is None else BODY_SIZE_M:g} m long")

@@ -25,7 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from ..character.model import Character
 from ..errors import BVHError, CharacterError
-from ..limits import (ANGLE_RAD, BODY_SIZE_M, CLIP_FRAMES_WARN, FPS, MAX_DEPTH, POSITION_M, TOTAL_MASS_KG,
+from ..kinematics.chunked import frame_chunks
+from ..limits import (ANGLE_RAD, BODY_SIZE_M, CLIP_FRAMES_MAX, FPS, MAX_DEPTH, POSITION_M, TOTAL_MASS_KG,
                       check_frames, warn_clip_size)
 from ..motion import Motion
 from ..rotations import hemisphere_continuous, matrix_to_axes, matrix_to_euler, matrix_to_quat
@@ -126,7 +127,7 @@ def _parse(stream, path, size, max_frames) -> BVHFile:
     if n_frames <= 0:
         raise BVHError(f"Frames: {n_frames}: a motion needs at least one frame", line=k0, path=path)
     try:
-        check_frames(n_frames, max_frames, CLIP_FRAMES_WARN, "the clip", "max_frames (--max-frames)")
+        check_frames(n_frames, max_frames, CLIP_FRAMES_MAX, "the clip", "max_frames (--max-frames)")
     except ValueError as e:
         raise BVHError(str(e), line=k0, path=path) from None
     if size is not None and n_frames * max(n_ch, 1) * 2 > size:
@@ -358,19 +359,20 @@ def _translation(bvh: BVHFile, j: int, mode: str, rows=slice(None)) -> np.ndarra
     return pos if (j and mode == "replace") else jt.offset + pos
 
 
+def _rotation(bvh: BVHFile, j: int, rows=slice(None)) -> np.ndarray:
+    """Joint j's local rotation matrices (F', 3, 3) over ``rows``."""
+    jt = bvh.joints[j]
+    c = bvh.joint_channels(j)[rows]
+    if not jt.rotation_order:
+        return np.broadcast_to(np.eye(3), (len(c), 3, 3))
+    cols = [k for k, n in enumerate(jt.channels) if n.endswith("rotation")]
+    return Rotation.from_euler(jt.rotation_order.upper(), c[:, cols], degrees=True).as_matrix()
+
+
 def _local_transforms(bvh: BVHFile, mode: str, rows=slice(None)):
     """Per joint: translation (F', 3) in file units and rotation matrices (F', 3, 3) over ``rows``."""
-    trans, rots = [], []
-    for j, jt in enumerate(bvh.joints):
-        c = bvh.joint_channels(j)[rows]
-        order = jt.rotation_order
-        if order:
-            cols = [k for k, n in enumerate(jt.channels) if n.endswith("rotation")]
-            R = Rotation.from_euler(order.upper(), c[:, cols], degrees=True).as_matrix()
-        else:
-            R = np.broadcast_to(np.eye(3), (len(c), 3, 3))
-        trans.append(np.asarray(_translation(bvh, j, mode, rows), dtype=np.float64))
-        rots.append(np.asarray(R, dtype=np.float64))
+    trans = [np.asarray(_translation(bvh, j, mode, rows), dtype=np.float64) for j in range(len(bvh.joints))]
+    rots = [np.asarray(_rotation(bvh, j, rows), dtype=np.float64) for j in range(len(bvh.joints))]
     return trans, rots
 
 
@@ -391,6 +393,27 @@ def _ground_root(bvh: BVHFile, mode: str) -> int:
         if np.ptp(t, axis=0).max() > 1e-6 * max(1.0, np.abs(t).max()):
             return kids[0]
     return 0
+
+
+def _root_path(bvh: BVHFile, mode: str, root: int, rows=slice(None)) -> np.ndarray:
+    """The free root's translation (F', 3) in file units over ``rows`` (the ground-projected
+    root folded in where there is one)."""
+    t = _translation(bvh, root, mode, rows)
+    if root:
+        t = _translation(bvh, 0, mode, rows) + np.einsum("fij,fj->fi", _rotation(bvh, 0, rows), t)
+    return t
+
+
+def _check_root_path(bvh: BVHFile, mode: str, root: int, scale: float) -> None:
+    """BVHError naming the frame's line where the root is beyond
+    :data:`~sketchmotion.limits.POSITION_M` from the origin."""
+    for a, b, _, _ in frame_chunks(bvh.frames.shape[0], size=_CHUNK):
+        dist = np.abs(_root_path(bvh, mode, root, slice(a, b)) * scale).max(axis=1)
+        if dist.max() > POSITION_M:
+            f = a + int(np.argmax(dist > POSITION_M))
+            line = int(bvh.frame_lines[f]) if bvh.frame_lines is not None else None
+            raise BVHError(f"frame {f}: the root is {dist[f - a]:.4g} m from the origin, more than "
+                           f"{POSITION_M:g} m (units read as {scale:g} m each)", line=line, path=bvh.path)
 
 
 def _merge_root(trans, rots, root: int) -> None:
@@ -481,13 +504,8 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
                 raise BVHError(f"joint {bvh.joints[j].name!r}: {what} {np.linalg.norm(o) * scale:.4g} m long, more "
                                f"than {BODY_SIZE_M:g} m (units read as {units}, {scale:g} m each)",
                                line=bvh.joints[j].line, path=bvh.path)
-    root_t0 = _translation(bvh, root, mode, slice(0, 1))[0]
-    if root:
-        root_t0 = _translation(bvh, 0, mode, slice(0, 1))[0] + _translation(bvh, root, mode, slice(0, 1))[0]
-    if np.abs(root_t0 * scale).max() > POSITION_M:
-        raise BVHError(f"frame 0: the root is {np.abs(root_t0 * scale).max():.4g} m from the origin, more than "
-                       f"{POSITION_M:g} m (units read as {scale:g} m each)",
-                       line=None if bvh.frame_lines is None else int(bvh.frame_lines[0]), path=bvh.path)
+    _check_root_path(bvh, mode, root, scale)
+    root_t0 = _root_path(bvh, mode, root, slice(0, 1))[0]
     built = character is None
     if built:
         from .bvh_character import character_from_bvh
@@ -507,7 +525,7 @@ def bvh_to_motion(bvh: BVHFile, character: Character | None = None, scale: float
 
 def _to_q(bvh: BVHFile, ch: Character, keep, root: int, mode: str, scale: float) -> np.ndarray:
     """The character's DOFs (F, n) from the file's channels, converted :data:`_CHUNK` frames at a
-    time; root translations beyond :data:`~sketchmotion.limits.POSITION_M` are refused."""
+    time."""
     by_name = {bvh.joints[j].name: j for j in keep}
     missing = [b.name for b in ch.bodies if b.name not in by_name and b.joint.type != "fixed"]
     if missing:
@@ -517,17 +535,11 @@ def _to_q(bvh: BVHFile, ch: Character, keep, root: int, mode: str, scale: float)
     F = bvh.frames.shape[0]
     q = np.zeros((F, ch.n_dofs))
     last: dict = {}                                    # Euler angles continue across chunks
-    for a in range(0, F, _CHUNK):
-        rows = slice(a, min(a + _CHUNK, F))
+    for start, stop, _, _ in frame_chunks(F, size=_CHUNK):
+        rows = slice(start, stop)
         trans, rots = _local_transforms(bvh, mode, rows)
         _merge_root(trans, rots, root)
         root_t = trans[root] * scale
-        far = np.abs(root_t).max(axis=1) > POSITION_M
-        if far.any():
-            f = a + int(np.argmax(far))
-            line = int(bvh.frame_lines[f]) if bvh.frame_lines is not None else None
-            raise BVHError(f"frame {f}: the root is {np.abs(root_t[f - a]).max():.4g} m from the origin, more than "
-                           f"{POSITION_M:g} m (units read as {scale:g} m each)", line=line, path=bvh.path)
         for b, s in zip(ch.bodies, ch.q_start[:-1]):
             j = b.joint
             if j.type == "fixed":

@@ -24,7 +24,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline
 
 from ..character.model import Character
-from .chunked import CHUNK, world_states
+from .chunked import frame_chunks, world_states
 from .fk import tables
 from .momentum import GRAVITY
 
@@ -44,10 +44,6 @@ def check_substeps(substeps) -> int:
     return int(substeps)
 
 
-def _states(ch: Character, q: np.ndarray):
-    return world_states(ch, q)
-
-
 def _coms(ch: Character, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Every body's COM (T, B, 3) and the whole body's (T, 3) from the bodies' world rotations R
     (T, B, 3, 3) and origins p (T, B, 3)."""
@@ -65,22 +61,18 @@ def _relative_angles(R: np.ndarray) -> np.ndarray:
     return np.arctan2(s, c)
 
 
-def segment_rotation(ch: Character, q, fps: float, R: np.ndarray | None = None) -> dict:
+def segment_rotation(ch: Character, q, fps: float) -> dict:
     """Each body's world rotation between consecutive frames of poses q (T, n) at ``fps``: the
     largest (degrees per frame, deg/s, its body and the interval's first frame) and the 99th
     percentile over all bodies and intervals, also per 1/30 s (deg/s / 30), the unit captured
     people are compared in."""
     q = np.asarray(q, dtype=np.float64)
-    T = len(q) if R is None else len(R)
+    T = len(q)
     if T < 2:
         raise ValueError(f"segment rotation needs at least 2 frames, got {T}")
-    if R is not None:
-        ang = np.degrees(_relative_angles(R))                    # (T - 1, B)
-    else:                                                        # chunks overlapping by a frame
-        ang = np.empty((T - 1, ch.n_bodies))
-        for a in range(0, T - 1, CHUNK):
-            b = min(a + CHUNK, T - 1)
-            ang[a:b] = np.degrees(_relative_angles(_states(ch, q[a:b + 1])[0]))
+    ang = np.empty((T - 1, ch.n_bodies))                         # intervals, in chunks of frames
+    for a, b, _, _ in frame_chunks(T - 1):
+        ang[a:b] = np.degrees(_relative_angles(world_states(ch, q[a:b + 1])[0]))
     t, b = np.unravel_index(int(np.argmax(ang)), ang.shape)
     p99 = float(np.percentile(ang, 99))
     return {"max_deg": float(ang[t, b]), "max_deg_per_s": float(ang[t, b] * fps), "max_body": ch.bodies[b].name,
@@ -92,7 +84,7 @@ def rigid_angular_momentum(ch: Character, q, fps: float, states=None) -> np.ndar
     """(T - 2, 3) angular momentum about the whole-body COM at the inner frames 1..T-2 of poses q
     (T, n), kg m^2/s, from central differences of each rigid body's COM (linear velocity) and
     orientation (angular velocity ``log(R_{t+1} R_{t-1}^T) / 2h``, world frame)."""
-    R, p = _states(ch, q) if states is None else states
+    R, p = world_states(ch, q) if states is None else states
     if len(R) < 3:
         raise ValueError(f"central differences need at least 3 frames, got {len(R)}")
     m, inertia = ch.masses, ch.inertias                          # (B,), (B, 3, 3)
@@ -132,7 +124,7 @@ def smooth_com(ch: Character, q, substeps: int = DEFAULT_SUBSTEPS) -> tuple[np.n
     if len(q) < 3:
         raise ValueError(f"a C2 interpolation needs at least 3 frames, got {len(q)}")
     qs = _spline_q(ch, q, K)
-    return _coms(ch, *_states(ch, qs))[1], np.arange(len(qs)) / K
+    return _coms(ch, *world_states(ch, qs))[1], np.arange(len(qs)) / K
 
 
 def ballistic_fit(C: np.ndarray, tau: np.ndarray) -> np.ndarray:
@@ -158,7 +150,7 @@ def between_frames(ch: Character, q, fps: float, stages, substeps: int = DEFAULT
     for a, b in flights:
         lo, hi = max(a - SPLINE_MARGIN, 0), min(b + 1 + SPLINE_MARGIN, T)   # the flight's window
         qw = q[lo:hi]
-        states = _states(ch, qw)
+        states = world_states(ch, qw)
         C = _coms(ch, *states)[1]
         f = np.arange(max(a, 1), min(b, T - 2) + 1)          # frames with both neighbours
         entry = {"first": a, "last": b}

@@ -17,10 +17,11 @@ from .momentum import center_of_mass, motion_momentum
 CHUNK = 4096
 
 
-def frame_chunks(n: int, halo: int = 0, size: int = CHUNK):
+def frame_chunks(n: int, halo: int = 0, size: int | None = None):
     """(a, b, lo, hi) per chunk: frames [a, b) cover 0..n, [lo, hi) adds up to ``halo`` frames on
     each side (and at least 2 halo + 1 frames where the motion has them, for one-sided stencils
-    at its ends)."""
+    at its ends); ``size`` defaults to :data:`CHUNK` (read at the call)."""
+    size = size or CHUNK
     for a in range(0, n, size):
         b = min(a + size, n)
         lo, hi = max(a - halo, 0), min(b + halo, n)
