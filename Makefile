@@ -7,7 +7,7 @@ OUT    ?= out/demo
 MOCAP  ?= ../shared/mocap
 DEMO_CLIP ?= $(MOCAP)/cmu_01_01_forward_jumps.bvh
 
-.PHONY: setup demo test bench lab clean
+.PHONY: setup demo test bench docs lab clean
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+docs: $(STAMP)
+	# the documentation site from docs/ (warnings are errors): docs/_build/html/index.html
+	$(BIN)/python -m sphinx -E -W --keep-going -b html docs docs/_build/html
+
 lab: $(STAMP)
 	# the notebooks' extras (torch stays pinned), then JupyterLab on the tutorials
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[notebooks]'
@@ -42,4 +46,4 @@ bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) out *.egg-info .pytest_cache .hypothesis
+	rm -rf $(VENV) out *.egg-info .pytest_cache .hypothesis docs/_build

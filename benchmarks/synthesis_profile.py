@@ -15,14 +15,15 @@ from collections import Counter, defaultdict
 import sketchmotion as sm
 import sketchmotion.posing as posing
 import sketchmotion.solve.linear as linear
+import sketchmotion.solve.linearization as linearization
 import sketchmotion.solve.residuals as residuals
 import sketchmotion.solve.torch_solver as torch_solver
 
-PARTS = [(residuals.Residuals, "jacobian", "Jacobian"), (residuals.Linearization, "gauss_newton", "Gauss-Newton matrix"),
+PARTS = [(residuals.Residuals, "jacobian", "Jacobian"), (linearization.Linearization, "gauss_newton", "Gauss-Newton matrix"),
          (linear.BandedSystem, "__init__", "band storage"), (linear.BandedSystem, "factor", "factorization"),
          (linear.Held, "solve", "solve (held set)"), (residuals.Residuals, "__call__", "evaluation"),
          (residuals.Residuals, "many", "2 evaluations, one FK"),
-         (residuals.Linearization, "rmatvec", "J^T v"), (torch_solver._Solver, "restore", "final projection"),
+         (linearization.Linearization, "rmatvec", "J^T v"), (torch_solver._Solver, "restore", "final projection"),
          (posing, "solve_mass_point_ik_batch", "transition poses (IK)")]
 
 

@@ -72,7 +72,7 @@ def main():
             runs.append(("exact, from tight", qt, pt, IpoptOptions(max_iterations=CAP, hessian="exact", warm=True)))
         for label, q0, p0, iopt in runs:
             t = time.perf_counter()
-            qc, pc, rc = solve_casadi(pb, q0, p0, options=iopt)
+            qc, pc, rc, _ = solve_casadi(pb, q0, p0, options=iopt)
             tc = time.perf_counter() - t
             vc = max(rc.violations.values())
             kc = kkt_residual(pb, qc, pc)["relative"]

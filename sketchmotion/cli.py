@@ -243,6 +243,7 @@ def _write_out(path: str | None, pieces) -> None:
 
 def cmd_render(args) -> int:
     from .render import render_motion, save_frames
+    from .render.scene import contact_markers
     from .render.video import check_output
 
     out = check_output(args.output)          # before any frame is rendered
@@ -253,7 +254,7 @@ def cmd_render(args) -> int:
     markers = ()
     if args.contacts:
         from .detect import detect
-        markers = detect(motion).markers()
+        markers = contact_markers(detect(motion))
     imgs = render_motion(motion, args.width, args.height, frames=idx, show_com=not args.no_com,
                          markers=markers, progress=not args.quiet)
     save_frames(imgs if out.suffix.lower() != ".png" else imgs[0], out, fps=motion.fps / step)
@@ -361,7 +362,8 @@ def cmd_synthesize(args) -> int:
         save_figure(sol.poses_figure(), run.path("poses.png"))
         if args.render:
             from .render import render_motion, save_frames
-            markers = det.markers() if det is not None else ()
+            from .render.scene import contact_markers
+            markers = contact_markers(det) if det is not None else ()
             imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
             save_frames(imgs, run.path("motion.mp4"), fps=sol.motion.fps)
     print(f"wrote {out}: motion.bvh, report.json, momentum.png, poses.png" + (", motion.mp4" if args.render else ""),
@@ -427,7 +429,8 @@ def cmd_export(args) -> int:
     else:
         ch = resolve_character(src)
     if args.format == "mjcf":
-        text = ch.to_mjcf()
+        from .io.mjcf import character_to_mjcf
+        text = character_to_mjcf(ch)
         if args.output:
             Path(args.output).write_text(text)
         else:

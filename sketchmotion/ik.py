@@ -20,7 +20,7 @@ import torch
 from .character.model import Character
 from .kinematics import BodyStates, body_coms, forward_kinematics, tables
 from .kinematics.axes import CoordinateAxes
-from .problem.build import sole_points
+from .character.geometry import sole_points
 from .transitions import group_masses
 
 

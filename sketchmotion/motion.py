@@ -38,7 +38,7 @@ from .character.presets import PRESETS
 from .errors import CharacterError, CharacterFileError, SketchError
 from .limits import (ANGLE_RAD, FPS, POSITION_M, SKETCH_FRAMES_MAX, check_frames, fps_in_range,
                      warn_sketch_size)
-from .rotations import hemisphere_continuous
+from .rotations_numpy import hemisphere_continuous
 
 SKETCH_FORMAT = "sketchmotion-sketch"
 SKETCH_VERSION = 1

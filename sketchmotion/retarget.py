@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 from .character.model import Character
 from .errors import SketchError
 from .kinematics import forward_kinematics
-from .rotations import matrix_to_axes, matrix_to_quat, quat_angle
+from .rotations_numpy import matrix_to_axes, matrix_to_quat, quat_angle
 from .transitions import facing
 
 _UP = np.array([0.0, 1.0, 0.0])
@@ -122,7 +122,7 @@ def _stance(ch: Character) -> float:
     """The root's height above the lowest surface point of the default pose (the presets stand
     on y = 0: their lowest points lie within 1e-16 of it, rounded to the nanometre so that the
     ratio of two of them is that of their root heights)."""
-    from .detect.geometry import surface_samples
+    from .character.geometry import surface_samples
 
     q = ch.default_q()
     R, p = _world(ch, q)

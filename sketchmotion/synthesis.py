@@ -18,7 +18,7 @@ from .motion import Motion, Sketch, load_sketch
 from .problem import build_problem
 from .problem.build import check_weights
 from .problem.initial import crouch_start, with_transition_poses
-from .solve import Solution, SolveOptions, solve_torch
+from .solve import Solution, SolveOptions, options_type, solve
 
 
 def resolve_sketch(sketch, max_frames: int | None = None) -> Sketch:
@@ -99,18 +99,14 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
     flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
     between-frames figures are in ``Solution.quality()['between_frames']``."""
-    if backend not in ("torch", "casadi"):
-        raise ValueError(f"backend must be 'torch' or 'casadi', got {backend!r}")
+    kind = options_type(backend)
     if start not in ("crouch", "sketch"):
         raise ValueError(f"start must be 'crouch' or 'sketch', got {start!r}")
     check_weights(weights)
     if prior is not None and use_prior:
         _check_prior(prior)
-    if options is not None:
-        from .solve.casadi_solver import IpoptOptions
-        kind = SolveOptions if backend == "torch" else IpoptOptions
-        if not isinstance(options, kind):
-            raise TypeError(f"options for the {backend} backend must be {kind.__name__}, got {type(options).__name__}")
+    if options is not None and not isinstance(options, kind):
+        raise TypeError(f"options for the {backend} backend must be {kind.__name__}, got {type(options).__name__}")
     sk = resolve_sketch(sketch, max_frames)
     if character is not None:
         from .character import resolve_character
@@ -141,24 +137,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         # projection (broad jump, peak key +3 cm: objective 31.43 after 1 step, 31.38 after 5,
         # 31.11 solved cold; 2.0 s against 4.1 s and 22 s)
         opt = options or (SolveOptions(max_iterations=1) if warm_start is not None else SolveOptions())
-        opt = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
-        multipliers = state
-        q, params, report, state = solve_torch(pb, q0, p0, opt, multipliers=multipliers)
-        if report.status == "infeasible" and opt.remodel:
-            # the remodelled trials take bolder steps, which can end in a basin the projection
-            # cannot leave (the stiff-knee adult's broad jump with the prior); the damped trials'
-            # continuation is the fallback, its result kept when it is feasible
-            again = solve_torch(pb, q0, p0, replace(opt, remodel=False), multipliers=multipliers)
-            if again[2].status != "infeasible":
-                spent = report.seconds
-                q, params, report, state = again
-                report.seconds += spent
-                report.message = ("the remodelled solve ended infeasible; solved again with damped trials"
-                                  + (f": {report.message}" if report.message else ""))
-    else:
-        from .solve.casadi_solver import solve_casadi
-        q, params, report = solve_casadi(pb, q0, p0, options)
-        state = None
+        options = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
+    q, params, report, state = solve(pb, backend, q0, p0, options, multipliers=state if backend == "torch" else None)
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
     return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)

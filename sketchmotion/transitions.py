@@ -187,7 +187,7 @@ def default_mass_points(ch: Character) -> np.ndarray:
     with torch.no_grad():
         fk = forward_kinematics(ch, torch.as_tensor(q))
     R, p = fk.R.numpy()[0], fk.p.numpy()[0]
-    from .detect.geometry import surface_samples
+    from .character.geometry import surface_samples
     lows = []
     for name in ch.bodies_of("foot", "toes"):
         i = ch.body_index(name)

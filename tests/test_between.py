@@ -9,7 +9,7 @@ from sketchmotion.kinematics import momentum
 from sketchmotion.kinematics.between import (MAX_SUBSTEPS, between_frames, check_substeps, rigid_angular_momentum,
                                              segment_rotation, smooth_com)
 from sketchmotion.problem import Problem, SegmentRotation, evaluate
-from sketchmotion.rotations import quat_multiply
+from sketchmotion.rotations_numpy import quat_multiply
 
 
 def _spinning(ch, T, fps, rate, axis, v0=(0.0, 0.0, 0.0), c0=(0.0, 1.0, 0.0), g=0.0):

@@ -31,7 +31,7 @@ def short():
 
 
 def test_ipopt_runs_on_the_same_problem_and_reports_like_torch(short):
-    q, params, rep = solve_casadi(short, options=IpoptOptions(max_iterations=40))
+    q, params, rep, _ = solve_casadi(short, options=IpoptOptions(max_iterations=40))
     assert rep.backend == "casadi" and rep.status in ("converged", "max_iterations", "infeasible")
     assert q.shape == short.q_sketch.shape and params.shape == (short.n_params,)
     assert set(rep.violations) >= {"contact", "ground_linear", "ground_angular", "quaternion_norm", "clearance"}
@@ -43,6 +43,27 @@ def test_ipopt_runs_on_the_same_problem_and_reports_like_torch(short):
     start = evaluate(short, torch.tensor(short.q_sketch), torch.tensor(short.initial_params)).max_violation()
     assert start["contact"] > 0.05 and start["clearance"] > 0.05
     assert rep.violations["contact"] < 1e-3 and rep.violations["clearance"] < 1e-3
+
+
+def test_one_solve_interface_for_both_backends(short):
+    """solve(problem, backend) gives the same fields from both; options and multipliers are
+    checked against the backend before anything runs."""
+    from sketchmotion.solve import SolveOptions, SolveResult, solve
+    a = solve(short, "torch", options=SolveOptions(max_iterations=3, progress=False))
+    b = solve(short, "casadi", options=IpoptOptions(max_iterations=3))
+    for r, backend in ((a, "torch"), (b, "casadi")):
+        assert isinstance(r, SolveResult) and r.report.backend == backend
+        assert r.q.shape == short.q_sketch.shape and r.params.shape == (short.n_params,)
+        # the report's objective is the problem's at the returned point, whichever solver
+        ev = evaluate(short, torch.tensor(r.q), torch.tensor(r.params))
+        assert r.report.objective == pytest.approx(float(ev.objective), rel=1e-9)
+    assert set(a.state) >= {"lambda", "nu", "mu"} and b.state is None
+    with pytest.raises(TypeError, match="IpoptOptions"):
+        solve(short, "casadi", options=SolveOptions())
+    with pytest.raises(ValueError, match="multipliers"):
+        solve(short, "casadi", multipliers=a.state)
+    with pytest.raises(ValueError, match="'torch', 'casadi'"):
+        solve(short, "snopt")
 
 
 def test_bad_hessian_option_is_refused(short):
@@ -65,7 +86,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     # default one ends 0.66% above IPOPT's minimum here (benchmarks/torch_vs_casadi.py), and
     # this check is about reaching the same minimum
     qt, pt, rt, _ = solve_torch(pb, crouch_start(pb), options=SolveOptions.tight(progress=False))
-    qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
+    qc, pc, rc, _ = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rt.status == "converged" and rc.status == "converged", (rt.message, rc.message)
     # both are KKT points by CasADi's exact derivatives (least-squares multipliers): IPOPT's to
     # 1.0e-6 of the objective gradient, torch's to 1.4e-5 (measured); the sketch is not (0.29)
@@ -74,7 +95,7 @@ def test_torch_and_ipopt_exact_hessian_reach_the_same_minimum(short):
     assert kkt_residual(pb, *pb.start_point())["relative"] > 0.1
     assert not rt.violated and not rc.violated
     assert abs(rt.objective - rc.objective) <= 0.01 * rc.objective, (rt.objective, rc.objective)
-    qw, _, rw = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=200))
+    qw, _, rw, _ = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=200))
     assert rw.status == "converged" and abs(rw.objective - rc.objective) <= 1e-6 * rc.objective
     com = lambda q: center_of_mass(pb.character, torch.as_tensor(q)).numpy()  # noqa: E731
     d_com = float(np.abs(com(qt) - com(qc)).max())
@@ -102,7 +123,7 @@ def _differences(pb, qa, qb):
     problems here are left-right symmetric, so a minimum's mirror image is one too)."""
     from sketchmotion.kinematics import center_of_mass
     from sketchmotion.kinematics.fk import tables
-    from sketchmotion.rotations import quat_angle
+    from sketchmotion.rotations_numpy import quat_angle
     com = lambda q: center_of_mass(pb.character, torch.as_tensor(q)).numpy()  # noqa: E731
     cols = tables(pb.character).quat_cols.numpy()
     other = np.setdiff1d(np.arange(qa.shape[1]), cols.reshape(-1))
@@ -148,7 +169,7 @@ def test_torch_and_ipopt_agree_on_the_short_jumps_minimum(short_jump, short_jump
     from sketchmotion.solve import SolveOptions, solve_torch
     pb = short_jump
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
-    qc, pc, rc = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=400))
+    qc, pc, rc, _ = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(hessian="exact", max_iterations=400))
     assert rc.status == "converged" and not rc.violated, rc.message
     qw, pw, rw = solve_torch(pb, qc, pc, options=SolveOptions.tight(progress=False))[:3]
     assert rw.status == "converged" and not rw.violated, rw.message
@@ -173,7 +194,7 @@ def test_ipopt_stays_at_the_torch_solution(short_jump, short_jump_torch):
     qt, pt, rt = short_jump_torch
     assert rt.status == "converged" and not rt.violated, rt.message
     assert kkt_residual(pb, qt, pt)["relative"] < 1e-3
-    qc, pc, rc = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=150, warm=True))
+    qc, pc, rc, _ = solve_casadi(pb, qt, pt, options=IpoptOptions(hessian="exact", max_iterations=150, warm=True))
     assert rc.status == "converged" and not rc.violated and rc.iterations <= 30, (rc.message, rc.iterations)
     assert abs(rc.objective - rt.objective) <= 1e-4 * rt.objective, (rt.objective, rc.objective)
     d_com, _, _, _ = _differences(pb, qt, qc)

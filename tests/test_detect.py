@@ -211,7 +211,7 @@ def test_a_flight_held_up_by_something_unseen_is_flagged():
 def lowest_point(ch, q, body=0):
     """Height of the lowest surface sample of a body at pose q."""
     import torch
-    from sketchmotion.detect.geometry import surface_samples
+    from sketchmotion.character.geometry import surface_samples
     from sketchmotion.kinematics import forward_kinematics
     fk = forward_kinematics(ch, torch.as_tensor(q[None]))
     R, p = fk.R[0].numpy(), fk.p[0].numpy()
@@ -269,7 +269,8 @@ def test_detection_is_plain_json_data(tmp_path):
     det.save(tmp_path / "d.json")
     back = Detection.from_dict(json.loads((tmp_path / "d.json").read_text()))
     assert back == det
-    assert len(det.markers()) == len(det.contacts)
+    from sketchmotion.render.scene import contact_markers
+    assert len(contact_markers(det)) == len(det.contacts)
     doc = det.to_dict()
     for bad, msg in (({"format": "other"}, "not a sketchmotion detection .format 'other'"), ([], "format 'list'"),
                      ({**doc, "stages": [{"kind": "flight"}]}, "damaged detection document: KeyError")):

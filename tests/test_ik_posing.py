@@ -100,7 +100,7 @@ def test_editor_moves_points_and_accepts_into_the_store(tmp_path):
 def _standing_setup(ch):
     """Support points (feet's lowest surface samples), support centre and heading frame of the
     zero pose."""
-    from sketchmotion.detect.geometry import surface_samples
+    from sketchmotion.character.geometry import surface_samples
     from sketchmotion.kinematics import forward_kinematics
     from sketchmotion.transitions import _frame, facing
     import torch

@@ -6,7 +6,7 @@ import torch
 
 from conftest import needs_mocap, random_q
 from sketchmotion.character import PRESETS, preset
-from sketchmotion.io.mjcf import from_mujoco, to_mujoco
+from sketchmotion.io.mjcf import character_to_mjcf, from_mujoco, to_mujoco
 from sketchmotion.kinematics import (center_of_mass, forward_kinematics, mass_displacement, momentum,
                                      motion_interval_momentum, motion_momentum)
 
@@ -26,7 +26,7 @@ def rel_err(a, b):
 def assert_agrees_with_mujoco(ch, q, qd):
     """COM, COM velocity, linear and angular momentum of poses q and velocities qd (T, n) equal
     MuJoCo's on the exported MJCF to 1e-9 relative, and so do the masses."""
-    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    model = mujoco.MjModel.from_xml_string(character_to_mjcf(ch))
     data = mujoco.MjData(model)
     assert model.nq == ch.n_dofs
     assert model.body_subtreemass[0] == pytest.approx(ch.total_mass, rel=1e-12)
@@ -58,7 +58,7 @@ def test_random_motions_agree_with_mujoco(name, rng):
 
 def test_world_transforms_match_mujoco_bodies(rng):
     ch = preset("adult-male")
-    model = mujoco.MjModel.from_xml_string(ch.to_mjcf())
+    model = mujoco.MjModel.from_xml_string(character_to_mjcf(ch))
     data = mujoco.MjData(model)
     q = random_q(ch, rng, 1)[0]
     data.qpos[:] = to_mujoco(ch, model, q)[0]
@@ -72,7 +72,7 @@ def test_world_transforms_match_mujoco_bodies(rng):
 
 def _free_flight(ch, h, seconds, rng_seed=3):
     """Integrate a free-flying character (no gravity, no contact, no limits) with RK4."""
-    model = mujoco.MjModel.from_xml_string(ch.to_mjcf(floor=False))
+    model = mujoco.MjModel.from_xml_string(character_to_mjcf(ch, floor=False))
     model.opt.gravity[:] = 0
     model.opt.timestep = h
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
@@ -316,7 +316,7 @@ def test_pressure_outside_the_supporting_soles():
     """Standing still, the centre of pressure is under the COM: inside the feet (0), and as far
     behind a box of the toes alone as the COM is behind the toes' nearest point."""
     from sketchmotion.kinematics.pressure import pressure_outside
-    from sketchmotion.problem import sole_points
+    from sketchmotion.character.geometry import sole_points
     ch = preset("adult-male")
     q = np.tile(ch.default_q(), (5, 1))
     feet = [(ch.body_index(b), sole_points(ch.bodies[ch.body_index(b)]), range(5)) for b in ch.bodies_of("foot", "toes")]

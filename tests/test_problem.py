@@ -8,7 +8,7 @@ from sketchmotion.examples import example_names, example_path
 from sketchmotion.kinematics import mass_displacement
 from sketchmotion.motion import Keyframe as SketchKey, Sketch
 from sketchmotion.problem import (ContactPoint, FlightAngularMomentum, FlightCOM, GroundClearance, Keyframe, Objective,
-                                  Problem, build_problem, curve, evaluate)
+                                  Problem, build_problem, curve, evaluate, term_sizes)
 from test_transitions_prior import FPS, ballistic_jump
 
 
@@ -30,7 +30,8 @@ def test_broad_jump_problem_structure():
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
     kinds = {type(t).__name__ for t in pb.equalities}
     assert {"ContactPoint", "FlightCOM", "FlightMomentum", "FlightAngularMomentum", "GroundMomentum"} <= kinds
-    assert {type(o).__name__ for o in pb.objectives} >= {"Keyframe", "CurveShape", "Objective"}
+    assert {type(o).__name__ for o in pb.objectives} >= {"Keyframe", "CurveShape", "MassDisplacement", "DofVelocity",
+                                                         "SketchCloseness", "StaticBalance"}
     assert pb.n_params == 6 + 3 + 2 * (12 + 12)
     assert pb.n_variables == 60 * 51 + pb.n_params
     ev = evaluate(pb, torch.tensor(pb.q_sketch), torch.tensor(pb.initial_params))
@@ -113,9 +114,13 @@ def test_ground_curve_is_c1_with_the_given_end_slopes():
 def test_unknown_terms_are_refused():
     m = ballistic_jump()
     pb = Problem(m.character, m.fps, m.q.copy(), *m.character.dof_bounds())
-    pb.objectives.append(Objective("x", "elegance", 1.0))
     with pytest.raises(NotImplementedError, match="elegance"):
-        evaluate(pb, m.tensor(), torch.zeros(0, dtype=torch.float64))
+        Objective("x", "elegance", 1.0)
+    pb.objectives.append(Objective("x", "sketch", 1.0, dofs=(0,)))
+    assert float(evaluate(pb, m.tensor(), torch.zeros(0, dtype=torch.float64)).objective) == 0.0
+    pb.inequalities.append(Keyframe("k", (0,), (0,), (0.0,)))      # an equality kind among the inequalities
+    with pytest.raises(ValueError, match="an equality, listed among the inequality terms"):
+        term_sizes(pb)
 
 
 def test_cli_lists_examples(capsys):
@@ -226,7 +231,8 @@ def test_quaternion_norm_and_row_scales():
     assert evaluate(pb, q2, torch.tensor(pb.initial_params)).equalities["quaternion_norm"].abs().max() == \
         pytest.approx(0.21, abs=1e-9)
     sizes = {k: v.numel() for k, v in ev.equalities.items()}
-    s = pb.row_scales(sizes)
+    assert sizes == pb.sizes(pb.equalities)                           # the layouts' row counts
+    s = pb.units(pb.equalities)
     M = pb.character.total_mass
     off = 0
     for t in pb.equalities:
@@ -242,7 +248,7 @@ def test_ball_limit_rows_measure_the_rotation_angle_against_each_joints_range():
     """One row per limited ball joint and frame: (cos th - cos m) / sin m, zero at the joint's
     max_angle, about m - th radians near it, negative past it; joints allowed a half turn
     have no row."""
-    from sketchmotion.rotations import quat_to_matrix
+    from sketchmotion.rotations_numpy import quat_to_matrix
     pb = build_problem(load_sketch(example_path("broad-jump")))
     ch = pb.character
     (lim,) = [t for t in pb.inequalities if type(t).__name__ == "BallLimit"]

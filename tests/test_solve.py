@@ -34,8 +34,8 @@ def test_coloured_jacobian_equals_the_dense_one(short_problem, chunk, pressure, 
     With weights['pressure'] the centre-of-pressure rows read both curves of their stage (one
     parameter block of 24 for the colours and the Gauss-Newton matrix); the segment-rotation
     rows read the bodies' rotations of two frames (their tangents from the joint axes)."""
-    from sketchmotion.solve import residuals
-    monkeypatch.setattr(residuals, "FRAME_CHUNK", chunk)
+    from sketchmotion.solve import linearization
+    monkeypatch.setattr(linearization, "FRAME_CHUNK", chunk)
     if pressure == "rotation":
         short_problem = _short(segment_speed=5.0)                    # soft: among the objectives
         assert any(type(t).__name__ == "SegmentRotation" for t in short_problem.objectives)
@@ -526,21 +526,21 @@ def test_refused_trials_remodelled_with_the_limits_they_activate():
 
 def test_an_infeasible_remodelled_solve_falls_back_on_damped_trials(monkeypatch):
     """Where the remodelled continuation ends infeasible (the stiff-knee adult's broad jump with
-    the prior), synthesize solves again with damped trials and keeps that result when it is
-    feasible, saying so in the report. Here the first solve is made to report infeasible."""
-    import sketchmotion.synthesis as synthesis
+    the prior), the torch backend solves again with damped trials and keeps that result when it
+    is feasible, saying so in the report. Here the first solve is made to report infeasible."""
+    import sketchmotion.solve.torch_solver as torch_solver
     calls = []
-    real = synthesis.solve_torch
+    real = torch_solver._solve_torch
 
-    def solve(pb, q0, p0, opt, multipliers=None):
+    def solve(pb, q0, p0, opt, multipliers):
         calls.append(opt.remodel)
         first = len(calls) == 1                     # (kept short: its result is thrown away)
-        q, p, rep, st = real(pb, q0, p0, replace(opt, max_iterations=3) if first else opt, multipliers=multipliers)
+        q, p, rep, st = real(pb, q0, p0, replace(opt, max_iterations=3) if first else opt, multipliers)
         if first:
             rep.status = "infeasible"
         return q, p, rep, st
     from dataclasses import replace
-    monkeypatch.setattr(synthesis, "solve_torch", solve)
+    monkeypatch.setattr(torch_solver, "_solve_torch", solve)
     sol = sm.synthesize("broad-jump", progress=False)
     assert calls == [True, False]
     assert sol.report.status == "converged" and not sol.report.violated

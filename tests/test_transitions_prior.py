@@ -69,7 +69,7 @@ def test_leg_flexion_reads_the_joint_angles_it_is_given():
     """Rig-independent knee and trunk-thigh angles from joint positions: a knee bent 60 deg reads
     60 and leaves the hip at 0; both thighs raised 40 deg read a hip flexion of 40, as does the
     trunk pitched 40 deg forward over straight legs (the root turned, the legs turned back)."""
-    from sketchmotion.rotations import quat_multiply
+    from sketchmotion.rotations_numpy import quat_multiply
     ch = preset("adult-male")
     T = 3
     q = np.tile(ch.default_q(), (T, 1))

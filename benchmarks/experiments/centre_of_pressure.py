@@ -28,7 +28,7 @@ import sketchmotion as sm  # noqa: E402
 from sketchmotion.detect import detect  # noqa: E402
 from sketchmotion.kinematics import center_of_mass  # noqa: E402
 from sketchmotion.kinematics.pressure import pressure_outside  # noqa: E402
-from sketchmotion.problem import sole_points  # noqa: E402
+from sketchmotion.character.geometry import sole_points  # noqa: E402
 from prior_vs_heuristic import UNTIL_CONVERGED  # noqa: E402  (the solves run to convergence)
 from sketchmotion.solve.report import ground_pressure  # noqa: E402
 from sketchmotion.transitions import leg_flexion  # noqa: E402

@@ -17,7 +17,7 @@ from sketchmotion.solve.casadi_solver import IpoptOptions, solve_casadi
 
 def main(max_iter: int = 1500, hessian: str = "limited-memory"):
     pb = build_problem(load_sketch(example_path("broad-jump")))
-    q, _, rep = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=max_iter, hessian=hessian))
+    q, _, rep, _ = solve_casadi(pb, crouch_start(pb), options=IpoptOptions(max_iterations=max_iter, hessian=hessian))
     print(f"{rep.status}: {rep.iterations} iterations, {rep.seconds:.0f} s, objective {rep.objective:.4g}; "
           f"{pb.n_variables} variables; {rep.message}")
     for k, v in rep.violations.items():

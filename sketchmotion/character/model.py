@@ -360,23 +360,14 @@ class Character:
             "body_names": list(self.body_names),
         }
 
-    # ----- exports (thin wrappers so the model stays the entry point) ----------------------------
-    def to_mjcf(self, floor: bool = True) -> str:
-        from ..io.mjcf import character_to_mjcf
-        return character_to_mjcf(self, floor=floor)
-
-    def to_dict(self) -> dict:
-        from .fileformat import character_to_dict
-        return character_to_dict(self)
-
 
 def standing_height(character: Character) -> float:
-    """Vertical extent (m) of the character's geometry and sites in the zero pose."""
-    from ..kinematics import forward_kinematics
-    import torch
-
-    fk = forward_kinematics(character, torch.as_tensor(character.default_q()[None]))
-    R, p = fk.R[0].numpy(), fk.p[0].numpy()
+    """Vertical extent (m) of the character's geometry and sites in the zero pose, where every
+    joint frame is aligned with the world's (so each body sits at its chain of offsets)."""
+    origin = np.zeros((character.n_bodies, 3))
+    for i, (b, parent) in enumerate(zip(character.bodies, character.parents)):      # parents come first
+        if parent >= 0:
+            origin[i] = origin[parent] + np.asarray(b.offset)
     ys = []
     for i, b in enumerate(character.bodies):
         pts = [np.asarray(pt) for _, pt in b.sites] + [np.zeros(3)]
@@ -387,5 +378,5 @@ def standing_height(character: Character) -> float:
             else:
                 c, h = np.asarray(s.center), np.asarray(s.half)
                 pts += [c + [0, h[1], 0], c - [0, h[1], 0]]
-        ys += [(R[i] @ pt + p[i])[1] for pt in pts]
+        ys += [(origin[i] + pt)[1] for pt in pts]
     return float(max(ys) - min(ys))

@@ -10,9 +10,10 @@ from ..character.model import Capsule
 from ..errors import DetectionError
 from ..kinematics.chunked import world_states
 from ..motion import Motion
-from ..rotations import hemisphere_continuous, matrix_to_quat, quat_to_matrix
+from ..rotations_numpy import hemisphere_continuous, matrix_to_quat, quat_to_matrix
 from .fall import com_heights, fitted_fall
-from .geometry import center_and_extent, set_distance, spread_subset, surface_samples
+from ..character.geometry import center_and_extent, surface_samples
+from .geometry import set_distance, spread_subset
 from .positional import positional_runs
 from .result import Contact, Detection, Stage
 from .sliding import choose_per_body, gliding, sliding_runs

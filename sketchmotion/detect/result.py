@@ -99,12 +99,6 @@ class Detection:
     def stage_bands(self) -> list[tuple[str, int, int]]:
         return [(s.kind, s.first, s.last) for s in self.stages]
 
-    def markers(self):
-        """Contact markers for :func:`sketchmotion.render.scene.render_motion`."""
-        from ..render.scene import Marker
-        colors = {"positional": (0.1, 0.8, 0.2), "sliding": (0.95, 0.6, 0.1)}
-        return [Marker(c.world_point, c.first, c.last, colors[c.category]) for c in self.contacts]
-
     def to_dict(self) -> dict:
         return {"format": "sketchmotion-detection", "version": 1, "n_frames": self.n_frames, "fps": self.fps,
                 "params": self.params, "contacts": [asdict(c) for c in self.contacts],

@@ -29,7 +29,7 @@ from ..kinematics.chunked import frame_chunks
 from ..limits import (ANGLE_RAD, BODY_SIZE_M, CLIP_FRAMES_MAX, FPS, MAX_DEPTH, POSITION_M, TOTAL_MASS_KG,
                       check_frames, warn_clip_size)
 from ..motion import Motion
-from ..rotations import hemisphere_continuous, matrix_to_axes, matrix_to_euler, matrix_to_quat
+from ..rotations_numpy import hemisphere_continuous, matrix_to_axes, matrix_to_euler, matrix_to_quat
 
 _CHANNELS = {"xposition": "Xposition", "yposition": "Yposition", "zposition": "Zposition",
              "xrotation": "Xrotation", "yrotation": "Yrotation", "zrotation": "Zrotation"}
@@ -570,7 +570,7 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
     """Write a motion of any character as BVH (metres, degrees; atomically).
 
     Joints carry the character's body names and offsets (the same names and local frames as
-    ``Character.to_mjcf``); the root has 6 channels, every other joint 3 rotation channels in
+    :func:`~sketchmotion.io.mjcf.character_to_mjcf`); the root has 6 channels, every other joint 3 rotation channels in
     its ``rotation_order``; leaves end in an End Site at their first site (or their tip).
     """
     from ..kinematics import local_rotations

@@ -23,7 +23,7 @@ from ..character.presets import _I
 from ..errors import SketchmotionError
 from ..limits import FPS, POSITION_M, fps_in_range
 from ..motion import Motion
-from ..rotations import hemisphere_continuous
+from ..rotations_numpy import hemisphere_continuous
 
 CLIPS = ("jump", "run", "spin", "spinkick", "kick", "cartwheel", "backflip", "roll")
 

@@ -92,7 +92,7 @@ def _quat_mul(a, b):
 
 def to_mujoco(ch: Character, model, q: np.ndarray, qdot: np.ndarray | None = None):
     """MuJoCo (qpos, qvel) for a pose q (n,) and joint velocities qdot (n,) of ``ch`` on a model
-    compiled from ``ch.to_mjcf()``. Quaternion rates become local angular velocities."""
+    compiled from ``character_to_mjcf(ch)``. Quaternion rates become local angular velocities."""
     import mujoco
 
     qpos = np.array(model.qpos0, dtype=np.float64)

@@ -13,7 +13,7 @@ import torch
 
 from ..character.model import Character
 from .fk import tables
-from .rotations import axis_matrix
+from .rotations_torch import axis_matrix
 
 
 class CoordinateAxes:

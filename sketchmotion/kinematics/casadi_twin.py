@@ -15,7 +15,7 @@ import numpy as np
 
 from ..character.model import Character
 from .fk import tables
-from .rotations import _QUAT_C
+from .rotations_torch import _QUAT_C
 
 _cache: "weakref.WeakKeyDictionary[Character, dict]" = weakref.WeakKeyDictionary()
 

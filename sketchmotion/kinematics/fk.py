@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from ..character.model import Character
-from .rotations import axis_matrix, matmul_cm, quat_matrix
+from .rotations_torch import axis_matrix, matmul_cm, quat_matrix
 
 _AXIS = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 

@@ -15,7 +15,7 @@ import torch
 from ..character.model import Character
 from .dual import constant, is_transformed
 from .fk import tables
-from .rotations import matmul_cm
+from .rotations_torch import matmul_cm
 
 
 def mass_points(ch: Character, X: torch.Tensor, bodies: torch.Tensor | None = None) -> torch.Tensor:

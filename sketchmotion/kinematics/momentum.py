@@ -22,7 +22,7 @@ from ..character.model import Character
 from .dual import constant
 from .fk import BodyStates, homogeneous, tables, world_states_by_level
 from .mass_points import cross_sum, mass_points
-from .rotations import cross
+from .rotations_torch import cross
 
 GRAVITY = np.array([0.0, -9.81, 0.0])     # m/s^2, Y up (the problem's terms and the centre of pressure)
 

@@ -1,11 +1,14 @@
-"""The spacetime problem as data (sections 6-8), its builder from a sketch, and the torch evaluator."""
-from .build import DEFAULT_WEIGHTS, build_problem, initial_params, sole_points
-from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM, FlightMomentum, FlightSpin, GroundClearance,
-                    GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm, SegmentRotation)
-from .torch_eval import Evaluation, curve, evaluate, term_sizes
+"""The spacetime problem as data (sections 6-8): its term kinds, its builder from a sketch, and
+its evaluators (torch here, CasADi in :mod:`.casadi_eval`)."""
+from .build import DEFAULT_WEIGHTS, build_problem, initial_params
+from .terms import (GRAVITY, KINDS, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, DofVelocity,
+                    FlightAngularMomentum, FlightCOM, FlightMomentum, FlightSpin, GroundClearance, GroundMomentum,
+                    Keyframe, MassDisplacement, Objective, Problem, QuaternionNorm, SegmentRotation, SketchCloseness,
+                    StaticBalance, Term, curve, register)
+from .torch_eval import Evaluation, evaluate, term_sizes
 
-__all__ = ["DEFAULT_WEIGHTS", "GRAVITY", "BallLimit", "CenterOfPressure", "ContactPoint", "CurveEnd", "CurveShape", "Evaluation", "FlightAngularMomentum",
-           "FlightCOM", "FlightMomentum", "FlightSpin", "GroundClearance", "GroundMomentum", "Keyframe", "Objective", "Problem", "QuaternionNorm",
-           "SegmentRotation",
-           "build_problem",
-           "curve", "evaluate", "initial_params", "sole_points", "term_sizes"]
+__all__ = ["DEFAULT_WEIGHTS", "GRAVITY", "KINDS", "BallLimit", "CenterOfPressure", "ContactPoint", "CurveEnd",
+           "CurveShape", "DofVelocity", "Evaluation", "FlightAngularMomentum", "FlightCOM", "FlightMomentum",
+           "FlightSpin", "GroundClearance", "GroundMomentum", "Keyframe", "MassDisplacement", "Objective", "Problem",
+           "QuaternionNorm", "SegmentRotation", "SketchCloseness", "StaticBalance", "Term", "build_problem", "curve",
+           "evaluate", "initial_params", "register", "term_sizes"]

@@ -10,34 +10,25 @@ import numpy as np
 import torch
 
 from ..detect import Detection, detect
-from ..detect.geometry import surface_samples
+from ..character.geometry import contact_triangle, sole_points
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..motion import Sketch
-from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, FlightAngularMomentum, FlightCOM,
-                    FlightMomentum, FlightSpin, GroundClearance, GroundMomentum, Keyframe, Objective, Problem, QuaternionNorm,
+from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, DofVelocity, FlightAngularMomentum,
+                    FlightCOM, FlightMomentum, FlightSpin, GroundClearance, GroundMomentum, Keyframe, MassDisplacement, Problem,
+                    QuaternionNorm, SketchCloseness, StaticBalance,
                     SegmentRotation)
 
-# objective weights: kg m^2 per frame (the mass displacement of each frame's pose from the
-# sketch's: section 7, after Popovic & Witkin's metric, "instead of comparing DOFs directly"),
-# per-DOF squares (rad^2, m^2) per frame pair (DOF velocity) or per frame (closeness to the
-# sketch's DOFs); soft keyframes per squared m or rad. Measured between consecutive frames (a
-# kinetic-energy-like reading, until 2026-12), the mass displacement folded every takeoff crouch
-# at the waist, the opposite of what the paper says the metric does (the broad jump with the
-# prior: knee / hip 96 / 139 deg, the trunk 57 deg from the vertical; from the sketch at 0.1:
-# 97 / 106, 26 deg; 0.3: 81 / 81, shallower and stiffer; 0.03: 108 / 114 in 77 steps). DOF
-# velocity 0.5: at 0.1 the child's broad jump whips its arms and legs through 50-67 degrees a
-# frame mid-flight and the stiff-knee and three-legged characters' limbs turn 100-120 degrees in
-# a frame (benchmarks/between_frames_bench.py); at 0.01 the broad jump takes 108 steps.
-# Momentum residuals carry scales for solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for
-# angular momentum, so that they read as m/s and about m^2/s like the positional terms' metres.
+# The objective's weights, per unit of each term: mass displacement per kg m^2 per frame (each
+# frame's pose from the sketch's, section 7), DOF velocity per rad^2 or m^2 per frame pair,
+# closeness to the sketch per rad^2 or m^2 per frame, static balance per m^2, soft keyframes,
+# transition and rest poses per m^2 or rad^2, curve shape per squared momentum unit, the centre
+# of pressure per m^2 outside the soles (off), a body's turn per frame per squared shortfall. How
+# they were chosen: docs/solver-settings.md and docs/benchmarks.md. Momentum residuals carry
+# scales for the solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for angular momentum, so
+# that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.5, "sketch": 0.001, "static_balance": 10.0,
                    "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0,
                    "rotation": 100.0}
-# weights['pressure'] (per m^2 of the centre of pressure's distance outside the supporting soles,
-# times F_y / M g, per interval of a ground stage: :class:`CenterOfPressure`) is off by default:
-# at 10 it keeps the broad jump's push over the feet (frames more than 5 cm outside: 0.17
-# against 0.41) at about four times the steps (91 against 24; README, "Where would the floor
-# push?").
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
@@ -88,22 +79,6 @@ def segment_rotation_term(ch, fps: float, T: int, segment_speed=None, weight: fl
         return None
     return SegmentRotation("segment_rotation", tuple(range(T - 1)), tuple(bodies), tuple(float(cap[k]) for k in bodies),
                            weight=weight if weight > 0 else 1.0)
-
-
-def sole_points(body, tol: float = 0.01) -> np.ndarray:
-    """Body-frame surface samples within ``tol`` of the body's lowest point in the zero pose."""
-    s = surface_samples(body)
-    return s[s[:, 1] <= s[:, 1].min() + tol]
-
-
-def _triangle(pts: np.ndarray) -> np.ndarray:
-    """Three well-spread points of a flat contact patch: they fix it (more would be redundant)."""
-    if len(pts) <= 3:
-        return pts
-    i = int(np.argmax(np.linalg.norm(pts - pts.mean(axis=0), axis=1)))
-    j = int(np.argmax(np.linalg.norm(pts - pts[i], axis=1)))
-    area = np.linalg.norm(np.cross(pts - pts[i], pts[j] - pts[i]), axis=1)
-    return pts[[i, j, int(np.argmax(area))]]
 
 
 def heel_toe_roll(ch, detection: Detection, frames: int) -> list:
@@ -248,7 +223,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         b = ch.body_index(c.body)
         body = ch.bodies[b]
         if c.shape == "plane":
-            pts = _triangle(sole_points(body))
+            pts = contact_triangle(sole_points(body))
         elif c.shape == "line":
             a = np.asarray(c.local_axis)
             pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
@@ -314,11 +289,9 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         pb.inequalities.append(BallLimit("ball_limit", tuple(map(int, cols)), tuple(map(float, limits))))
     joint_dofs = [d for d in range(ch.n_dofs) if d >= ch.q_start[1]] if ch.n_bodies > 1 else []
     # the sketch's pose where the motion begins and ends at rest (weights['rest'] per rad^2): it
-    # settles the ends (the broad jump's last frame: knees 2 deg, 18 without). With the mass
-    # displacement between consecutive frames (until 2026-12) nothing else picked a pose to
-    # stand in and the broad jump began squatting (knee / hip 71 / 135 deg, COM at 65% of its
-    # standing height); stiffer pins then cost figure 6's dip (the takeoff's sagittal p1 - p2:
-    # 5.0 kg m^2/s without, 3.3 at 3, 0.2 at 10).
+    # settles the ends (the broad jump's last frame: knees 2 deg, 18 without); stiffer pins
+    # cost figure 6's dip (the takeoff's sagittal p1 - p2: 5.0 kg m^2/s without, 3.3 at 3, 0.2
+    # at 10).
     for i, f in ((0, 0), (len(st) - 1, T - 1)):
         if st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
             pb.objectives.append(Keyframe(f"rest:{f}", (f,) * len(joint_dofs), tuple(joint_dofs),
@@ -346,17 +319,16 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                                margin=_swing_margin(ch, b, contacts, pb.stages, R, p, soles)))
     # objective (section 7)
     all_dofs = tuple(range(ch.n_dofs))
-    pb.objectives += [Objective("mass_displacement", "mass_displacement", w["mass_displacement"]),
-                      Objective("dof_velocity", "dof_velocity", w["dof_velocity"], dofs=all_dofs),
-                      Objective("sketch", "sketch", w["sketch"], dofs=all_dofs)]
+    pb.objectives += [MassDisplacement("mass_displacement", w["mass_displacement"]),
+                      DofVelocity("dof_velocity", w["dof_velocity"], all_dofs),
+                      SketchCloseness("sketch", w["sketch"], all_dofs)]
     for i, s in enumerate(st):
         if s.kind != "flight" and (i == 0 or i == len(st) - 1):       # standing still before/after
             sup = [c.world_point for c in detection.contacts if c.support and c.first <= s.first <= c.last]
             if sup:
                 centre = np.mean(sup, axis=0)
-                pb.objectives.append(Objective(f"static_balance:{i}", "static_balance", w["static_balance"],
-                                               frames=tuple(range(s.first, s.last + 1)),
-                                               target=tuple(map(float, centre))))
+                pb.objectives.append(StaticBalance(f"static_balance:{i}", w["static_balance"],
+                                                   tuple(range(s.first, s.last + 1)), tuple(map(float, centre))))
     pb.initial_params = initial_params(pb, center_of_mass(ch, motion.tensor()).numpy(), mom)
     return pb
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..rotations import quat_multiply
+from ..rotations_numpy import quat_multiply
 from ..kinematics import tables
 from .terms import GroundMomentum, Keyframe, Problem
 

@@ -24,6 +24,12 @@ class Marker:
     color: tuple[float, float, float] = (0.1, 0.8, 0.2)
 
 
+def contact_markers(detection) -> list[Marker]:
+    """A detection's contacts as markers (green: positional, orange: sliding)."""
+    colors = {"positional": (0.1, 0.8, 0.2), "sliding": (0.95, 0.6, 0.1)}
+    return [Marker(c.world_point, c.first, c.last, colors[c.category]) for c in detection.contacts]
+
+
 def body_mesh(body) -> trimesh.Trimesh | None:
     parts = []
     for s in body.shapes:

@@ -15,9 +15,9 @@ import scipy.sparse as sp
 import torch
 from scipy.sparse.linalg import lsmr
 
-from ..problem import Problem, evaluate, term_sizes
+from ..problem import Problem, evaluate
 from ..problem.casadi_eval import casadi_problem_function
-from .report import SolveReport, violated
+from .report import SolveReport, SolveResult, violated
 from .torch_solver import DEFAULT_TOLERANCES
 
 _STATUS = {"Solve_Succeeded": "converged", "Solved_To_Acceptable_Level": "converged",
@@ -47,8 +47,7 @@ def _nlp(pb: Problem):
     T, n, P = pb.n_frames, pb.character.n_dofs, pb.n_params
     X = ca.MX.sym("x", n * T + P)
     eq, ineq, obj = F(ca.reshape(X[:n * T], n, T), X[n * T:])
-    eq_sizes, ineq_sizes, _ = term_sizes(pb)
-    scale, iscale = pb.row_scales(eq_sizes), pb.inequality_scales(ineq_sizes)
+    scale, iscale = pb.units(pb.equalities), pb.units(pb.inequalities)
     g = ca.vertcat(eq / ca.DM(scale), ineq / ca.DM(iscale)) if iscale.size else eq / ca.DM(scale)
     lbx = np.concatenate([np.nan_to_num(np.tile(pb.lower, T), neginf=-1e20), np.full(P, -1e20)])
     ubx = np.concatenate([np.nan_to_num(np.tile(pb.upper, T), posinf=1e20), np.full(P, 1e20)])
@@ -84,9 +83,9 @@ def kkt_residual(pb: Problem, q, params, active: float = 1e-5) -> dict:
             "active_inequalities": int(rows[neq:].sum()), "active_bounds": int(len(at_bound))}
 
 
-def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None):
-    """IPOPT from q0 (default: the sketch) and params0 (default: fitted to the sketch). Returns
-    (q, params, SolveReport) with the report in the torch solver's shape."""
+def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | None = None) -> SolveResult:
+    """IPOPT from q0 (default: the sketch) and params0 (default: fitted to the sketch), its report
+    in the torch solver's shape (no continuation state)."""
     opt = options or IpoptOptions()
     if opt.hessian not in ("limited-memory", "exact"):
         raise ValueError(f"hessian must be 'limited-memory' or 'exact', got {opt.hessian!r}")
@@ -121,4 +120,4 @@ def solve_casadi(pb: Problem, q0=None, params0=None, options: IpoptOptions | Non
                          rows={"equality_rows": int(neq), "inequality_rows": int(nin), "objective_rows": 0},
                          message=f"IPOPT {st['return_status']} ({opt.hessian} Hessian; "
                                  f"{time.perf_counter() - t_solve:.1f} s in IPOPT, the rest building)")
-    return q, params, report
+    return SolveResult(q, params, report)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -13,8 +14,9 @@ from ..kinematics import forward_kinematics, motion_momentum
 from ..kinematics.between import DEFAULT_SUBSTEPS, between_frames
 from ..kinematics.pressure import pressure_outside
 from ..motion import Motion
-from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem, sole_points
-from ..rotations import quat_angle
+from ..character.geometry import sole_points
+from ..problem import GRAVITY, ContactPoint, GroundClearance, Problem
+from ..rotations_numpy import quat_angle
 
 # statuses: converged | max_iterations | infeasible | interrupted | stopped (by a callback)
 STATUSES = ("converged", "max_iterations", "infeasible", "interrupted", "stopped")
@@ -48,6 +50,16 @@ class SolveReport:
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+
+class SolveResult(NamedTuple):
+    """What a solve gives, from either backend (:func:`~sketchmotion.solve.solve`): the poses
+    ``q`` (T, n), the parameters, the :class:`SolveReport`, and the torch solver's continuation
+    ``state`` (pass it back as ``multipliers`` to resume; None from CasADi)."""
+    q: np.ndarray
+    params: np.ndarray
+    report: SolveReport
+    state: dict | None = None
 
 
 @dataclass

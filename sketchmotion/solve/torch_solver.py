@@ -3,7 +3,7 @@ steps on exact sparse Jacobians (:mod:`.residuals`), framed by feasibility proje
 
 Phase 0 (off by default, ``project_start``) projects the start onto the constraints. Phase 1
 minimizes, for a continuation stage with multipliers lambda (equalities c = 0), nu
-(inequalities g >= 0, Powell-Hestenes-Rockafellar form) and penalty mu,
+(inequalities g >= 0, Powell-Hestenes-Rockafellar form) and penalty mu::
 
     Phi(z) = |r|^2 / 2 + lambda.c + mu/2 |c|^2 + mu/2 |min(0, g - nu/mu)|^2,
 
@@ -16,7 +16,7 @@ few steps, ended early when the merit stops falling) the multipliers are updated
 if the violation fell by 4x, else mu grows tenfold. Gauss-Newton ignores the constraints'
 curvature (multiplier times second derivatives), so phase 1 converges linearly near the end;
 phase 2 therefore projects the iterate onto the constraints again (Levenberg-Marquardt on
-|c|^2 + |min(0, g)|^2, a zero-residual problem where Gauss-Newton converges quadratically) to
+``|c|^2 + |min(0, g)|^2``, a zero-residual problem where Gauss-Newton converges quadratically) to
 the tolerances. DOF bounds (joint limits) hold throughout by an active set.
 """
 from __future__ import annotations
@@ -24,14 +24,14 @@ from __future__ import annotations
 import contextlib
 import gc
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 import torch
 
 from ..problem import Problem, evaluate
-from .report import SolveReport, violated
+from .report import SolveReport, SolveResult, violated
 from .linear import BandedSystem, Held, SparseLDL, single_blas_thread
 from .residuals import Residuals
 
@@ -46,87 +46,54 @@ DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "fl
 
 @dataclass
 class SolveOptions:
-    """Knobs of :func:`solve_torch`. ``callback(info: dict)`` is called after every iteration
-    (return True to stop); ``progress`` shows a tqdm bar."""
-    # The numbers in the comments below were measured when each setting was chosen, under the
-    # objective of that time; they explain the choice, they are not today's results (with the
-    # current objective the broad jump converges in 24 steps to 31.60: README, "Benchmarks").
+    """Settings of :func:`solve_torch`. How each default was chosen, with its measurements:
+    ``docs/solver-settings.md``.
+
+    Attributes:
+        max_iterations: accepted steps at most (60).
+        tolerances: the largest violation per term kind that counts as feasible, in the terms'
+            units (:data:`DEFAULT_TOLERANCES`).
+        rel_gain: converged when near feasible and a step changes the objective by less than
+            this fraction of it (3e-4).
+        handover: the violation under which phase 1 may stop and the final projection take
+            over (1e-2, the terms' units).
+        mu0: the first penalty (2); it grows tenfold after each subproblem unless the
+            violation fell 4x, when the multipliers move instead.
+        mu_max: the largest penalty (1e5).
+        inner_iterations: accepted steps per penalty at most (4).
+        inner_gain: a penalty's subproblem ends early on a step that lowers the merit by less
+            than this fraction of it (1e-2).
+        damping: the first Levenberg-Marquardt damping delta of each subproblem (1e-3).
+        refusal_factor: a refused trial multiplies the damping by this (10; must exceed 1).
+        feasibility: the final projection's target for half the sum of the squared scaled
+            violations (1e-11).
+        restoration_steps: the final projection's steps at most (80).
+        project_start: project the start onto the constraints first (False).
+        geodesic: bend each step by its geodesic acceleration, one more evaluation and solve
+            per trial (True).
+        settle_undamped: settle only on steps taken with at most the first damping (True).
+        remodel: solve a trial again at the same damping with the inequality rows its step
+            crossed in the model, instead of damping it (True); an infeasible end is solved
+            again without (:func:`solve_torch`).
+        progress: show a tqdm bar (True).
+        callback: ``callback(info: dict)`` after every iteration; returning True stops the
+            solve (None).
+    """
     max_iterations: int = 60
     tolerances: dict = field(default_factory=lambda: dict(DEFAULT_TOLERANCES))
-    # Converged: near feasible and the objective moves by under rel_gain of itself a step (see the
-    # loop). 1e-4 stopped most solves only where a storm of refused trials (a remodelled model
-    # kept at growing damping, fixed since) left tiny damped steps; without that artefact the
-    # last steps crawl along the constraints at the largest penalty (Gauss-Newton lacks their
-    # curvature) by about 1e-3 a step: the broad jump without the prior from 16.59 at 28 steps
-    # on to 16.40 at 51. 3e-4 stops there at 16.44 in 40; 1e-3 at 17.06 in 15.
     rel_gain: float = 3e-4
     handover: float = 1e-2
-    # The penalty starts soft and grows tenfold after each subproblem (or, when the violation
-    # fell 4x, the multipliers move instead), to at most 1e5. The start decides the basin.
-    # Measured with two fixed steps per subproblem: broad jump (objective, iterations,
-    # end-to-end seconds) from mu0 = 10 with three steps per
-    # penalty: 29.03, 23, 11.6-12.5; mu0 = 2, two steps: 27.25, 20, 10.4-12.4; mu0 = 3, two
-    # steps: 28.24, 17, 8.3-9.7, but there the heuristic transition poses bend the hips deeper
-    # (105 deg) than the prior's (98), against tests/test_solve.py's prior-crouch check; mu0 = 1,
-    # two steps: 26.47, 23, 12.6. Twist jumps from mu0 = 2: 34.13 in 21 (34.50 in 20 from 10).
-    # Gauss-Newton ignores the constraints' curvature, so a stiffer final penalty settles
-    # sooner and a little higher (mu <= 1e4: the broad jump stops at 40, still falling).
     mu0: float = 2.0
     mu_max: float = 1e5
-    # A penalty's subproblem ends after ``inner_iterations`` accepted steps, or sooner when a
-    # step lowered the merit by less than ``inner_gain`` of it (settled), or the violation fell
-    # 4x. Two fixed steps per penalty stopped longer motions far above their minimum (4 jumps:
-    # objective 161 at the 40-step cap; 16 jumps: 638) while the broad jump converged in 20
-    # (27.25); ending on a settled merit, at most 4 steps: broad jump 37 steps, 26.53; 2 jumps
-    # 32, 63.35 (was 21, 66.97); 4 jumps 28, 124.1; 16 jumps 29, 532.9; twist jumps 31, 33.85
-    # (was 21, 34.13); with the steady-mean stop below, 23, 30, 28, 28 and 26 steps. A gain of
-    # 3e-2 settled the broad jump in 25 steps but left 4 jumps at 133 after 40; three steps at
-    # most sent 2 jumps to 78.5.
     inner_iterations: int = 4
     inner_gain: float = 1e-2
     damping: float = 1e-3
-    # A refused trial multiplies the damping by this (phase 1; the final projection keeps 10: its
-    # ten trials must span 1e-8 to 1e2). Smaller factors settle most examples in fewer steps but
-    # move others into other basins (benchmarks/experiments/continuation_settings.py, 12 cases:
-    # 10: 434 steps; 3: 398, broad jump 24 steps to 28.68 instead of 29 to 32.16, twist jumps 28 to
-    # 27.80 instead of 52 to 28.67, but the stiff-knee adult with the prior infeasible at 60; 4: 391,
-    # the stiff-knee adult at the cap with 140.6 instead of 103.0; 5: 418, stiff-knee infeasible).
     refusal_factor: float = 10.0
     feasibility: float = 1e-11
-    # the final projection's cap: the stiff-knee adult's broad jump without the prior, its spine
-    # on the ball limits, needs 49 steps (reported infeasible at the former 30); where fewer do,
-    # the cap costs nothing
     restoration_steps: int = 80
-    # Projecting the start first costs a third of the broad jump's solve and buys nothing: the
-    # first penalty step (mu = mu0) leaves the constraint manifold anyway, and the objective
-    # ends higher (broad jump: 36.2 with it, 33.0 without); phase 2 projects at the end.
     project_start: bool = False
-    # Bend each step by its geodesic acceleration (:meth:`_Solver.accelerated`: one more
-    # evaluation and solve per trial). With momentum on the intervals between frames (no zigzag
-    # freedom left) the straight steps crawl along the constraints at the largest penalty: 2 jumps
-    # still falling at 80 steps (objective 53.0), 4 jumps at 40, twist jumps 36 steps; bent, the
-    # broad jump, twist jumps, 2 and 4 jumps converge in 23, 23, 23 and 26 steps (objectives
-    # 23.65, 26.29, 47.28, 93.20; with the at-rest ends since, 26, 24, 24, 23 steps). (With central differences and the earlier continuation it had
-    # cost the twist jumps 16 steps.)
     geodesic: bool = True
-    # Settle (the objective test below) only on steps taken with at most the initial damping: the
-    # tight continuation's stop. At a bent active constraint a few trials are refused, and the
-    # heavily damped steps after them change the objective by under 1e-7 without its having
-    # settled (the short jump with its spine on the thorax's limit stopped 1.5% above IPOPT's
-    # minimum after 68 steps; settled on undamped steps, 347 steps to within 1e-7 of it). On by
-    # default since the refusal storms are gone (damped_step): a damped crawl is no longer
-    # called converged (the child's broad jump with free ends and damped trials: at the cap with
-    # 21.90, not 'converged' at 22.09 after 35 steps), and the default cases settle as before.
     settle_undamped: bool = True
-    # A trial refused because its step carried inactive inequality rows (ball limits, sole
-    # clearances) across their bounds is solved again at the same damping with those rows in the
-    # model (:class:`_Remodel`), instead of damped tenfold. With free ends (weights['rest'] = 0,
-    # as when it came): broad jump 23 steps to objective 23.74 instead of 29 to 32.16, twist
-    # jumps 29 to 26.68 instead of 52 to 28.67, the child's and the three-legged creature's broad
-    # jumps 33 and 34 steps (8.01, 21.66) where they crawled to the 60-step cap (21.90, 31.83).
-    # With the rest poses (the default since): broad jump 21 steps against 25, twist jumps 20
-    # against the cap, the one-footed hop 36 against the cap; the stiff-knee adult ends
-    # infeasible, where synthesize falls back on damped trials (feasible at the cap).
     remodel: bool = True
     progress: bool = True
     callback: Callable | None = None
@@ -159,7 +126,7 @@ HELD_MAX = 32
 
 
 class _Solver:
-    """One solve's fixed data: the residual map, its step space (:class:`.residuals.StepSpace`:
+    """One solve's fixed data: the residual map, its step space (:class:`.step_space.StepSpace`:
     quaternions move by rotation vectors, the rest by addition) and the bounds."""
 
     def __init__(self, problem: Problem):
@@ -328,7 +295,7 @@ class _Remodel:
     the active ones) and the step is solved again. A joined row's quadratic counts
     mu/2 (g - nu/mu)^2 at d = 0 where Phi has nothing: :meth:`overcount` is what the predicted
     decrease must lose for it. The joined rows change only separable blocks, so the new
-    Gauss-Newton matrix is the old one updated (:meth:`.residuals.Linearization.gauss_newton`)."""
+    Gauss-Newton matrix is the old one updated (:meth:`.linearization.Linearization.gauss_newton`)."""
 
     def __init__(self, lin, me, mi, ge, act, mu, model):
         self.lin, self.me, self.mi, self.ge, self.act0, self.mu = lin, me, mi, ge, act, mu
@@ -370,12 +337,24 @@ class _Remodel:
 
 
 def solve_torch(problem: Problem, q0=None, params0=None, options: SolveOptions | None = None,
-                multipliers=None):
+                multipliers=None) -> SolveResult:
     """Solve ``problem`` from q0 (default: the sketch) and params0 (default: fitted to the
-    sketch). Returns (q (T, n), params, SolveReport, state) — pass ``multipliers=state`` back
-    with a warm start to resume the continuation where it ended."""
+    sketch); pass ``multipliers=state`` of a previous result with a warm start to resume the
+    continuation where it ended. A solve with remodelled trials (``options.remodel``) that ends
+    infeasible is solved again with damped trials only, whose result is kept when feasible (the
+    remodelled trials take bolder steps, which can end in a basin the projection cannot leave)."""
+    opt = options or SolveOptions()
     with single_blas_thread(), _cyclic_gc_paused():
-        return _solve_torch(problem, q0, params0, options, multipliers)
+        out = SolveResult(*_solve_torch(problem, q0, params0, opt, multipliers))
+        if out.report.status != "infeasible" or not opt.remodel:
+            return out
+        again = SolveResult(*_solve_torch(problem, q0, params0, replace(opt, remodel=False), multipliers))
+    if again.report.status == "infeasible":
+        return out
+    again.report.seconds += out.report.seconds
+    again.report.message = ("the remodelled solve ended infeasible; solved again with damped trials"
+                            + (f": {again.report.message}" if again.report.message else ""))
+    return again
 
 
 def _trend(objs: list, last: int = 10) -> str:

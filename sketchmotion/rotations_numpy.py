@@ -2,7 +2,7 @@
 
 Quaternions are (w, x, y, z). Euler sequences are *intrinsic* and written in upper case,
 as BVH lists its channels: "ZYX" means R = Rz(a) @ Ry(b) @ Rx(c).
-The differentiable torch versions live in :mod:`sketchmotion.kinematics.rotations`.
+The differentiable torch versions live in :mod:`sketchmotion.kinematics.rotations_torch`.
 """
 from __future__ import annotations
 
