@@ -12,6 +12,7 @@ project = "sketchmotion"
 author = "the sketchmotion authors"
 copyright = "2026, the sketchmotion authors"
 extensions = ["myst_nb", "sphinx.ext.autodoc", "sphinx.ext.napoleon", "sphinx.ext.mathjax"]
+napoleon_use_ivar = True            # a dataclass's Attributes as fields of its entry (autodoc lists the members)
 myst_enable_extensions = ["dollarmath"]
 myst_heading_anchors = 3
 nb_execution_mode = "off"            # the tutorials' stored outputs; the tests execute them apart
