@@ -262,6 +262,21 @@ def cmd_render(args) -> int:
     return 0
 
 
+def _detection_arguments(s) -> None:
+    """The detection settings that ``detect`` and ``synthesize`` share."""
+    s.add_argument("--parts", nargs="+", help="constrainable bodies (default: a sketch's parts, else feet, toes, hands)")
+    s.add_argument("--min-frames", type=int, help="n: minimal frames of a constraint (default: 50 ms, >= 2)")
+    s.add_argument("--tol", type=float, default=0.01, help="e: intersection tolerance in metres (0.01)")
+
+
+def _sketch_parts(path: str, max_frames: int | None) -> list[str] | None:
+    """The parts a sketch file or example names (None for motion files or a sketch without)."""
+    if not (_names_sketch(path) or path.lower().endswith((".json", ".toml"))):
+        return None
+    from .synthesis import resolve_sketch
+    return list(resolve_sketch(path, max_frames=max_frames).parts) or None
+
+
 def cmd_detect(args) -> int:
     from .detect import detect
     from .detect.fall import FREE_FALL_TOL, not_falling_freely
@@ -276,7 +291,8 @@ def cmd_detect(args) -> int:
             ground = float(args.ground)
         except ValueError:
             raise SketchmotionError(f"--ground takes auto, none or a height in metres, got {args.ground!r}") from None
-    det = detect(motion, parts=args.parts, n=args.min_frames, e=args.tol, ground=ground, smooth=args.smooth,
+    parts = args.parts or _sketch_parts(args.motion, args.max_frames)
+    det = detect(motion, parts=parts, n=args.min_frames, e=args.tol, ground=ground, smooth=args.smooth,
                  noise_tol=args.noise_tol)
     if args.json:
         det.save(args.json)
@@ -347,9 +363,11 @@ def cmd_synthesize(args) -> int:
             options = IpoptOptions(max_iterations=args.max_iterations)
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
+    from .detect import DetectOptions
+    detection = DetectOptions(parts=args.parts, n=args.min_frames, e=args.tol)
     sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
                      weights=weights or None, start=args.start, progress=not args.quiet,
-                     max_frames=args.max_frames)
+                     max_frames=args.max_frames, detection=detection)
     r = sol.report
     print(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
           + (f" ({r.message})" if r.message else ""), file=sys.stderr)
@@ -489,9 +507,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("detect", help="positional/sliding constraints and ground/flight stages of a motion")
     s.add_argument("motion", help=MOTION_HELP)
-    s.add_argument("--parts", nargs="+", help="constrainable bodies (default: feet, toes, hands)")
-    s.add_argument("--min-frames", type=int, help="n: minimal frames of a constraint (default: 50 ms, >= 2)")
-    s.add_argument("--tol", type=float, default=0.01, help="e: intersection tolerance in metres (0.01)")
+    _detection_arguments(s)
     s.add_argument("--ground", default="auto", help="floor height: auto, none, or metres")
     s.add_argument("--smooth", type=float, default=0.0, help="Gaussian smoothing (frames) before detection")
     s.add_argument("--noise-tol", action="store_true", help="raise the tolerance to 4x the measured jitter")
@@ -528,6 +544,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--weight", action="append", metavar="NAME=VALUE",
                    help="an objective weight (repeatable; the names are sketchmotion.problem.DEFAULT_WEIGHTS'), "
                         "e.g. pressure=10 keeps the push under the feet (off by default)")
+    _detection_arguments(s)
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
 

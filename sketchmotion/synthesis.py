@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .detect import Detection, detect
+from .detect import DetectionError, DetectOptions, Detection, detect
 from .errors import CharacterError, SketchError
 from .limits import SKETCH_FRAMES_MAX, check_frames, total_mass_problem, warn_sketch_size
 from .motion import Motion, Sketch, load_sketch
@@ -41,11 +41,18 @@ def resolve_sketch(sketch, max_frames: int | None = None) -> Sketch:
     raise TypeError(f"sketch must be a Sketch, an example name or a path, got {type(sketch).__name__}")
 
 
-def sketch_contacts(sk: Sketch) -> tuple[Motion, Detection]:
+def sketch_contacts(sk: Sketch, options: DetectOptions | None = None) -> tuple[Motion, Detection]:
     """The sketch's dense motion and its detected contacts and stages (the floor at y = 0), as
-    :func:`synthesize` sees them; SketchError when nothing touches the floor."""
+    :func:`synthesize` sees them, with ``options`` (the sketch's parts unless they name others);
+    SketchError when nothing touches the floor."""
     motion = sk.interpolate()
-    detection = detect(motion, parts=list(sk.parts) or None, ground=0.0)
+    options = options or DetectOptions()
+    if not isinstance(options, DetectOptions):
+        raise TypeError(f"detection must be DetectOptions, got {type(options).__name__}")
+    try:
+        detection = detect(motion, ground=0.0, **options.arguments(sk.parts))
+    except DetectionError as e:
+        raise SketchError(f"sketch {sk.name!r}: {e}") from None
     if not any(c.support for c in detection.contacts):
         raise SketchError("the sketch has no contact with the ground (y = 0), so no stage to push off from: "
                           "check 'parts' and that the feet touch the floor in the keyframes")
@@ -76,7 +83,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
                callback=None, segment_speed=None, rigid_spin: bool = True,
-               max_frames: int | None = None) -> Solution:
+               max_frames: int | None = None, detection: DetectOptions | None = None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
@@ -98,7 +105,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     ``segment_speed`` (rad/s) bounds how fast each body turns between frames (off by default;
     :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
     flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
-    between-frames figures are in ``Solution.quality()['between_frames']``."""
+    between-frames figures are in ``Solution.quality()['between_frames']``. ``detection``
+    (:class:`~sketchmotion.detect.DetectOptions`) sets the contact detection: its tolerance
+    ``e``, minimal frames ``n`` and ``parts`` (default: the sketch's)."""
     kind = options_type(backend)
     if start not in ("crouch", "sketch"):
         raise ValueError(f"start must be 'crouch' or 'sketch', got {start!r}")
@@ -115,7 +124,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     _weighed(sk.character)
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
-    motion, detection = sketch_contacts(sk)
+    motion, detection = sketch_contacts(sk, detection)
     used: list = []
     if (transition_poses is None and warm_start is not None and warm_start.transition_poses
             and _same_transitions(warm_start.detection, detection)):

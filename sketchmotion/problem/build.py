@@ -12,11 +12,11 @@ import torch
 from ..detect import Detection, detect
 from ..character.geometry import contact_triangle, sole_points
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
+from ..errors import SketchError
 from ..motion import Sketch
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, DofVelocity, FlightAngularMomentum,
                     FlightCOM, FlightMomentum, FlightSpin, GroundClearance, GroundMomentum, Keyframe, MassDisplacement, Problem,
-                    QuaternionNorm, SketchCloseness, StaticBalance,
-                    SegmentRotation)
+                    QuaternionNorm, SegmentRotation, SketchCloseness, SlidingPoint, StaticBalance, across)
 
 # The objective's weights, per unit of each term: mass displacement per kg m^2 per frame (each
 # frame's pose from the sketch's, section 7), DOF velocity per rad^2 or m^2 per frame pair,
@@ -217,7 +217,15 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         fk = forward_kinematics(ch, motion.tensor())
         mom = motion_interval_momentum(ch, motion.tensor(), fps)
     R, p = fk.R.numpy(), fk.p.numpy()
+    slides = [c for c in contacts if c.category == "sliding" and c.support]
     for c in contacts:
+        if c.category == "sliding" and c.support:
+            # a body whose parent slides over the same frames follows it (the toes of a gliding
+            # foot): its own line would repeat the parent's rows where both lie flat
+            parent = ch.body(c.body).parent
+            if not any(d.body == parent and d.first <= c.first and c.last <= d.last for d in slides):
+                pb.equalities.append(_sliding_term(ch, c))
+            continue
         if c.category != "positional" or not c.support:
             continue
         b = ch.body_index(c.body)
@@ -240,6 +248,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     # first
     M, T = ch.total_mass, motion.n_frames
     st = detection.stages
+    rest = _at_rest(mom, M)
     for i, s in enumerate(st):
         frames = tuple(range(s.first, s.last + 1))
         if s.kind == "flight":
@@ -269,8 +278,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                     tuple(map(float, slope if flight_in else np.zeros(3))),
                     tuple(map(float, slope if flight_out else np.zeros(3))),
                     scale=M if qty == "linear" else 0.1 * M, knots=knots))
-                # the motion's first and last stages: on the ground, at rest before and after
-                for end, at in (("first", i == 0), ("last", i == len(st) - 1)):
+                # the motion's first and last stages on the ground: at rest there where the sketch is
+                for end, at in (("first", i == 0 and rest[0]), ("last", i == len(st) - 1 and rest[1])):
                     if at:
                         pb.equalities.append(CurveEnd(f"at_rest:{i}:{qty}:{end}", name, end,
                                                       scale=M if qty == "linear" else 0.1 * M))
@@ -292,8 +301,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     # settles the ends (the broad jump's last frame: knees 2 deg, 18 without); stiffer pins
     # cost figure 6's dip (the takeoff's sagittal p1 - p2: 5.0 kg m^2/s without, 3.3 at 3, 0.2
     # at 10).
-    for i, f in ((0, 0), (len(st) - 1, T - 1)):
-        if st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
+    for i, f, still in ((0, 0, rest[0]), (len(st) - 1, T - 1, rest[1])):
+        if still and st[i].kind != "flight" and st[i].last - st[i].first >= 3 and w["rest"] > 0:
             pb.objectives.append(Keyframe(f"rest:{f}", (f,) * len(joint_dofs), tuple(joint_dofs),
                                           tuple(float(motion.q[f, d]) for d in joint_dofs), hard=False,
                                           weight=w["rest"]))
@@ -323,7 +332,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                       DofVelocity("dof_velocity", w["dof_velocity"], all_dofs),
                       SketchCloseness("sketch", w["sketch"], all_dofs)]
     for i, s in enumerate(st):
-        if s.kind != "flight" and (i == 0 or i == len(st) - 1):       # standing still before/after
+        if s.kind != "flight" and ((i == 0 and rest[0]) or (i == len(st) - 1 and rest[1])):   # standing still
             sup = [c.world_point for c in detection.contacts if c.support and c.first <= s.first <= c.last]
             if sup:
                 centre = np.mean(sup, axis=0)
@@ -331,6 +340,32 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                                    tuple(range(s.first, s.last + 1)), tuple(map(float, centre))))
     pb.initial_params = initial_params(pb, center_of_mass(ch, motion.tensor()).numpy(), mom)
     return pb
+
+
+# a motion begins (ends) at rest where the sketch's COM moves slower than this (m/s) and its
+# angular momentum is under 0.1 M times it over its first (last) interval
+REST_SPEED = 0.05
+
+
+def _at_rest(mom, M: float) -> tuple[bool, bool]:
+    """Whether the sketch is at rest over its first and its last interval."""
+    P, L = mom.linear.numpy(), mom.angular.numpy()
+    still = lambda k: bool(np.linalg.norm(P[k]) < M * REST_SPEED and np.linalg.norm(L[k]) < 0.1 * M * REST_SPEED)  # noqa: E731
+    return (still(0), still(-1)) if len(P) else (True, True)
+
+
+def _sliding_term(ch, c) -> SlidingPoint:
+    """The :class:`SlidingPoint` of a detected sliding contact: its point on the world line or
+    plane the detection fitted (on the floor, not a hair below it); SketchError for a line or
+    plane without a usable axis."""
+    try:
+        normals = across(c.world_axis, c.shape)
+    except ValueError as e:
+        raise SketchError(f"sliding contact of {c.body!r} over frames {c.first}..{c.last}: {e}") from None
+    origin = np.asarray(c.world_point, dtype=np.float64)
+    origin[1] = max(origin[1], 0.0)
+    return SlidingPoint(f"sliding:{c.body}:{c.first}", ch.body_index(c.body), tuple(map(float, c.local_point)),
+                        tuple(map(float, origin)), normals, tuple(range(c.first, c.last + 1)))
 
 
 def initial_params(pb: Problem, C: np.ndarray, mom) -> np.ndarray:

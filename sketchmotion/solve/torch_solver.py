@@ -41,7 +41,7 @@ from .residuals import Residuals
 DEFAULT_TOLERANCES = {"keyframe": 1e-6, "contact": 1e-5, "flight_com": 2e-8, "flight_angmom": 1e-6,
                       "ground_linear": 1e-5, "ground_angular": 1e-6, "quaternion_norm": 1e-9,
                       "clearance": 1e-5, "curve_shape": 1e-3, "at_rest": 1e-6,
-                      "ball_limit": 1e-6, "flight_spin": 1e-6, "segment_rotation": 1e-6}
+                      "ball_limit": 1e-6, "flight_spin": 1e-6, "segment_rotation": 1e-6, "sliding": 1e-5}
 
 
 @dataclass

@@ -19,12 +19,13 @@ from .keyframe import Keyframe
 from .objectives import DofVelocity, MassDisplacement, Objective, SketchCloseness, StaticBalance
 from .pressure import CenterOfPressure, pressure_rows
 from .problem import Problem
+from .sliding import SlidingPoint, across
 from .spin import COS_FLOOR, SERIES_BELOW, FlightSpin, spin_tables, theta_over_sin, theta_over_sin_series
 from .turns import SegmentRotation
 
 __all__ = ["COS_FLOOR", "GRAVITY", "KINDS", "SERIES_BELOW", "BallLimit", "CenterOfPressure", "ContactPoint",
            "CurveEnd", "CurveShape", "DofVelocity", "FlightAngularMomentum", "FlightCOM", "FlightMomentum",
            "FlightSpin", "GroundClearance", "GroundMomentum", "Keyframe", "MassDisplacement", "Objective",
-           "Problem", "QuaternionNorm", "SegmentRotation", "SketchCloseness", "StaticBalance", "Term", "curve",
-           "curve_basis", "curve_shape", "kind_of", "pressure_rows", "register", "spin_tables", "theta_over_sin",
+           "Problem", "QuaternionNorm", "SegmentRotation", "SketchCloseness", "SlidingPoint", "StaticBalance", "Term", "curve",
+           "curve_basis", "curve_shape", "across", "kind_of", "pressure_rows", "register", "spin_tables", "theta_over_sin",
            "theta_over_sin_series"]
