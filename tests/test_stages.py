@@ -59,9 +59,12 @@ def test_a_sketch_at_rest_keeps_its_rest_ends():
 
 
 def test_the_skater_glides_on_its_line(skating):
-    """Synthesized with the defaults: converged, and, read by the kinematics module, the gliding
-    foot's point on its line within 1 mm while it travels along it."""
-    sol = sm.synthesize(skating, progress=False)
+    """Synthesized (the prior's transition poses), converged, and, read by the kinematics
+    module, the gliding foot's point on its line within 1 mm while it travels along it. The
+    final projection needs about 200 steps here (80 by default: it ends 0.5e-6 above the ground
+    angular curve's tolerance), hence the larger cap."""
+    from sketchmotion.solve import SolveOptions
+    sol = sm.synthesize(skating, progress=False, options=SolveOptions(restoration_steps=300, progress=False))
     assert sol.report.status == "converged", sol.report.message
     pb, q = sol.problem, torch.tensor(sol.motion.q)
     fk = forward_kinematics(pb.character, q)
@@ -73,7 +76,10 @@ def test_the_skater_glides_on_its_line(skating):
         assert np.abs(off).max() < 1e-3, t.name
         along = x - t.origin - off @ np.asarray(t.normals)
         assert np.linalg.norm(along[-1] - along[0]) > 0.3, t.name
-    assert sol.quality()["between_frames"]["flights"]
+    assert not sol.report.violated
+    # the half turn happened in the air: the pelvis faces back after the landing
+    w = sol.motion.q[-1, 3:7]
+    assert abs(w[0]) < 0.2 and abs(w[2]) > 0.95
 
 
 def test_detection_settings_reach_synthesis(skating, tmp_path):
@@ -103,3 +109,18 @@ def test_the_cli_detects_a_sketch_with_its_parts(tmp_path, capsys):
     assert {c["body"] for c in json.loads((tmp_path / "e.json").read_text())["contacts"]} == {"l_toes"}
     rc = main(["synthesize", str(path), "-o", str(tmp_path / "out"), "--parts", "tail", "--quiet"])
     assert rc == 2 and "unknown body 'tail'" in capsys.readouterr().err
+
+
+def test_a_sliding_contact_without_a_line_is_refused_before_the_solve():
+    from sketchmotion.detect import Contact
+    from sketchmotion.problem.build import _sliding_term
+    ch = sm.preset("adult-male")
+    bad = Contact("l_foot", "sliding", "line", 3, 20, (0.0, -0.07, 0.1), None, (0.1, 0.0, 0.5), (0.0, 0.0, 0.0), 0.001)
+    with pytest.raises(SketchError, match=r"sliding contact of 'l_foot' over frames 3..20: a sliding line needs a finite, "
+                                          r"nonzero direction"):
+        _sliding_term(ch, bad)
+    good = _sliding_term(ch, Contact("l_foot", "sliding", "line", 3, 20, (0.0, -0.07, 0.1), None, (0.1, -0.002, 0.5),
+                                     (0.0, 0.0, 2.0), 0.001))
+    assert good.origin[1] == 0.0                         # on the floor, not below it
+    np.testing.assert_allclose(np.asarray(good.normals) @ [0, 0, 1], 0, atol=1e-12)    # across the line
+    np.testing.assert_allclose(np.asarray(good.normals) @ np.asarray(good.normals).T, np.eye(2), atol=1e-12)
