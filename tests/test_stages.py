@@ -43,7 +43,9 @@ def test_sliding_contacts_enter_the_problem(skating):
     # found sliding too, follow it)
     assert {(pb.character.body_names[t.body], t.frames[0], t.frames[-1]) for t in slides} == \
         {("l_foot", 0, 24), ("l_foot", 38, 75)}
-    assert all(len(t.normals) == 2 for t in slides)
+    # per glide: the sole's three points on the floor, the point kept on its line across it
+    assert sorted(len(t.normals) for t in slides) == [1] * 8
+    assert sum(t.normals == ((0.0, 1.0, 0.0),) for t in slides) == 6
     # the sketch is on its lines (to the detection's tolerance) and moving along them
     ev = sm.problem.evaluate(pb, torch.tensor(pb.q_sketch), torch.tensor(pb.initial_params))
     assert max(float(ev.equalities[t.name].abs().max()) for t in slides) < 0.01
@@ -59,12 +61,9 @@ def test_a_sketch_at_rest_keeps_its_rest_ends():
 
 
 def test_the_skater_glides_on_its_line(skating):
-    """Synthesized (the prior's transition poses), converged, and, read by the kinematics
-    module, the gliding foot's point on its line within 1 mm while it travels along it. The
-    final projection needs about 200 steps here (80 by default: it ends 0.5e-6 above the ground
-    angular curve's tolerance), hence the larger cap."""
-    from sketchmotion.solve import SolveOptions
-    sol = sm.synthesize(skating, progress=False, options=SolveOptions(restoration_steps=300, progress=False))
+    """Synthesized with the defaults: converged, and, read by the kinematics module, the gliding
+    foot's sole on the floor and its point on its line within 1 mm while it travels along it."""
+    sol = sm.synthesize(skating, progress=False)
     assert sol.report.status == "converged", sol.report.message
     pb, q = sol.problem, torch.tensor(sol.motion.q)
     fk = forward_kinematics(pb.character, q)

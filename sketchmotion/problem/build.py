@@ -221,10 +221,10 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     for c in contacts:
         if c.category == "sliding" and c.support:
             # a body whose parent slides over the same frames follows it (the toes of a gliding
-            # foot): its own line would repeat the parent's rows where both lie flat
+            # foot): its own rows would repeat the parent's where both lie flat
             parent = ch.body(c.body).parent
             if not any(d.body == parent and d.first <= c.first and c.last <= d.last for d in slides):
-                pb.equalities.append(_sliding_term(ch, c))
+                pb.equalities += _sliding_terms(ch, c)
             continue
         if c.category != "positional" or not c.support:
             continue
@@ -366,6 +366,23 @@ def _sliding_term(ch, c) -> SlidingPoint:
     origin[1] = max(origin[1], 0.0)
     return SlidingPoint(f"sliding:{c.body}:{c.first}", ch.body_index(c.body), tuple(map(float, c.local_point)),
                         tuple(map(float, origin)), normals, tuple(range(c.first, c.last + 1)))
+
+
+def _sliding_terms(ch, c) -> list:
+    """A sliding support as the problem holds it: the body's sole flat on the floor (its contact
+    triangle on the plane y = 0, as a planted foot's) and, on a line, the detected point kept
+    from drifting across it (the horizontal normal's row). Held by one point alone, the sole
+    could pitch and roll about it, its other points kept up by their clearance rows only: the
+    skater's final projection then took 197 steps instead of 6."""
+    term = _sliding_term(ch, c)
+    b = ch.bodies[term.body]
+    sole = contact_triangle(sole_points(b))
+    frames = term.frames
+    out = [SlidingPoint(f"sliding:{c.body}:{c.first}:{k}", term.body, tuple(map(float, x)), (0.0, 0.0, 0.0),
+                        ((0.0, 1.0, 0.0),), frames) for k, x in enumerate(sole)]
+    if c.shape == "line":
+        out.append(replace(term, normals=term.normals[1:]))        # the first normal is the vertical one
+    return out
 
 
 def initial_params(pb: Problem, C: np.ndarray, mom) -> np.ndarray:
