@@ -1,9 +1,9 @@
 """The term kinds of the spacetime problem, one home each (their data, torch rows, CasADi rows,
 row layout and per-frame derivative), and the :class:`Problem` that lists them.
 
-Equalities (rows = 0): keyframes, positional contact points, the flight COM parabola, its
-momentum and constant angular momentum, the flight's rigid spin reading, ground-stage momentum
-curves (figure 6) and their ends, unit quaternions. Inequalities (rows >= 0): ground clearance,
+Equalities (rows = 0): keyframes, positional contact points, sliding points (on a line or
+plane), the flight COM parabola, its momentum and constant angular momentum, the flight's rigid
+spin reading, ground-stage momentum curves (figure 6) and their ends, unit quaternions. Inequalities (rows >= 0): ground clearance,
 ball-joint limits, each body's turn per frame, the curves' shape conditions, the centre of
 pressure over the support. Objectives: mass displacement from the sketch, DOF velocity,
 closeness to the sketch's DOFs, static balance, and the soft forms of the constraint kinds.
