@@ -124,15 +124,15 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     _weighed(sk.character)
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
-    motion, detection = sketch_contacts(sk, detection)
+    motion, found = sketch_contacts(sk, detection)
     used: list = []
     if (transition_poses is None and warm_start is not None and warm_start.transition_poses
-            and _same_transitions(warm_start.detection, detection)):
+            and _same_transitions(warm_start.detection, found)):
         # an edit of the same motion: keep the poses the previous solve was given (no new IK)
         transition_poses, used = dict(warm_start.transition_poses), list(warm_start.report.prior_examples)
     elif transition_poses is None and prior is not None and use_prior:
-        transition_poses = suggest_transition_poses(motion, detection, resolve_prior(prior), used)
-    pb = build_problem(sk, detection, weights=weights, shape=shape, transition_poses=transition_poses,
+        transition_poses = suggest_transition_poses(motion, found, resolve_prior(prior), used)
+    pb = build_problem(sk, found, weights=weights, shape=shape, transition_poses=transition_poses,
                        segment_speed=segment_speed, rigid_spin=rigid_spin)
     if warm_start is None:
         q0 = crouch_start(pb) if start == "crouch" else with_transition_poses(pb, pb.q_sketch)
@@ -150,7 +150,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     q, params, report, state = solve(pb, backend, q0, p0, options, multipliers=state if backend == "torch" else None)
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
-    return Solution(out, pb, params, report, state=state, detection=detection, transition_poses=transition_poses)
+    return Solution(out, pb, params, report, state=state, detection=found, transition_poses=transition_poses)
 
 
 def _weighed(ch):

@@ -86,10 +86,11 @@ def test_coloured_jacobian_is_the_dense_one(kind, role):
 
 def test_every_kind_is_checked():
     """Each kind's module registers it; an unregistered term is refused by both evaluators."""
-    assert len(KINDS) >= 18 and all(hasattr(k, "example") for k in KINDS.values())
     from dataclasses import dataclass
 
     from sketchmotion.problem.terms import Term
+    # every kind brings its own example (the base's refuses), so CASES covers each
+    assert len(KINDS) >= 19 and all(k.example.__func__ is not Term.example.__func__ for k in KINDS.values())
 
     @dataclass(frozen=True)
     class Elsewhere(Term):

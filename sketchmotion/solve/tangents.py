@@ -25,7 +25,7 @@ class StepAxes:
 
     def __init__(self, character, space: StepSpace):
         ch = self.character = character
-        self.space, self.nt, self.n = space, space.nt, space.n
+        self.nt, self.n = space.nt, space.n
         self.axes = ax = CoordinateAxes(ch)
         of_q = {int(a) + i: int(b) + i for a, b in ax.trans for i in range(3)}
         of_q.update({int(a): int(b) for a, b in zip(ax.es, ax.ed)})

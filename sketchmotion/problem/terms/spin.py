@@ -91,10 +91,6 @@ class FlightSpin(Term):
     def layout(self, problem):
         return repeat(self.frames, 3), ()            # frame a: frames a - 1, a, a + 1
 
-    def turn_frames(self):
-        f = np.asarray(self.frames)
-        return np.unique(np.concatenate([f - 1, f, f + 1]))
-
     def tables(self, problem):
         """The term's frames (F,) and its bodies' covariances and inertias as (3, 3, B, 1)
         tensors, level order."""
