@@ -21,6 +21,7 @@ from .retarget import retarget_pose
 from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
 
 POSE_INDEX = {"takeoff": 0, "landing": 1}
+POSES = tuple(POSE_INDEX)
 MASS_POINTS = ("lower_body", "upper_body", "arms")
 
 
@@ -52,10 +53,20 @@ class TransitionEditor:
         self.poses = [motion.q[f].copy() for f in self.frames]
         self.targets = transition.mass_points.copy()
         self.suggestion = None
+        self.fallback: dict[str, str] = {}       # pose -> why the prior does not suggest it
         if prior is not None and len(prior):
             # neighbours learned on other skeletons are rescaled to this one (equation 7)
-            self.suggestion = prior.suggest(transition.features, default=known_default_mass_points(motion.character))
-            self.targets = self.suggestion.mass_points.copy()
+            s = prior.suggest(transition.features, default=known_default_mass_points(motion.character))
+            self.fallback = prior_fallback(transition, s)
+            if len(self.fallback) < 2:
+                self.suggestion = s
+                for k, pose in enumerate(POSES):
+                    if pose not in self.fallback:
+                        self.targets[k] = s.mass_points[k]
+
+    def suggested(self, pose: str) -> bool:
+        """Whether the prior suggests this pose (else its targets are the sketch's own)."""
+        return self.suggestion is not None and pose not in self.fallback
 
     def _frame(self, k: int) -> np.ndarray:
         x = self.tr.heading[k]
@@ -88,14 +99,14 @@ class TransitionEditor:
     def reset(self, pose: str) -> IKResult:
         """Targets back to the prior's suggestion (the sketch's own mass points without one), re-posed."""
         k = _pose_index(pose)
-        self.targets[k] = (self.tr.mass_points if self.suggestion is None else self.suggestion.mass_points)[k]
+        self.targets[k] = (self.suggestion.mass_points if self.suggested(pose) else self.tr.mass_points)[k]
         return self.apply_suggestion(pose)
 
     def ik_job(self, pose: str) -> IKJob:
         """The IK problem that poses the character to meet the current targets of ``pose``."""
         k = _pose_index(pose)
         ch, init = self.motion.character, None
-        s = self.suggestion
+        s = self.suggestion if self.suggested(POSES[k]) else None
         q_ref = self.motion.q[self.frames[k]]
         pose = None if s is None else (s.takeoff_pose if k == 0 else s.landing_pose)
         if pose is not None and s.skeleton == ch.name:
@@ -143,6 +154,30 @@ class TransitionEditor:
         return self.prior.add(Example(self.tr.features, mp, "user", self.motion.name,
                                       self.motion.character.name, self.poses[0], self.poses[1],
                                       {"takeoff_frame": self.frames[0], "landing_frame": self.frames[1]}))
+
+
+# The prior's examples are jumps: takeoffs from and landings on the feet. A transition from or
+# onto another stage (a bar's release, a handstand's) has no similar example (the paper's
+# handspring: "there were no handstands within the learning example database").
+PRIOR_STAGES = ("ground",)
+# Scaled-feature distance past which the nearest example is not similar: the seed's examples
+# lie 0.37 (median) and at most 0.98 from their own nearest other.
+FAR = 2.0
+
+
+def prior_fallback(transition: Transition, suggestion) -> dict[str, str]:
+    """pose -> why the prior's ``suggestion`` is not used for it (both poses or neither): a
+    stage the prior has no example of on either side, or no example within :data:`FAR`."""
+    other = [f"{side} a {kind} stage" for side, kind in zip(("leaves", "reaches"), transition.stages)
+             if kind not in PRIOR_STAGES]
+    nearest = float(suggestion.distances[0])
+    if other:        # its features (landing angle, foot speeds) describe a flight between feet
+        why = f"the prior's examples fly from the feet to the feet; this flight {' and '.join(other)}"
+    elif nearest > FAR:
+        why = f"the prior's nearest example is {nearest:.2f} away in scaled features (similar: under {FAR})"
+    else:
+        return {}
+    return {pose: why for pose in POSES}
 
 
 def _skeleton(name: str | None) -> Character | None:

@@ -50,7 +50,7 @@ def sketch_contacts(sk: Sketch, options: DetectOptions | None = None) -> tuple[M
     if not isinstance(options, DetectOptions):
         raise TypeError(f"detection must be DetectOptions, got {type(options).__name__}")
     try:
-        detection = detect(motion, ground=0.0, **options.arguments(sk.parts))
+        detection = detect(motion, ground=0.0, keys=[k.frame for k in sk.keyframes], **options.arguments(sk.parts))
     except DetectionError as e:
         raise SketchError(f"sketch {sk.name!r}: {e}") from None
     if not any(c.support for c in detection.contacts):
@@ -63,18 +63,23 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
     """Takeoff and landing poses of every transition: the prior's mass points (section 5.1),
     reached by IK with the supporting contacts held; frame -> pose. ``used`` collects, per
     transition, the prior's examples behind the suggestion (ids, similarity weights)."""
-    from .posing import POSE_INDEX, TransitionEditor, apply_suggestions
+    from .posing import POSE_INDEX, POSES, TransitionEditor, apply_suggestions
     from .transitions import transitions
     out = {}
     editors = [TransitionEditor(motion, detection, tr, prior) for tr in transitions(motion, detection)]
-    requests = [(ed, pose) for ed in editors for pose in ("takeoff", "landing")]
+    # a pose the prior has nothing similar for keeps the sketch's (no transition term there)
+    requests = [(ed, pose) for ed in editors for pose in POSES if ed.suggested(pose)]
     for (ed, pose), res in zip(requests, apply_suggestions(requests)):
         out[ed.frames[POSE_INDEX[pose]]] = res.q
     for ed in editors:
-        if used is not None and ed.suggestion is not None:
-            used.append({"takeoff": ed.frames[0], "landing": ed.frames[1],
-                         "examples": [int(i) for i in ed.suggestion.neighbours],
-                         "weights": [round(float(w), 4) for w in ed.suggestion.weights]})
+        if used is not None and (ed.suggestion is not None or ed.fallback):
+            entry = {"takeoff": ed.frames[0], "landing": ed.frames[1]}
+            if ed.suggestion is not None:
+                entry.update(examples=[int(i) for i in ed.suggestion.neighbours],
+                             weights=[round(float(w), 4) for w in ed.suggestion.weights])
+            if ed.fallback:
+                entry["fallback"] = {pose: f"the sketch's pose: {why}" for pose, why in ed.fallback.items()}
+            used.append(entry)
     return out
 
 

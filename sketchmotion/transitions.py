@@ -35,6 +35,7 @@ class Transition:
     mass_points: np.ndarray  # (2, 3, 3)
     support: np.ndarray    # (2, 3) world centres of support at takeoff and landing
     heading: np.ndarray    # (2, 3) the frames' x axes (world)
+    stages: tuple[str, str] = ("ground", "ground")   # the kinds of the stages it leaves and reaches
 
 
 def group_masses(ch: Character) -> np.ndarray:
@@ -174,7 +175,7 @@ def transitions(motion: Motion, detection: Detection) -> list[Transition]:
             mps[k] = (G[t] - s) @ Fr.T
             supports.append(s)
             heads.append(Fr[0])
-        out.append(Transition(t0, t1, x, mps, np.array(supports), np.array(heads)))
+        out.append(Transition(t0, t1, x, mps, np.array(supports), np.array(heads), (a.kind, b.kind)))
         prev_d = D
     return out
 

@@ -1,5 +1,5 @@
-"""Constrained stages beyond planted feet: sliding contacts in the problem, motions that begin
-or end moving, detection settings through synthesis."""
+"""Constrained stages beyond planted feet: sliding contacts, bars, hands, raised surfaces, motions
+that begin or end moving, detection settings through synthesis."""
 import json
 
 import numpy as np
@@ -11,29 +11,14 @@ from sketchmotion.detect import DetectOptions
 from sketchmotion.errors import SketchError
 from sketchmotion.examples import example_path
 from sketchmotion.kinematics import forward_kinematics
-from sketchmotion.problem import CurveEnd, SlidingPoint, build_problem
-
-
-def skating_sketch() -> sm.Sketch:
-    """The adult gliding on the left foot along +z (the right knee bent, its foot lifted), a
-    jump with a half turn about the vertical, and the glide on along the same line."""
-    ch = sm.preset("adult-male")
-    y0 = ch.default_q()[1]
-    c = np.cos(np.pi / 4)
-    keys = [(0, y0, 0.0, (1, 0, 0, 0), 1.2), (24, y0, 1.6, (1, 0, 0, 0), 1.2), (31, y0 + 0.25, 2.05, (c, 0, c, 0), None),
-            (38, y0, 2.5, (0, 0, 1, 0), 1.2), (75, y0, 2.5 + 37 / 30 * 1.8, (0, 0, 1, 0), 1.2)]
-    out = []
-    for f, y, z, quat, knee in keys:
-        v = {"pelvis:tx": 0.0, "pelvis:ty": y, "pelvis:tz": z, "pelvis:quat": quat}
-        if knee is not None:
-            v["r_shank:rx"] = knee
-        out.append(sm.Keyframe(f, v))
-    return sm.Sketch(ch, 76, 30.0, tuple(out), "skating", ("l_foot", "l_toes", "r_foot", "r_toes"))
+from sketchmotion.problem import ContactPoint, CurveEnd, SlidingPoint, build_problem
 
 
 @pytest.fixture(scope="module")
 def skating():
-    return skating_sketch()
+    """The adult gliding on the left foot along +z (the right knee bent, its foot lifted), a
+    jump with a half turn about the vertical, and the glide on along the same line."""
+    return sm.load_sketch(example_path("skating"))
 
 
 def test_sliding_contacts_enter_the_problem(skating):
@@ -123,3 +108,84 @@ def test_a_sliding_contact_without_a_line_is_refused_before_the_solve():
     assert good.origin[1] == 0.0                         # on the floor, not below it
     np.testing.assert_allclose(np.asarray(good.normals) @ [0, 0, 1], 0, atol=1e-12)    # across the line
     np.testing.assert_allclose(np.asarray(good.normals) @ np.asarray(good.normals).T, np.eye(2), atol=1e-12)
+
+
+def _line_distance(x, point, direction):
+    d = np.asarray(direction) / np.linalg.norm(direction)
+    r = x - np.asarray(point)
+    return np.linalg.norm(r - np.outer(r @ d, d), axis=1)
+
+
+@pytest.fixture(scope="module")
+def high_bar():
+    return sm.load_sketch(example_path("high-bar"))
+
+
+def test_the_bar_is_found_from_the_hands_at_the_hangs_keys(high_bar):
+    """The sketch keys the hands on the bar at the swing's three keys only; in between its
+    interpolated hands leave the bar by centimetres, yet the hang is one stage on both hands."""
+    from sketchmotion.synthesis import sketch_contacts
+    m, det = sketch_contacts(high_bar)
+    assert [(s.kind, s.first, s.last) for s in det.stages] == [("bar", 0, 18), ("flight", 19, 33), ("ground", 34, 50)]
+    bar, = det.environment.bars
+    assert bar.bodies == ("l_hand", "r_hand") and abs(bar.direction[0]) > 0.999 and bar.point[1] > 2.4
+    grips = [c for c in det.contacts if c.surface is None and c.support]
+    assert {(c.body, c.first, c.last) for c in grips} == {("l_hand", 0, 18), ("r_hand", 0, 18)}
+    fk = forward_kinematics(m.character, m.tensor())
+    for c in grips:
+        b = m.character.body_index(c.body)
+        x = np.einsum("tij,j->ti", fk.R[:19, b].numpy(), c.local_point) + fk.p[:19, b].numpy()
+        off = _line_distance(x, bar.point, bar.direction)
+        assert off[[0, 10, 18]].max() < 1e-3 and off.max() > 0.05         # on it at the keys, not between
+    # without the keys the detector sees only the pauses at the swing's ends
+    from sketchmotion.detect import detect
+    plain = detect(m, parts=list(high_bar.parts), ground=0.0)
+    assert plain.stages[0].kind == "flight"
+    # the standing hands at the sides after the landing hold nothing up
+    assert not [c for c in det.contacts if c.support and c.body.endswith("hand") and c.first >= 34]
+    assert json.loads(json.dumps(det.to_dict()))["environment"]["bars"][0]["bodies"] == ["l_hand", "r_hand"]
+
+
+def test_the_high_bar_swings_on_its_bar(high_bar):
+    """Synthesized with the defaults: converged; read by the kinematics module, both grips on
+    the bar within 1 mm over the whole hang while the hands turn about it; the flight physical
+    between the frames; the transition poses the sketch's, as the prior has no bar releases."""
+    sol = sm.synthesize(high_bar, progress=False)
+    assert sol.report.status == "converged", sol.report.message
+    bar, = sol.detection.environment.bars
+    fk = forward_kinematics(sol.problem.character, torch.tensor(sol.motion.q))
+    R, p = fk.R.numpy(), fk.p.numpy()
+    grips = [t for t in sol.problem.equalities if isinstance(t, ContactPoint) and t.frames[-1] <= bar.last]
+    assert len(grips) == 4                               # two points on the bar per hand
+    for t in grips:
+        f = list(t.frames)
+        x = np.einsum("tij,j->ti", R[f, t.body], t.local) + p[f, t.body]
+        assert np.linalg.norm(x - t.world, axis=1).max() < 1e-3
+        assert _line_distance(x, bar.point, bar.direction).max() < 1e-3
+    h = sol.problem.character.body_index("l_hand")
+    turn = np.degrees(np.arccos(np.clip((np.trace(R[0, h].T @ R[bar.last, h]) - 1) / 2, -1, 1)))
+    assert turn > 45.0                                   # the grip turns about the bar
+    _assert_flights_physical(sol)
+    fallback, = sol.report.prior_examples
+    assert set(fallback["fallback"]) == {"takeoff", "landing"} and "bar stage" in fallback["fallback"]["takeoff"]
+    assert not [t for t in sol.problem.objectives if t.name.startswith("transition:")]
+    assert {"clearance:l_hand", "clearance:r_hand"} <= {t.name for t in sol.problem.inequalities}
+
+
+def _assert_flights_physical(sol):
+    """Issue 28's between-frames figures: L constant within 1% read by central differences of
+    the rigid bodies, the C2-interpolated COM within 3 mm of the ballistic path."""
+    flights = sol.quality()["between_frames"]["flights"]
+    assert flights
+    for f in flights:
+        assert f["angular_momentum_relative"] <= 0.01 and f["smooth_com_off_path"] <= 3e-3, f
+
+
+def test_a_bar_held_by_one_hand_is_refused_before_the_solve(high_bar):
+    data = high_bar.to_dict()
+    data["keyframes"][1]["values"]["r_upper_arm:quat"] = [1.0, 0.0, 0.0, 0.0]   # the right arm down mid-swing
+    from sketchmotion.motion import sketch_from_dict
+    one = sketch_from_dict(data)
+    with pytest.raises(SketchError, match=r"sketch 'high-bar': the bar stage over frames 0..18 is gripped by 'l_hand' "
+                                          r"alone; a hanging stage needs both hands"):
+        build_problem(one)

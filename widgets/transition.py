@@ -114,8 +114,11 @@ class TransitionPoseWidget(View):
     def _refresh(self) -> None:
         ed, pose = self.editor, self.pose.value
         res = self.results[(self.which.value, pose)]
-        src = "the prior's suggestion" if ed.suggestion is not None else "the sketch's pose (no prior examples)"
-        used = "" if ed.suggestion is None else f" (examples {', '.join(map(str, ed.suggestion.neighbours))})"
+        if ed.suggested(pose):
+            src = f"the prior's suggestion (examples {', '.join(map(str, ed.suggestion.neighbours))})"
+        else:
+            src = f"the sketch's pose ({ed.fallback.get(pose, 'no prior examples')})"
+        used = ""
         self.info.value = (f"targets from {src}{used}; IK meets them to {1000 * res.mass_point_error:.1f} mm "
                            f"in {res.iterations} iterations. Dots: mass points, crosses: targets "
                            "(green lower body, orange upper body, purple arms).")

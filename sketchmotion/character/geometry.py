@@ -43,6 +43,15 @@ def sole_points(body, tol: float = 0.01) -> np.ndarray:
     return s[s[:, 1] <= s[:, 1].min() + tol]
 
 
+def face_points(body, point, normal, tol: float = 0.01) -> np.ndarray:
+    """Body-frame surface samples within ``tol`` of the body's face that rests on a plane
+    through body point ``point`` with (body-frame, outward from the surface) ``normal``: a
+    palm's points when a flat hand is planted, a kneecap's when a knee is."""
+    s = surface_samples(body)
+    h = (s - np.asarray(point)) @ np.asarray(normal)
+    return s[h <= h.min() + tol]
+
+
 def contact_triangle(pts: np.ndarray) -> np.ndarray:
     """Three well-spread points of a flat contact patch: they fix it (more would be redundant)."""
     if len(pts) <= 3:

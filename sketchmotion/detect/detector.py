@@ -49,21 +49,30 @@ def default_min_frames(fps: float) -> int:
 
 def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None, e: float = 0.01,
            ground: float | str | None = "auto", support_tol: float = 0.05, min_hold: float = 0.3,
-           smooth: float = 0.0, noise_tol: bool = False) -> Detection:
+           smooth: float = 0.0, noise_tol: bool = False, keys=None) -> Detection:
     """Detect positional and sliding constraints and split the motion into stages.
 
     Parameters, as the paper names them: ``n`` minimal frames of a constraint (default
     :func:`default_min_frames`), ``e`` intersection tolerance in metres, ``parts`` the
     constrainable bodies (default: feet, toes and hands).
 
-    Stages use the contacts that support the body: foot and hand contacts within ``support_tol``
-    (m) of the floor, and hand contacts above it that last at least ``min_hold`` seconds (a bar;
-    a swinging hand is briefly still at the end of each swing, a grip lasts). ``ground`` is the floor
+    Stages use the contacts that support the body (each contact's ``surface`` says what it rests
+    on): foot and hand contacts within ``support_tol`` (m) of the floor; above it, those that
+    last at least ``min_hold`` seconds (a swinging hand is briefly still at the end of each
+    swing, a grip lasts): a hand held above the COM grips a bar (``surface`` None), and a foot
+    held flat, its sole within 15 degrees of level, rests on a raised surface at its height (a
+    step, a box; a hand still at the side of a standing body rests on nothing, and kinematics
+    cannot tell it from a palm on a table, so raised surfaces carry feet). ``ground`` is the floor
     height: a number, ``"auto"`` (estimated from the motion: the lowest geometry, robustly), or
     None (every contact supports). Noise handling: ``smooth`` (frames) applies a Gaussian filter
     of that standard deviation to the parts' world positions and rotations first, and
     ``noise_tol`` raises ``e`` to four times the measured frame-to-frame jitter of the parts when
     that is larger.
+
+    ``keys`` (a sketch's keyframe frames): a hand at the same place at consecutive keys, on the
+    floor or above the COM, is held between them, though the interpolated sketch moves it in
+    between (a swing keyed by its start and end: the sketch interpolates the root, not the
+    circle about the grip).
 
     Each flight stage of 4 frames or more carries ``fall``, the COM's fitted vertical acceleration
     (:mod:`.fall`): a check from physics, not a part of detection. On captured motion a flight
@@ -108,6 +117,11 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     for run in positional_runs(R, p, centers, extent, n, e_used):
         for c in _positional_contacts(run, bodies[run.body], R, p, samples[run.body], extent[run.body], e_used, n):
             pos_runs.append(_Held(run.body, c.first, c.last, c))
+    com_y = com_heights(motion)
+    if keys is not None:
+        keyed = _keyed_holds(keys, R, p, centers, extent, bodies, samples, e_used, n, floor, support_tol, com_y)
+        pos_runs = [h for h in pos_runs if not any(k.body == h.body and k.first <= h.first and h.last <= k.last
+                                                   for k in keyed)] + keyed
 
     # sliding (section 4.2) in order of decreasing restriction; a looser run that holds a chain
     # of short stricter ones replaces them (a slow glide is not a chain of point constraints)
@@ -151,18 +165,20 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     hold = max(n, int(round(min_hold * motion.fps)))
     low = _lowest(R, p, samples)
     lows = [float(np.median(low[c.first:c.last + 1, parts.index(c.body)])) for c in contacts]
-    heights = [_held_height(c, R, p, samples[parts.index(c.body)], parts.index(c.body), e_used, lo)
+    keyed_ids = {id(k.contact) for k in keyed} if keys is not None else set()
+    # a keyed hold is where the keys put it (the sketch moves it in between)
+    heights = [float(c.world_point[1]) if id(c) in keyed_ids else
+               _held_height(c, R, p, samples[parts.index(c.body)], parts.index(c.body), e_used, lo)
                for c, lo in zip(contacts, lows)]
     if ground == "auto":
         floor = _contact_floor(contacts, heights, bodies, floor)
-    elevated = [floor is not None and h - floor > support_tol for h in heights]
-    contacts = [_with_support(c, bodies, up, hold) for c, up in zip(contacts, elevated)]
-    order = sorted(range(len(contacts)), key=lambda i: (contacts[i].first, contacts[i].body))
-    contacts, elevated = [contacts[i] for i in order], [elevated[i] for i in order]
-    stages = _stages(contacts, elevated, bodies, T)
+    contacts = [_with_support(c, bodies, floor, h, support_tol, hold, R, p, parts.index(c.body), com_y)
+                for c, h in zip(contacts, heights)]
+    contacts = _standing_arms_raised(_on_raised_surfaces(contacts, heights, bodies, floor, support_tol), bodies, T)
+    contacts.sort(key=lambda c: (c.first, c.body))
+    stages = _stages(contacts, bodies, T)
     if any(s.kind == "flight" for s in stages):
-        y = com_heights(motion)
-        stages = [replace(s, fall=fitted_fall(y, motion.fps, s.first, s.last)) if s.kind == "flight" else s
+        stages = [replace(s, fall=fitted_fall(com_y, motion.fps, s.first, s.last)) if s.kind == "flight" else s
                   for s in stages]
     params = {"parts": parts, "n": int(n), "e": float(e), "e_used": e_used, "ground": floor,
               "support_tol": support_tol, "min_hold": min_hold, "smooth": smooth, "noise_tol": noise_tol, "jitter_m": jitter}
@@ -258,26 +274,111 @@ def _plane_at_lowest(run, body, Rs, ps, samples, residual=None) -> Contact:
                    _t(low), _t(_UP), run.residual if residual is None else residual)
 
 
-def _with_support(c: Contact, bodies, elevated: bool, hold) -> Contact:
-    """Whether a contact holds the body up: on the floor, or a hand gripping long enough (a bar)."""
+LEVEL = np.cos(np.radians(15.0))   # a raised contact's plane faces up within 15 degrees
+
+
+def _with_support(c: Contact, bodies, floor, height, tol, hold, R, p, k, com_y) -> Contact:
+    """Whether a contact holds the body up, and on what (``surface``: the floor's height, a raised
+    surface's, None for a bar grip): within ``tol`` of the floor; or, held ``hold`` frames or
+    more above it, a hand above the COM (a grip: a hand still at the side of a standing body is
+    not one) or a foot held flat, its sole level (a step: the body frame's y axis up within 15
+    degrees, as the zero pose stands on its soles)."""
+    if floor is None or height - floor <= tol:
+        return replace(c, support=True, surface=float(height if floor is None else floor))
     seg = next(b.segment for b in bodies if b.name == c.body)
-    support = not elevated or (seg == "hand" and c.last - c.first + 1 >= hold)
-    return replace(c, support=bool(support))
+    if c.last - c.first + 1 < hold:
+        return replace(c, support=False, surface=None)
+    if seg == "hand" and c.category == "positional" and np.median(_grip_heights(c, R, p, k) - com_y[c.frames]) > 0:
+        return replace(c, support=True, surface=None)
+    if seg in ("foot", "toes") and c.category == "positional" and c.shape == "plane" \
+            and np.median(R[c.frames, k, 1, 1]) >= LEVEL:
+        return replace(c, support=True, surface=float(height))
+    return replace(c, support=False, surface=None)
 
 
-def _stages(contacts, elevated, bodies, T) -> list[Stage]:
+def _on_raised_surfaces(contacts, heights, bodies, floor, tol) -> list[Contact]:
+    """A foot's, toe's or hand's contact at the height of a raised surface that a flat foot
+    found (:func:`_with_support`), within ``tol``, rests on it too, however short or tilted (the
+    toes rolling off a step, hands planted on a box)."""
+    raised = sorted({c.surface for c in contacts if c.support and c.surface is not None and c.surface != floor})
+    seg = {b.name: b.segment for b in bodies}
+    out = []
+    for c, h in zip(contacts, heights):
+        near = [r for r in raised if abs(h - r) <= tol]
+        if not c.support and near and seg[c.body] in ("foot", "toes", "hand"):
+            c = replace(c, support=True, surface=float(min(near, key=lambda r: abs(h - r))))
+        out.append(c)
+    return out
+
+
+def _standing_arms_raised(contacts, bodies, T) -> list[Contact]:
+    """A hand held above the COM while the feet support for most of its frames grips nothing:
+    the arms are raised (a grip needs the body hanging from it)."""
+    seg = {b.name: b.segment for b in bodies}
+    feet = np.zeros(T, bool)
+    for c in contacts:
+        if c.support and seg[c.body] in ("foot", "toes"):
+            feet[c.first:c.last + 1] = True
+    return [replace(c, support=False) if c.support and c.surface is None and seg[c.body] == "hand"
+            and feet[c.first:c.last + 1].mean() > 0.5 else c for c in contacts]
+
+
+def _grip_heights(c: Contact, R, p, k) -> np.ndarray:
+    """(F,) the height of a contact's body point over its frames."""
+    f = slice(c.first, c.last + 1)
+    return (np.einsum("tij,j->ti", R[f, k], np.asarray(c.local_point)) + p[f, k])[:, 1]
+
+
+def _keyed_holds(keys, R, p, centers, extent, bodies, samples, e, n, floor, tol, com_y) -> list["_Held"]:
+    """Hands held from one keyframe to a later one (see :func:`detect`'s ``keys``): the
+    positional runs of the keyed frames alone, each at least ``n`` frames long, on the floor
+    (within ``tol``) or above the COM."""
+    T = len(p)
+    keys = sorted({int(k) for k in keys if 0 <= int(k) < T})
+    hands = [k for k, b in enumerate(bodies) if b.segment == "hand"]
+    if len(keys) < 2 or not hands:
+        return []
+    # key pair by key pair: any turn in a plane between two keys holds some line still, so a
+    # run over all the keys would pair each key with the one before and skip the next pair
+    held: list[_Held] = []
+    for a, b in zip(keys, keys[1:]):
+        pair = [a, b]
+        for run in positional_runs(R[pair][:, hands], p[pair][:, hands], centers[hands], extent[hands], 2, e):
+            run.body = hands[run.body]
+            for c in _positional_contacts(run, bodies[run.body], R[pair], p[pair], samples[run.body], extent[run.body],
+                                          e, 2):
+                c = replace(c, first=a, last=b)
+                last = next((h for h in held if h.body == run.body and h.last == a
+                             and np.linalg.norm(np.subtract(h.contact.world_point, c.world_point)) <= e), None)
+                if last is not None:          # the same hold on from the key before
+                    last.last = b
+                    last.contact = replace(last.contact, last=b)
+                else:
+                    held.append(_Held(run.body, a, b, c))
+    out = []
+    for h in held:
+        c = h.contact
+        if c.last - c.first + 1 < n:
+            continue
+        on_floor = floor is not None and abs(float(c.world_point[1]) - floor) <= tol
+        if on_floor or np.median(_grip_heights(c, R, p, h.body) - com_y[c.frames]) > 0:
+            out.append(h)
+    return out
+
+
+def _stages(contacts, bodies, T) -> list[Stage]:
     seg = {b.name: b.segment for b in bodies}
     feet = np.zeros(T, bool)
     hands_floor = np.zeros(T, bool)
     hands_up = np.zeros(T, bool)
     who: list[set] = [set() for _ in range(T)]
-    for c, up in zip(contacts, elevated):
+    for c in contacts:
         if not c.support:
             continue
         sl = slice(c.first, c.last + 1)
         if seg[c.body] in ("foot", "toes"):
             feet[sl] = True
-        elif not up:
+        elif c.surface is not None:
             hands_floor[sl] = True
         else:
             hands_up[sl] = True

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from ..errors import DetectionError
+from .environment import Environment, environment
 
 SHAPES = ("point", "line", "plane")
 CATEGORIES = ("positional", "sliding")
@@ -22,7 +23,8 @@ class Contact:
     world ``world_point``/``world_axis``. sliding: the body point ``local_point`` stays on the
     world line (``world_axis`` = direction) or plane (``world_axis`` = normal) through
     ``world_point``. ``residual`` is the largest deviation (m) over the frames; ``support``
-    says whether the contact is on the floor."""
+    says whether the contact holds the body up, ``surface`` the height of the horizontal plane it
+    rests on (the floor's, a step's; None for a bar grip or no support)."""
 
     body: str
     category: str
@@ -35,9 +37,12 @@ class Contact:
     world_axis: tuple[float, float, float] | None
     residual: float
     support: bool = True
+    surface: float | None = None
 
     def __post_init__(self):   # plain Python numbers, so the data is JSON as it stands
         object.__setattr__(self, "first", int(self.first))
+        if self.surface is not None:
+            object.__setattr__(self, "surface", float(self.surface))
         object.__setattr__(self, "last", int(self.last))
         object.__setattr__(self, "residual", float(self.residual))
         object.__setattr__(self, "support", bool(self.support))
@@ -96,13 +101,20 @@ class Detection:
                 out[s.first:s.last + 1] = True
         return out
 
+    @property
+    def environment(self) -> Environment:
+        """The floor, raised planes and bars the supporting contacts rest on
+        (:func:`sketchmotion.detect.environment.environment`)."""
+        return environment(self)
+
     def stage_bands(self) -> list[tuple[str, int, int]]:
         return [(s.kind, s.first, s.last) for s in self.stages]
 
     def to_dict(self) -> dict:
         return {"format": "sketchmotion-detection", "version": 1, "n_frames": self.n_frames, "fps": self.fps,
                 "params": self.params, "contacts": [asdict(c) for c in self.contacts],
-                "stages": [asdict(s) for s in self.stages], "transitions": self.transitions}
+                "stages": [asdict(s) for s in self.stages], "transitions": self.transitions,
+                "environment": self.environment.to_dict()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "Detection":

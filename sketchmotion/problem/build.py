@@ -10,7 +10,8 @@ import numpy as np
 import torch
 
 from ..detect import Detection, detect
-from ..character.geometry import contact_triangle, sole_points
+from ..detect.geometry import spread_subset
+from ..character.geometry import contact_triangle, face_points, sole_points, surface_samples
 from ..kinematics import center_of_mass, forward_kinematics, motion_interval_momentum, tables
 from ..errors import SketchError
 from ..motion import Sketch
@@ -190,7 +191,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     motion = sketch.interpolate()
     ch, fps = motion.character, motion.fps
     if detection is None:
-        detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0)
+        detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0, keys=[k.frame for k in sketch.keyframes])
+    bars = _bars(sketch, detection)
     contacts = heel_toe_roll(ch, detection, int(round(roll * fps)))
     lo, hi = ch.dof_bounds()
     quat = tables(ch).quat_cols.numpy().reshape(-1)
@@ -230,8 +232,12 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             continue
         b = ch.body_index(c.body)
         body = ch.bodies[b]
-        if c.shape == "plane":
-            pts = contact_triangle(sole_points(body))
+        if (c.body, c.first) in bars:  # a grip: two points on the bar, free to turn about it
+            a = R[c.first, b].T @ np.asarray(bars[(c.body, c.first)].direction)
+            pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
+        elif c.shape == "plane":      # a sole's triangle; another part's face that rests
+            pts = contact_triangle(sole_points(body) if body.segment in ("foot", "toes")
+                                   else face_points(body, c.local_point, c.local_axis))
         elif c.shape == "line":
             a = np.asarray(c.local_axis)
             pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
@@ -239,7 +245,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             pts = np.asarray(c.local_point)[None]
         for k, x in enumerate(pts):
             world = R[c.first, b] @ x + p[c.first, b]
-            world[1] = max(world[1], 0.0)     # on the floor, not a hair below it (clearance holds too)
+            if c.surface is not None:   # on its surface, not a hair below it (clearance holds too)
+                world[1] = max(world[1], c.surface)
             pb.equalities.append(ContactPoint(f"contact:{c.body}:{c.first}:{k}", b, tuple(map(float, x)),
                                               tuple(map(float, world)), tuple(range(c.first, c.last + 1))))
     # momentum per stage (section 6), over the intervals between neighbouring frames (interval t:
@@ -321,11 +328,17 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     rotation = segment_rotation_term(ch, fps, T, segment_speed, w["rotation"])
     if rotation is not None:           # soft by default: as a hard bound the solves crawl along it
         (pb.objectives if w["rotation"] > 0 else pb.inequalities).append(rotation)
-    for name in ch.bodies_of("foot", "toes"):
+    # clearance of every part that can touch the floor: the feet's soles (with their swing
+    # margin), any other part's spread surface samples
+    for name in dict.fromkeys(ch.bodies_of("foot", "toes") + list(detection.params.get("parts") or ())):
         b = ch.body_index(name)
-        soles = sole_points(ch.bodies[b])
-        pb.inequalities.append(GroundClearance(f"clearance:{name}", b, tuple(tuple(map(float, x)) for x in soles),
-                                               margin=_swing_margin(ch, b, contacts, pb.stages, R, p, soles)))
+        if ch.bodies[b].segment in ("foot", "toes"):
+            pts = sole_points(ch.bodies[b])
+            margin = _swing_margin(ch, b, contacts, pb.stages, R, p, pts)
+        else:
+            pts, margin = spread_subset(surface_samples(ch.bodies[b]), 8), ()
+        pb.inequalities.append(GroundClearance(f"clearance:{name}", b, tuple(tuple(map(float, x)) for x in pts),
+                                               margin=margin))
     # objective (section 7)
     all_dofs = tuple(range(ch.n_dofs))
     pb.objectives += [MassDisplacement("mass_displacement", w["mass_displacement"]),
@@ -340,6 +353,22 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                                    tuple(range(s.first, s.last + 1)), tuple(map(float, centre))))
     pb.initial_params = initial_params(pb, center_of_mass(ch, motion.tensor()).numpy(), mom)
     return pb
+
+
+def _bars(sketch, detection) -> dict:
+    """(hand, first frame) of each grip -> the :class:`~sketchmotion.detect.Bar` it holds;
+    SketchError for a bar stage gripped by one hand (a hang needs both: which hand rotates
+    about which line is otherwise the solver's guess)."""
+    out = {}
+    for bar in detection.environment.bars:
+        if len(bar.bodies) < 2:
+            raise SketchError(f"sketch {sketch.name!r}: the bar stage over frames {bar.first}..{bar.last} is gripped "
+                              f"by {bar.bodies[0]!r} alone; a hanging stage needs both hands on the bar (key both "
+                              "hands at one place at the start and the end of the hang)")
+        for c in detection.contacts:
+            if c.support and c.surface is None and c.body in bar.bodies and c.first <= bar.last and c.last >= bar.first:
+                out[(c.body, c.first)] = bar
+    return out
 
 
 # a motion begins (ends) at rest where the sketch's COM moves slower than this (m/s) and its
