@@ -176,6 +176,73 @@ def test_hand_on_a_bar_while_the_body_swings():
     assert [(s.kind, s.first, s.last) for s in det.stages] == [("bar", 0, 39)]
 
 
+def test_still_hands_grip_only_above_a_hanging_body_and_feet_rest_on_raised_surfaces():
+    """Standing still with the arms at the sides or raised: the hands hold nothing up (feet
+    support, and a grip needs the body hanging from it); the same stance 30 cm up on a box:
+    the feet rest on a raised surface at its height, which the environment lists."""
+    ch = preset("adult-male")
+    q = ch.default_q()
+    T = 20
+    down = detect(Motion(ch, np.tile(q, (T, 1)), FPS), ground=0.0)
+    up = q.copy()
+    for b in ("l_upper_arm", "r_upper_arm"):
+        s = ch.q_start[ch.body_index(b)]
+        up[s:s + 4] = Rotation.from_euler("x", np.pi).as_quat(scalar_first=True)
+    raised = detect(Motion(ch, np.tile(up, (T, 1)), FPS), ground=0.0)
+    for det in (down, raised):
+        assert {c.body for c in det.contacts if c.support} == {"l_foot", "l_toes", "r_foot", "r_toes"}
+        assert [(s.kind, s.first, s.last) for s in det.stages] == [("ground", 0, T - 1)]
+        assert not det.environment.bars and [p.height for p in det.environment.planes] == [0.0]
+    box = q.copy()
+    box[1] += 0.3
+    det = detect(Motion(ch, np.tile(box, (T, 1)), FPS), ground=0.0)
+    assert {(c.body, round(c.surface, 9)) for c in det.contacts if c.support} == \
+        {(b, 0.3) for b in ("l_foot", "l_toes", "r_foot", "r_toes")}
+    assert [(s.kind, s.first, s.last) for s in det.stages] == [("ground", 0, T - 1)]
+    assert [p.height for p in det.environment.planes] == [pytest.approx(0.3, abs=1e-9)]
+    # a foot held in the air, pointed (its sole not level), is not on a surface: no support
+    tilt = box.copy()
+    s = ch.q_start[ch.body_index("l_foot")]
+    tilt[s] = 0.6
+    det = detect(Motion(ch, np.tile(tilt, (T, 1)), FPS), ground=0.0, parts=["l_foot"])
+    assert [c.support for c in det.contacts] == [False]
+
+
+def test_hands_at_one_place_at_consecutive_keys_are_held_between_them():
+    """A body turning about a hand grip above it, keyed at three angles and interpolated as a
+    sketch would (the root slerped and its translation spline, so the hand leaves the grip by
+    centimetres in between): with ``keys`` the grip holds from the first key to the last."""
+    ch = preset("adult-male")
+    q0 = ch.default_q()
+    s = ch.q_start[ch.body_index("l_upper_arm")]
+    q0[s:s + 4] = Rotation.from_euler("x", np.pi).as_quat(scalar_first=True)
+    q0[1] += 0.6
+    from sketchmotion.kinematics import forward_kinematics
+    import torch
+    fk = forward_kinematics(ch, torch.tensor(q0[None]))
+    h = ch.body_index("l_hand")
+    grip = fk.R[0, h].numpy() @ np.array([0.0, -0.09, 0.0]) + fk.p[0, h].numpy()
+    keys = {0: 30.0, 12: 0.0, 24: -40.0}
+    from scipy.interpolate import PchipInterpolator
+    from scipy.spatial.transform import Slerp
+    R_root, p_root = fk.R[0, 0].numpy(), fk.p[0, 0].numpy()
+    poses = {f: about(grip, Rotation.from_euler("x", a, degrees=True).as_matrix(), R_root, p_root) for f, a in keys.items()}
+    f = np.array(sorted(keys), float)
+    t = np.arange(25, dtype=float)
+    rot = Slerp(f, Rotation.from_matrix([poses[k][0] for k in sorted(keys)]))(t)
+    pos = PchipInterpolator(f, np.array([poses[k][1] for k in sorted(keys)]))(t)
+    q = np.tile(q0, (25, 1))
+    q[:, :3], q[:, 3:7] = pos, rot.as_quat(scalar_first=True)
+    m = Motion(ch, q, FPS)
+    plain = detect(m, parts=["l_hand"], ground=0.0)
+    assert not any(c.first == 0 and c.last == 24 for c in plain.contacts)
+    det = detect(m, parts=["l_hand"], ground=0.0, keys=list(keys))
+    c, = det.contacts
+    assert (c.first, c.last, c.support, c.surface) == (0, 24, True, None)
+    np.testing.assert_allclose(c.world_point, grip, atol=0.01)
+    assert [(s.kind, s.first, s.last) for s in det.stages] == [("bar", 0, 24)]
+
+
 def test_free_flight_has_no_constraint():
     ch = preset("child")
     T = 20

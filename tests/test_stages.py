@@ -189,3 +189,58 @@ def test_a_bar_held_by_one_hand_is_refused_before_the_solve(high_bar):
     with pytest.raises(SketchError, match=r"sketch 'high-bar': the bar stage over frames 0..18 is gripped by 'l_hand' "
                                           r"alone; a hanging stage needs both hands"):
         build_problem(one)
+
+
+def test_the_handspring_lands_on_its_hands_and_its_terrain():
+    """A dive from a 20 cm box onto the hands on the floor, over them and onto the feet: the
+    box found from the standing feet, the hands' stage from their keys at the plant and the
+    push; synthesized with the defaults, every contact on its surface within 1 mm (read by the
+    kinematics module); the transitions the sketch's own (the prior has no handstands)."""
+    sol = sm.synthesize("handspring", progress=False)
+    assert sol.report.status == "converged", sol.report.message
+    assert [k for k, _, _ in sol.problem.stages] == ["ground", "flight", "hands", "flight", "ground"]
+    env = sol.detection.environment
+    assert [p.height for p in env.planes] == pytest.approx([0.0, 0.2], abs=1e-4) and not env.bars
+    fk = forward_kinematics(sol.problem.character, torch.tensor(sol.motion.q))
+    R, p = fk.R.numpy(), fk.p.numpy()
+    by_surface = {}
+    for c in sol.detection.contacts:
+        if not c.support:
+            continue
+        b = sol.problem.character.body_index(c.body)
+        pts = [t for t in sol.problem.equalities if isinstance(t, (ContactPoint, SlidingPoint)) and t.body == b
+               and c.first <= t.frames[0] <= c.last]
+        assert pts, c
+        for t in pts:
+            f = list(t.frames)
+            x = np.einsum("tij,j->ti", R[f, b], t.local) + p[f, b]
+            off = x - t.world if isinstance(t, ContactPoint) else (x - t.origin) @ np.asarray(t.normals).T
+            assert np.linalg.norm(off, axis=1).max() < 1e-3
+        lowest = min(float((np.einsum("tij,j->ti", R[list(t.frames), b], t.local) + p[list(t.frames), b])[:, 1].min())
+                     for t in pts)
+        assert lowest == pytest.approx(c.surface, abs=1e-3), c        # resting on its surface, not above or in it
+        by_surface.setdefault(round(c.surface, 3), set()).add(c.body)
+    assert by_surface[0.2] == {"l_foot", "l_toes", "r_foot", "r_toes"}       # on the box
+    assert {"l_hand", "r_hand"} <= by_surface[0.0]                           # hands on the floor, 20 cm below
+    assert all(set(e["fallback"]) == {"takeoff", "landing"} for e in sol.report.prior_examples)
+    assert sol.quality()["penetration"] <= 1e-3
+
+
+def test_every_named_part_gets_its_own_contact_and_clearance():
+    """The three-legged creature standing: its third foot planted like the others (its sole's
+    triangle); a kneeling shank's resting face is its lowest line of surface points; hands named
+    as parts get clearance above the floor."""
+    from sketchmotion.character.geometry import face_points, surface_samples
+    ch = sm.preset("three-legged")
+    sk = sm.Sketch(ch, 20, 30.0, (sm.Keyframe(0, {"pelvis:ty": float(ch.default_q()[1])}),), "stand",
+                   ("l_foot", "r_foot", "m_foot", "l_hand"))
+    pb = build_problem(sk)
+    planted = {pb.character.body_names[t.body] for t in pb.equalities if isinstance(t, ContactPoint)}
+    assert planted == {"l_foot", "r_foot", "m_foot"}
+    assert sum(pb.character.body_names[t.body] == "m_foot" for t in pb.equalities if isinstance(t, ContactPoint)) == 3
+    assert {"clearance:m_foot", "clearance:l_hand"} <= {t.name for t in pb.inequalities}
+    shank = sm.preset("adult-male").body("l_shank")
+    s = surface_samples(shank)
+    down = np.array([0.0, 0.0, 1.0])          # the shank lying on its back side
+    face = face_points(shank, s[np.argmin(s @ -down)], down)
+    assert len(face) >= 2 and np.ptp(face @ down) <= 0.01 and (face @ down).max() <= (s @ down).min() + 0.01

@@ -385,21 +385,21 @@ def _at_rest(mom, M: float) -> tuple[bool, bool]:
 
 def _sliding_term(ch, c) -> SlidingPoint:
     """The :class:`SlidingPoint` of a detected sliding contact: its point on the world line or
-    plane the detection fitted (on the floor, not a hair below it); SketchError for a line or
+    plane the detection fitted (on its surface, not a hair below it); SketchError for a line or
     plane without a usable axis."""
     try:
         normals = across(c.world_axis, c.shape)
     except ValueError as e:
         raise SketchError(f"sliding contact of {c.body!r} over frames {c.first}..{c.last}: {e}") from None
     origin = np.asarray(c.world_point, dtype=np.float64)
-    origin[1] = max(origin[1], 0.0)
+    origin[1] = max(origin[1], c.surface or 0.0)
     return SlidingPoint(f"sliding:{c.body}:{c.first}", ch.body_index(c.body), tuple(map(float, c.local_point)),
                         tuple(map(float, origin)), normals, tuple(range(c.first, c.last + 1)))
 
 
 def _sliding_terms(ch, c) -> list:
-    """A sliding support as the problem holds it: the body's sole flat on the floor (its contact
-    triangle on the plane y = 0, as a planted foot's) and, on a line, the detected point kept
+    """A sliding support as the problem holds it: the body's sole flat on its surface (its
+    contact triangle on the plane y = surface, as a planted foot's) and, on a line, the detected point kept
     from drifting across it (the horizontal normal's row). Held by one point alone, the sole
     could pitch and roll about it, its other points kept up by their clearance rows only: the
     skater's final projection then took 197 steps instead of 6."""
@@ -407,7 +407,7 @@ def _sliding_terms(ch, c) -> list:
     b = ch.bodies[term.body]
     sole = contact_triangle(sole_points(b))
     frames = term.frames
-    out = [SlidingPoint(f"sliding:{c.body}:{c.first}:{k}", term.body, tuple(map(float, x)), (0.0, 0.0, 0.0),
+    out = [SlidingPoint(f"sliding:{c.body}:{c.first}:{k}", term.body, tuple(map(float, x)), (0.0, c.surface or 0.0, 0.0),
                         ((0.0, 1.0, 0.0),), frames) for k, x in enumerate(sole)]
     if c.shape == "line":
         out.append(replace(term, normals=term.normals[1:]))        # the first normal is the vertical one
