@@ -15,8 +15,8 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "character": ("PRESETS", "Character", "load_character", "preset", "resolve_character", "save_character"),
-    "motion": ("Keyframe", "Motion", "Sketch", "load_sketch", "sketch_from_dict"),
-    "synthesis": ("synthesize",),
+    "motion": ("Keyframe", "Motion", "Sketch", "load_keyframes", "load_sketch", "sketch_from_dict"),
+    "synthesis": ("refine", "synthesize"),
     "solve": ("Solution", "SolveOptions", "SolveReport"),
 }
 _WHERE = {name: module for module, names in _LAZY.items() for name in names}
@@ -41,5 +41,6 @@ def __dir__():
 
 __all__ = ["PRESETS", "BVHError", "Character", "CharacterError", "CharacterFileError", "Keyframe",
            "Motion", "RenderError", "Sketch", "SketchError", "SketchmotionError", "load_character",
-           "load_sketch", "preset", "resolve_character", "save_character", "sketch_from_dict", "synthesize",
+           "load_keyframes", "load_sketch", "preset", "refine", "resolve_character", "save_character",
+           "sketch_from_dict", "synthesize",
            "Solution", "SolveOptions", "SolveReport"]

@@ -364,13 +364,31 @@ def cmd_synthesize(args) -> int:
         else:
             options = SolveOptions(max_iterations=args.max_iterations)
     from .detect import DetectOptions
+    from .retime import parse_durations
+    from .synthesis import refine, resolve_sketch
     detection = DetectOptions(parts=args.parts, n=args.min_frames, e=args.tol)
-    sol = synthesize(args.sketch, args.character, backend=args.backend, prior=prior, options=options,
+    durations = parse_durations(args.stage_duration)
+    sketch = resolve_sketch(args.sketch, args.max_frames)
+    passes = [Path(k) for k in args.refine or ()]
+    if not passes and not args.first_pass:
+        from .examples import example_names, example_passes
+        passes = example_passes(str(args.sketch)) if str(args.sketch) in example_names() else []
+    if passes and args.backend != "torch":
+        raise ValueError("--refine runs on the torch backend")
+    from .motion import load_keyframes
+    # keys files checked before any solve (against the retimed sketch's frames after a retiming)
+    later = [load_keyframes(k, sketch) for k in passes] if not durations else None
+    sol = synthesize(sketch, args.character, backend=args.backend, prior=prior, options=options,
                      weights=weights or None, start=args.start, progress=not args.quiet,
-                     max_frames=args.max_frames, detection=detection)
-    r = sol.report
-    print(f"{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
-          + (f" ({r.message})" if r.message else ""), file=sys.stderr)
+                     max_frames=args.max_frames, detection=detection, stage_durations=durations or None)
+    for i, keys in enumerate([None] + passes):
+        if keys is not None:
+            sol = refine(sol, later[i - 1] if later else load_keyframes(keys, sol.sketch), options=options,
+                         progress=not args.quiet)
+        r = sol.report
+        label = (f"pass {i + 1}" + (f" ({keys.name})" if keys else "") + ": ") if passes else ""
+        print(f"{label}{r.status}: {r.iterations} iterations, {r.seconds:.1f} s, objective {r.objective:.4g}"
+              + (f" ({r.message})" if r.message else ""), file=sys.stderr)
     det = sol.detection
     with run:                                      # all of this run's files, or the folder as it was
         write_bvh(sol.motion, run.path("motion.bvh"))
@@ -545,6 +563,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="an objective weight (repeatable; the names are sketchmotion.problem.DEFAULT_WEIGHTS'), "
                         "e.g. pressure=10 keeps the push under the feet (off by default)")
     _detection_arguments(s)
+    s.add_argument("--stage-duration", action="append", metavar="K=SECONDS",
+                   help="stretch or shrink detected stage K (0: the first) to SECONDS before the solve (repeatable)")
+    s.add_argument("--refine", action="append", metavar="KEYS.json",
+                   help="a later pass: these keyframes added and solved again from the result, the first pass's "
+                        "constraints kept (repeatable; an example's shipped passes run unless --first-pass)")
+    s.add_argument("--first-pass", action="store_true", help="do not run an example's shipped later passes")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
 

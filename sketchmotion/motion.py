@@ -333,6 +333,39 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
 def load_sketch(path: str | os.PathLike, max_frames: int | None = None) -> Sketch:
     """Read a sketch file (.json or .toml); see :func:`sketch_from_dict` for ``max_frames``."""
     path = Path(path)
+    return sketch_from_dict(_read_document(path), base_dir=path.parent, source=str(path), max_frames=max_frames)
+
+
+KEYS_FORMAT = "sketchmotion-keys"
+
+
+def load_keyframes(path: str | os.PathLike, sketch: Sketch) -> tuple[Keyframe, ...]:
+    """Read a keys file (a later pass's keyframes, :func:`sketchmotion.synthesis.refine`):
+    ``{"format": "sketchmotion-keys", "version": 1, "keyframes": [...]}`` with a sketch's
+    keyframe form, checked against ``sketch`` (its frames, its character's DOFs)."""
+    path = Path(path)
+    data = _read_document(path)
+    if not isinstance(data, dict) or data.get("format") != KEYS_FORMAT:
+        raise SketchError(f"{path}: not a keys file (expected an object with format {KEYS_FORMAT!r})")
+    if data.get("version", 1) != 1:
+        raise SketchError(f"{path}: version: this sketchmotion reads version 1, got {data.get('version')!r}")
+    kfs = data.get("keyframes")
+    if not isinstance(kfs, list) or not kfs:
+        raise SketchError(f"{path}: keyframes: expected a non-empty list")
+    keys = []
+    for i, k in enumerate(kfs):
+        if not isinstance(k, dict) or "frame" not in k or "values" not in k:
+            raise SketchError(f"{path}: keyframes[{i}]: expected {{'frame': N, 'values': {{...}}}}")
+        keys.append(Keyframe(k["frame"], k["values"], bool(k.get("hard", True))))
+    try:        # the sketch's own checks: frames in range, DOF names and values
+        checked = Sketch(sketch.character, sketch.n_frames, sketch.fps, tuple(keys)).keyframes
+    except SketchError as e:
+        raise SketchError(f"{path}: {e} (sketch {sketch.name!r}, {sketch.n_frames} frames)") from None
+    return checked
+
+
+def _read_document(path: Path):
+    """The JSON or TOML object of a sketch or keys file; SketchError naming the file otherwise."""
     try:
         raw = path.read_bytes().decode("utf-8")
         if not raw.strip():
@@ -344,4 +377,4 @@ def load_sketch(path: str | os.PathLike, max_frames: int | None = None) -> Sketc
         raise SketchError(f"{path}: not a valid sketch file: {e}") from None
     except RecursionError:
         raise SketchError(f"{path}: not a sketch: its values are nested too deeply") from None
-    return sketch_from_dict(data, base_dir=path.parent, source=str(path), max_frames=max_frames)
+    return data

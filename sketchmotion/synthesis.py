@@ -88,7 +88,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
                callback=None, segment_speed=None, rigid_spin: bool = True,
-               max_frames: int | None = None, detection: DetectOptions | None = None) -> Solution:
+               max_frames: int | None = None, detection: DetectOptions | None = None,
+               stage_durations: dict | None = None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
 
     ``character`` (a Character, preset name or character file) overrides the sketch's, the root's
@@ -112,7 +113,9 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
     between-frames figures are in ``Solution.quality()['between_frames']``. ``detection``
     (:class:`~sketchmotion.detect.DetectOptions`) sets the contact detection: its tolerance
-    ``e``, minimal frames ``n`` and ``parts`` (default: the sketch's)."""
+    ``e``, minimal frames ``n`` and ``parts`` (default: the sketch's). ``stage_durations``
+    ({stage index: seconds}) stretches or shrinks the detected stages before the solve
+    (:func:`~sketchmotion.retime.retime_sketch`); the retimed sketch is ``Solution.sketch``."""
     kind = options_type(backend)
     if start not in ("crouch", "sketch"):
         raise ValueError(f"start must be 'crouch' or 'sketch', got {start!r}")
@@ -127,9 +130,23 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         from .retarget import retarget_sketch
         sk = retarget_sketch(sk, _weighed(resolve_character(character)))
     _weighed(sk.character)
+    if stage_durations:
+        from .retime import retime_sketch
+        sk = retime_sketch(sk, sketch_contacts(sk, detection)[1], stage_durations)
     if sk.n_frames < 4:
         raise SketchError(f"a sketch needs at least 4 frames to synthesize, got {sk.n_frames}")
     motion, found = sketch_contacts(sk, detection)
+    return _synthesize_found(sk, motion, found, backend=backend, prior=prior, use_prior=use_prior,
+                             transition_poses=transition_poses, weights=weights, shape=shape, options=options,
+                             warm_start=warm_start, start=start, progress=progress, callback=callback,
+                             segment_speed=segment_speed, rigid_spin=rigid_spin)
+
+
+def _synthesize_found(sk, motion, found, *, backend, prior, use_prior, transition_poses, weights, shape, options,
+                      warm_start, start, progress, callback, segment_speed, rigid_spin, iterate_warm=False):
+    """:func:`synthesize` from the sketch's detected contacts ``found`` on: transition poses,
+    the problem, the solve. ``iterate_warm``: a warm start runs the solver's whole schedule
+    (a new constraint to meet), not one step and the projection (a small edit)."""
     used: list = []
     if (transition_poses is None and warm_start is not None and warm_start.transition_poses
             and _same_transitions(warm_start.detection, found)):
@@ -150,12 +167,66 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
         # a warm start refines a nearby solution: one step with the resumed multipliers, then the
         # projection (broad jump, peak key +3 cm: objective 31.43 after 1 step, 31.38 after 5,
         # 31.11 solved cold; 2.0 s against 4.1 s and 22 s)
-        opt = options or (SolveOptions(max_iterations=1) if warm_start is not None else SolveOptions())
+        opt = options or (SolveOptions(max_iterations=1) if warm_start is not None and not iterate_warm
+                          else SolveOptions())
         options = replace(opt, progress=progress and opt.progress, callback=callback or opt.callback)
     q, params, report, state = solve(pb, backend, q0, p0, options, multipliers=state if backend == "torch" else None)
     report.prior_examples = used
     out = Motion(pb.character, q, pb.fps, sk.name or "synthesized")
-    return Solution(out, pb, params, report, state=state, detection=found, transition_poses=transition_poses)
+    return Solution(out, pb, params, report, state=state, detection=found, transition_poses=transition_poses,
+                    sketch=sk)
+
+
+def refine(solution: Solution, keyframes, *, hard: bool = True, options: SolveOptions | None = None,
+           progress: bool = True, callback=None) -> Solution:
+    """Incremental synthesis (the paper's karate kick): ``solution``'s sketch with ``keyframes``
+    added (a Keyframe or a list; values merged into a key already at that frame, the new ones
+    winning; a DOF the sketch did not key is held at its sketch values at the keyframes before
+    and after the new key, so the edit is local), solved again enforcing the first pass's constraints (its detected contacts and
+    stages, its transition poses) plus the new keys (``hard``: as constraints, the default;
+    else as the sketch's soft keys), warm-started from the first pass. SketchError for a key
+    outside the sketch or naming a DOF the character lacks; ValueError for a solution without
+    its sketch."""
+    from .motion import Keyframe
+    if not isinstance(solution, Solution) or solution.sketch is None or solution.detection is None:
+        raise ValueError("refine needs a Solution from synthesize (it carries the sketch and its detection)")
+    keys = [keyframes] if isinstance(keyframes, Keyframe) else list(keyframes)
+    if not keys or not all(isinstance(k, Keyframe) for k in keys):
+        raise TypeError("keyframes must be a Keyframe or a non-empty list of them")
+    sk = solution.sketch
+    try:                 # the sketch's own checks: frames in range, the character's DOFs, values
+        keys = list(Sketch(sk.character, sk.n_frames, sk.fps, tuple(keys)).keyframes)
+    except SketchError as e:
+        raise SketchError(f"refine sketch {sk.name!r}: {e}") from None
+    merged = {k.frame: k for k in sk.keyframes}
+    # a DOF keyed once is held over the whole sketch: a new key's DOFs that the sketch does not
+    # key are held at the sketch's values at the keys before and after it, so the edit stays local
+    q = sk.interpolate().q
+    ch = sk.character
+    keyed = {n for k in sk.keyframes for n in k.values}
+    frames = sorted(merged)
+    extra: dict[int, dict] = {}
+    for k in keys:
+        before = max([f for f in frames if f < k.frame], default=0)
+        after = min([f for f in frames if f > k.frame], default=sk.n_frames - 1)
+        for name in set(k.values) - keyed:
+            for f in {before, after} - {k.frame}:
+                if name.endswith(":quat"):
+                    s = ch.dof_index(f"{name[:-5]}:qw")
+                    extra.setdefault(f, {})[name] = tuple(float(x) for x in q[f, s:s + 4])
+                else:
+                    extra.setdefault(f, {})[name] = float(q[f, ch.dof_index(name)])
+    for f, values in extra.items():
+        old = merged.get(f)
+        merged[f] = Keyframe(f, {**values, **(old.values if old else {})}, old.hard if old else False)
+    for k in keys:
+        old = merged.get(k.frame)
+        merged[k.frame] = Keyframe(k.frame, {**(old.values if old else {}), **k.values}, hard=hard or bool(old and old.hard))
+    new = Sketch(sk.character, sk.n_frames, sk.fps, tuple(merged.values()), sk.name, sk.parts, sk.character_ref)
+    return _synthesize_found(new, new.interpolate(), solution.detection, backend="torch", prior=None, use_prior=False,
+                             transition_poses=solution.transition_poses, weights=None, shape="soft", options=options,
+                             warm_start=solution, start="sketch", progress=progress, callback=callback,
+                             segment_speed=None, rigid_spin=True, iterate_warm=True)
 
 
 def _weighed(ch):

@@ -72,6 +72,7 @@ class Solution:
     state: dict | None = None          # the solver's continuation state, for warm starts
     detection: object = None
     transition_poses: dict | None = None   # frame -> pose the solve was given (prior + IK, or the caller's)
+    sketch: object = None                  # the sketch solved (after any retiming), for refine
 
     def quality(self, substeps: int = DEFAULT_SUBSTEPS) -> dict:
         """:func:`quality` of the motion (``substeps`` samples per frame for the between-frames COM)."""
