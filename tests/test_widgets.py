@@ -97,6 +97,31 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     assert [e.frames for e in ed.editors] == [(25, 41)] and ed.prior is prior
 
 
+def test_sketcher_retimes_a_stage_and_refines_its_result(prior):
+    """Section 9's edits through the controls: the flight retimed from 0.5 to 0.6 s (the sketch
+    three frames longer, its landing keys moved); then, after a synthesis, a kick keyed at the
+    peak and solved as a later pass (its first pass's contacts kept, the key met)."""
+    s = KeyframeSketcher("karate-kick", prior=prior)
+    labels = [label for label, _ in s.stage.options]
+    assert labels == ["0 ground (0.87 s)", "1 flight (0.50 s)", "2 ground (0.63 s)"]
+    s.stage.value, s.duration.value = 1, 0.6
+    s.retime_button.click()
+    assert s.error is None and s.n_frames == 63 and s.frame.max == 62 and sorted(s.keys) == [25, 34, 44]
+    assert [label for label, _ in s.stage.options][1] == "1 flight (0.60 s)"
+    s = KeyframeSketcher("karate-kick", prior=prior)
+    s.refine_button.click()                                     # nothing solved yet: refused, said so
+    assert "synthesize first" in str(s.error)
+    s.synth_button.click()
+    first = s.solution
+    assert s.error is None and first.report.status == "converged"
+    s.set_key(33, "r_shank:rx", 0.9)
+    s.refine_button.click()
+    sol = s.solution
+    assert s.error is None and sol is not first and sol.report.status == "converged"
+    assert sol.motion.q[33, sol.problem.character.dof_index("r_shank:rx")] == pytest.approx(0.9, abs=1e-6)
+    assert sol.problem.stages == first.problem.stages and s.result.children == (s.viewer.widget,)
+
+
 def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
     w = TransitionPoseWidget("broad-jump", prior=prior)
     assert len(w.editors) == 1 and all(r.mass_point_error <= 0.01 for r in w.results.values())

@@ -21,7 +21,7 @@ from sketchmotion.character import resolve_character
 from sketchmotion.errors import SketchError
 from sketchmotion.motion import Keyframe, Motion, Sketch
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
-from sketchmotion.synthesis import resolve_sketch
+from sketchmotion.synthesis import resolve_sketch, sketch_contacts
 
 from .base import View, handler, show_png
 from .viewer import MotionViewer, solution_viewer
@@ -102,6 +102,12 @@ class KeyframeSketcher(View):
         self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary")
         self.poses_button = W.Button(description="Transition poses", icon="user")
         self.progress = W.FloatProgress(value=0.0, min=0.0, max=1.0, description="solve")
+        # section 9's edits: a stage's duration, and a later pass with the keys added since a solve
+        self.stage = W.Dropdown(description="stage", layout=W.Layout(width="280px"))
+        self.duration = W.BoundedFloatText(value=0.5, min=1.0 / self.fps, max=60.0, step=0.05, description="seconds")
+        self.retime_button = W.Button(description="Retime stage", icon="clock-o")
+        self.refine_button = W.Button(description="Refine with new keys", icon="plus",
+                                      tooltip="solve again from the result with the keys added since it, its contacts kept")
         self.key_list = W.HTML()
         self.image = W.Image(format="png")
         self.result = W.VBox()
@@ -111,11 +117,15 @@ class KeyframeSketcher(View):
         self.remove_button.on_click(lambda _: self._remove_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
         self.poses_button.on_click(lambda _: self._poses_clicked())
+        self.retime_button.on_click(lambda _: self._retime_clicked())
+        self.refine_button.on_click(lambda _: self._refine_clicked())
         self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]), self.rotation_box,
                               W.HBox([self.key_button, self.remove_button, self.synth_button, self.poses_button,
                                       self.progress]),
+                              W.HBox([self.stage, self.duration, self.retime_button, self.refine_button]),
                               self.key_list, self.image, self.status, self.result])
         self._refresh()
+        self._stages()
 
     # ----- the sketch as data ------------------------------------------------------------------
     def _make(self, keys: dict, hard: set) -> Sketch:
@@ -174,9 +184,50 @@ class KeyframeSketcher(View):
         self._cache.clear()
         self._scale = None
         self._refresh()
+        self._stages()
 
     def save(self, path: str | os.PathLike) -> None:
         self.sketch.save(path)
+
+    def _stages(self) -> None:
+        """The stage list of the current sketch (none while nothing touches the floor)."""
+        from sketchmotion.retime import stage_durations
+        try:
+            det = sketch_contacts(self.sketch)[1]
+        except SketchError:
+            self.stage.options = []
+            return
+        self.stage.options = [(f"{i} {s.kind} ({d:.2f} s)", i) for i, (s, d) in enumerate(zip(det.stages,
+                                                                                             stage_durations(det)))]
+
+    def retime(self, stage: int, seconds: float) -> None:
+        """Stretch or shrink detected stage ``stage`` of the sketch to ``seconds``, its keys moved
+        with it (:func:`sketchmotion.retime.retime_sketch`); SketchError if it cannot be."""
+        from sketchmotion.retime import retime_sketch
+        sk = retime_sketch(self.sketch, sketch_contacts(self.sketch)[1], {stage: seconds})
+        self.n_frames = sk.n_frames
+        for w in (self.frame, self.play):
+            w.max = sk.n_frames - 1
+        self._commit(sk)
+
+    def refine(self, **kwargs):
+        """A later pass (:func:`sketchmotion.refine`): the keys added or changed since the last
+        synthesis, solved again from its result with its contacts kept; the result replaces it."""
+        import sketchmotion as sm
+        if self.solution is None or self.solution.sketch is None:
+            raise SketchError("synthesize first: a later pass starts from a result")
+        before = {k.frame: k.values for k in self.solution.sketch.keyframes}
+        new = [Keyframe(f, {n: v for n, v in vals.items() if n not in before.get(f, {}) or before[f][n] != v})
+               for f, vals in sorted(self.keys.items())]
+        new = [k for k in new if k.values]
+        if not new:
+            raise SketchError("no keys added or changed since the last synthesis")
+        if self.solution.sketch.n_frames != self.n_frames:
+            raise SketchError("the sketch was retimed since the last synthesis: synthesize it again first")
+        sol = sm.refine(self.solution, new, progress=False, callback=self._progress_step(kwargs.get("options")),
+                        **{k: v for k, v in kwargs.items() if k != "options"}, options=kwargs.get("options"))
+        self._show_solution(sol)
+        return sol
 
     def _view(self) -> tuple[str, tuple]:
         """(axis, limits) of the pictures: one scale for every frame of the current sketch,
@@ -199,20 +250,27 @@ class KeyframeSketcher(View):
         """:func:`sketchmotion.synthesize` of the current sketch (the progress bar follows the
         solver's iterations); the result is kept in ``self.solution`` and shown beside the sketch."""
         import sketchmotion as sm
+        kwargs.setdefault("prior", self.prior)
+        sol = sm.synthesize(self.sketch, progress=False, callback=self._progress_step(kwargs.get("options")), **kwargs)
+        self._show_solution(sol)
+        return sol
+
+    def _progress_step(self, options):
+        """The solver callback that moves the progress bar (iterations against the cap)."""
         from sketchmotion.solve import SolveOptions
-        cap = (kwargs.get("options") or SolveOptions()).max_iterations
+        cap = (options or SolveOptions()).max_iterations
         self.progress.value, self.progress.bar_style = 0.0, ""
 
         def step(info):
             self.progress.value = min(info["iteration"] / cap, 1.0)
-        kwargs.setdefault("prior", self.prior)
-        sol = sm.synthesize(self.sketch, progress=False, callback=step, **kwargs)
+        return step
+
+    def _show_solution(self, sol) -> None:
         self.progress.value = 1.0
         self.progress.bar_style = "success" if sol.report.status == "converged" else "warning"
         self.solution = sol
         self.viewer = solution_viewer(self.motion, sol)
         self.result.children = (self.viewer.widget,)
-        return sol
 
     def transition_poses(self):
         """A :class:`~widgets.transition.TransitionPoseWidget` of the current sketch (its takeoffs
@@ -267,6 +325,19 @@ class KeyframeSketcher(View):
     def _poses_clicked(self) -> None:
         ed = self.transition_poses()
         self.say(f"{len(ed.editors)} transition(s) posed by the prior: edit them below")
+
+    @handler
+    def _retime_clicked(self) -> None:
+        if self.stage.value is None:
+            raise SketchError("no stages: the sketch must touch the floor somewhere")
+        k, sec = self.stage.value, self.duration.value
+        self.retime(k, sec)
+        self.say(f"stage {k} now lasts {sec:.2f} s; the sketch has {self.n_frames} frames")
+
+    @handler
+    def _refine_clicked(self) -> None:
+        self.say("solving again with the new keys ...")
+        self.say_solved(self.refine().report)
 
     @handler
     def _synthesize_clicked(self) -> None:
