@@ -90,6 +90,19 @@ class PosePrior:
         self.refresh()
         return i
 
+    def remove(self, example_id: int) -> None:
+        """Delete an example from the store and the index (an undone Accept); KeyError for an id
+        the index does not hold."""
+        k = np.flatnonzero(self._ids == int(example_id))
+        if not len(k):
+            raise KeyError(f"no example {example_id} in this prior")
+        if self.store is not None and example_id > 0:
+            self.store.replace_many([int(example_id)], [])
+        keep = self._ids != int(example_id)
+        self._ids, self._x, self._y, self._defaults = self._ids[keep], self._x[keep], self._y[keep], self._defaults[keep]
+        self._tree = NearestNeighbors(algorithm="kd_tree").fit(self._x) if len(self._ids) else None
+        self._n_tree = len(self._ids)
+
     def _append(self, ids, x, y, defaults=None) -> None:
         if not len(ids):
             return

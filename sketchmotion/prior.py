@@ -110,3 +110,20 @@ def default_prior(path: str | os.PathLike | None = None) -> PosePrior:
             fresh = [ex for _, exs in _clip_examples(_motions(DEEPMIMIC)) for ex in exs]
             store.replace_many(stale, fresh)
     return PosePrior(store)
+
+
+def own_prior(path: str | os.PathLike) -> PosePrior:
+    """A pose store of one's own at ``path`` (a notebook's, a student's on a shared account):
+    poses accepted into it reach no other store. Created on first use with the seed examples
+    only, copied from the user's default store (seeded from the DeepMimic clips on its own first
+    use), never the poses others accepted there; built beside ``path`` and renamed into place, so
+    an interrupted copy leaves no half-seeded store."""
+    path = Path(path)
+    if not path.exists():
+        seed = [e for e in default_prior().store.examples() if e.source == "mocap"]
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.unlink(missing_ok=True)
+        with PoseStore(tmp) as st:
+            st.add_many(seed)
+        os.replace(tmp, path)
+    return default_prior(path)

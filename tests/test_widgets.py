@@ -141,8 +141,16 @@ def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
     n = len(prior)
     w.accept_button.click()
     assert w.error is None and len(prior) == n + 1 and "stored as example" in w.status.value
+    assert str(prior.store.path) in w.status.value                  # it says which store it wrote to
     stored = prior.store.get(max(e.id for e in prior.store.examples()))
     assert stored.source == "user" and np.allclose(stored.takeoff_pose, ed.poses[0])
+    w.undo_button.click()                                          # undone: gone from the store and the index
+    assert w.error is None and len(prior) == n and len(prior.store) == n and "removed example" in w.status.value
+    assert stored.id not in {e.id for e in prior.store.examples()}
+    w.undo_button.click()
+    assert "nothing accepted here to undo" in str(w.error) and len(prior) == n
+    w.accept_button.click()
+    assert len(prior) == n + 1
     w.similarity.value = 1e-3
     assert w.error is None and ed.similarity == pytest.approx(1e-3)
     w.synth_button.click()
@@ -219,3 +227,29 @@ def test_sketcher_keys_ball_joints_as_rotation_vectors():
         with pytest.raises(SketchError, match=msg):
             s.set_key(10, "pelvis:quat", bad)
     assert 10 not in s.keys
+
+
+def test_an_own_prior_starts_from_the_seed_and_keeps_its_accepts_to_itself(tmp_path, monkeypatch):
+    """A notebook's or student's own store: the seed examples only (not what others accepted into
+    the default store), and what is accepted into it stays there."""
+    import pose_prior.store as store_mod
+    from pose_prior import Example
+    from sketchmotion.prior import default_prior, own_prior
+    monkeypatch.setattr(store_mod, "default_path", lambda: tmp_path / "shared.sqlite")
+    import sketchmotion.prior as prior_mod
+    monkeypatch.setattr(prior_mod, "default_path", lambda: tmp_path / "shared.sqlite")
+    shared = default_prior()
+    seed = len(shared)
+    e = shared.store.examples()[0]
+    shared.add(Example(e.features, e.mass_points, "user", "someone else's", e.skeleton))
+    mine = own_prior(tmp_path / "mine.sqlite")
+    assert len(mine) == seed and {x.source for x in mine.store.examples()} == {"mocap"}
+    i = mine.add(Example(e.features, e.mass_points, "user", "mine", e.skeleton))
+    assert len(mine) == seed + 1 and len(default_prior()) == seed + 1       # the shared one did not change
+    again = own_prior(tmp_path / "mine.sqlite")                              # reopened, not reseeded
+    assert len(again) == seed + 1 and i in {x.id for x in again.store.examples()}
+    assert not (tmp_path / "mine.sqlite.tmp").exists()
+    again.remove(i)
+    assert len(again) == seed and len(own_prior(tmp_path / "mine.sqlite")) == seed
+    with pytest.raises(KeyError, match="no example"):
+        again.remove(i)

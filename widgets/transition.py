@@ -8,6 +8,7 @@ from __future__ import annotations
 import ipywidgets as W
 import numpy as np
 
+from sketchmotion.errors import SketchError
 from sketchmotion.posing import MASS_POINTS, POSE_INDEX, TransitionEditor, apply_suggestions
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contacts
@@ -52,6 +53,8 @@ class TransitionPoseWidget(View):
                                            description="similarity", continuous_update=False)
         self.reset_button = W.Button(description="Reset to suggestion", icon="undo")
         self.accept_button = W.Button(description="Accept into prior", icon="check")
+        self.undo_button = W.Button(description="Undo accept", icon="undo")
+        self.accepted: list[int] = []          # ids this widget accepted, for undo
         self.synth_button = W.Button(description="Synthesize with these poses", icon="play",
                                      button_style="primary")
         self.info = W.HTML()
@@ -63,9 +66,10 @@ class TransitionPoseWidget(View):
         self.move_button.on_click(lambda _: self._move_clicked())
         self.reset_button.on_click(lambda _: self._reset_clicked())
         self.accept_button.on_click(lambda _: self._accept_clicked())
+        self.undo_button.on_click(lambda _: self._undo_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
         self.widget = W.VBox([W.HBox([self.which, self.pose]), W.HBox([self.point, self.move_button]),
-                              W.HBox(self.delta), W.HBox([self.similarity, self.reset_button, self.accept_button]),
+                              W.HBox(self.delta), W.HBox([self.similarity, self.reset_button, self.accept_button, self.undo_button]),
                               self.synth_button, self.info, self.image, self.status, self.result])
         self._refresh()
 
@@ -92,7 +96,23 @@ class TransitionPoseWidget(View):
 
     def accept(self) -> int:
         """The selected transition (both poses, as they are) into the prior; the example's id."""
-        return self.editor.accept()
+        i = self.editor.accept()
+        self.accepted.append(i)
+        return i
+
+    def undo_accept(self) -> int:
+        """Remove the last example this widget accepted from its store; its id. SketchError when
+        there is none to undo."""
+        if not self.accepted:
+            raise SketchError("nothing accepted here to undo")
+        i = self.accepted.pop()
+        self.prior.remove(i)
+        return i
+
+    @property
+    def store_path(self) -> str:
+        """Where Accept writes: the prior's store file."""
+        return str(self.prior.store.path) if self.prior is not None and self.prior.store is not None else "(no store)"
 
     def synthesize(self, **kwargs):
         import sketchmotion as sm
@@ -149,7 +169,12 @@ class TransitionPoseWidget(View):
     @handler
     def _accept_clicked(self) -> None:
         i = self.accept()
-        self.say(f"stored as example {i} ({len(self.prior)} examples in the prior)")
+        self.say(f"stored as example {i} in {self.store_path} ({len(self.prior)} examples; Undo accept removes it)")
+
+    @handler
+    def _undo_clicked(self) -> None:
+        i = self.undo_accept()
+        self.say(f"removed example {i} from {self.store_path} ({len(self.prior)} examples)")
 
     @handler
     def _synthesize_clicked(self) -> None:
