@@ -37,7 +37,8 @@ def test_sketcher_sets_and_removes_keys_through_its_controls():
     assert s.error is None and keys_of(s.sketch)[40] == {"pelvis:ty": 1.3}
     assert s.motion.q[40, s.character.dof_index("pelvis:ty")] == pytest.approx(1.3)   # the curve passes it
     assert bytes(s.image.value).startswith(PNG) and bytes(s.image.value) != bytes(before)                   # redrawn
-    assert "40" in s.key_list.value
+    assert "<b>40</b>: pelvis:ty = 1.300 m" in s.key_list.value          # the key list shows values
+    assert "<b>33</b>: pelvis:tx = 0.000 m, pelvis:ty = 1.244 m, pelvis:tz = 0.600 m" in s.key_list.value
     s.remove_button.click()
     assert keys_of(s.sketch) == example
     s.remove_button.click()                            # nothing keyed there any more: said, not raised
@@ -132,6 +133,7 @@ def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
     w.delta[1].value = -5.0                                  # 5 cm lower, in the transition frame
     w.move_button.click()
     assert w.error is None and [d.value for d in w.delta] == [0.0, 0.0, 0.0]
+    assert "moved lower_body by [0, -5, 0] cm" in w.status.value          # no float noise
     after = ed.mass_points("takeoff")
     assert np.linalg.norm(after - ed.targets[0], axis=1).max() <= 0.01          # IK meets the targets
     assert ed.targets[0][0] - before[0] == pytest.approx([0.0, -0.05, 0.0])

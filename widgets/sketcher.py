@@ -39,6 +39,16 @@ def _shown(dof: str) -> float:
     return float(np.degrees(1.0)) if dof.split(":")[1].startswith("r") else 1.0
 
 
+def key_text(dof: str, value) -> str:
+    """A key's value as a person reads it: metres to the millimetre, Euler angles and quaternion
+    joints (as rotation vectors) in whole-ish degrees."""
+    if dof.endswith(":quat"):
+        return f"{dof} = [{', '.join(f'{x:.0f}' for x in rotation_vector(value))}] deg"
+    if _shown(dof) != 1.0:
+        return f"{dof} = {np.degrees(float(value)):.1f} deg"
+    return f"{dof} = {float(value):.3f} m"
+
+
 def joint_keys(ch) -> list[str]:
     """The quaternion joints, as sketches key them: 'body:quat' -> [w, x, y, z]."""
     return [f"{b.name}:quat" for b in ch.bodies if b.joint.type in ("ball", "free")]
@@ -299,7 +309,7 @@ class KeyframeSketcher(View):
             self.value.min, self.value.max = a, b
             self.value.value = float(np.clip(self.value_at(f, dof) * k, a, b))
         show_png(self.image, self.picture(f))
-        rows = [f"<b>{k}</b>: {', '.join(sorted(v))}{' (hard)' if k in self.hard else ''}"
+        rows = [f"<b>{k}</b>: {', '.join(key_text(n, v[n]) for n in sorted(v))}{' (hard)' if k in self.hard else ''}"
                 for k, v in sorted(self.keys.items())]
         self.key_list.value = "keys: " + ("; ".join(rows) if rows else "none yet")
 

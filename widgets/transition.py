@@ -150,7 +150,7 @@ class TransitionPoseWidget(View):
         self.move(self.point.value, d)
         for s in self.delta:
             s.value = 0.0
-        self.say(f"moved {self.point.value} by {d} cm")
+        self.say(f"moved {self.point.value} by [{', '.join(f'{x:g}' for x in np.round(d, 2))}] cm")
 
     @handler
     def _similarity_changed(self) -> None:
