@@ -125,7 +125,7 @@ def test_widgets_round_trip_clicks_in_jupyterlab(lab):
             move.wait_for(timeout=180_000)
             assert "IK meets them to" in page.locator(".widget-html", has_text="targets from").inner_text()
             move.click()
-            page.get_by_text("moved lower_body by [0.0, 0.0, 0.0] cm").wait_for(timeout=60_000)
+            page.get_by_text("moved lower_body by [0, 0, 0] cm").wait_for(timeout=60_000)
             page.locator("button", has_text="Reset to suggestion").click()
             page.get_by_text("back to the suggestion").wait_for(timeout=60_000)
         except Exception:
