@@ -80,6 +80,16 @@ def test_sketcher_starts_empty_and_saves_a_sketch_that_loads_back(tmp_path):
 
 def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     s = KeyframeSketcher("broad-jump", prior=prior)
+    s.synthesize(callback=lambda info: None)                    # a first result on screen
+    seen = []
+    # while the next solve runs: the old result hidden, the bar moving with the continuation and
+    # the violation (never back), not with the step count against the cap
+    s.synthesize(callback=lambda info: seen.append((s.progress.value, s.result.children[0].value
+                                                    if hasattr(s.result.children[0], "value") else None)))
+    bars = [b for b, _ in seen]
+    assert all("solving" in str(note) for _, note in seen)
+    assert bars == sorted(bars) and bars[-1] >= 0.75 and bars[0] < 0.3
+    assert bars[-1] > len(bars) / 60 + 0.3       # ahead of iterations / cap: the solve converges well before it
     s.synth_button.click()
     sol = s.solution
     assert s.error is None and sol.report.status == "converged" and s.progress.value == 1.0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+from contextlib import contextmanager
 
 import ipywidgets as W
 import numpy as np
@@ -234,8 +235,10 @@ class KeyframeSketcher(View):
             raise SketchError("no keys added or changed since the last synthesis")
         if self.solution.sketch.n_frames != self.n_frames:
             raise SketchError("the sketch was retimed since the last synthesis: synthesize it again first")
-        sol = sm.refine(self.solution, new, progress=False, callback=self._progress_step(kwargs.get("options")),
-                        **{k: v for k, v in kwargs.items() if k != "options"}, options=kwargs.get("options"))
+        options = kwargs.pop("options", None)
+        step = self._progress_step(options, kwargs.pop("callback", None))
+        with self._solving():
+            sol = sm.refine(self.solution, new, progress=False, callback=step, options=options, **kwargs)
         self._show_solution(sol)
         return sol
 
@@ -261,18 +264,43 @@ class KeyframeSketcher(View):
         solver's iterations); the result is kept in ``self.solution`` and shown beside the sketch."""
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
-        sol = sm.synthesize(self.sketch, progress=False, callback=self._progress_step(kwargs.get("options")), **kwargs)
+        step = self._progress_step(kwargs.get("options"), kwargs.pop("callback", None))
+        with self._solving():
+            sol = sm.synthesize(self.sketch, progress=False, callback=step, **kwargs)
         self._show_solution(sol)
         return sol
 
-    def _progress_step(self, options):
-        """The solver callback that moves the progress bar (iterations against the cap)."""
+    @contextmanager
+    def _solving(self):
+        """The previous result hidden behind a note while a solve runs (it is shown again if the
+        solve fails)."""
+        before = self.result.children
+        self.result.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
+        try:
+            yield
+        except BaseException:
+            self.result.children = before
+            raise
+
+    def _progress_step(self, options, then=None):
+        """The solver callback that moves the progress bar with the solve itself, not against its
+        step cap: half the penalty continuation (log mu from mu0 to mu_max), half the constraint
+        violation's fall from the first step's to 1e-6 (log scale), never backwards; its label
+        says the continuation's penalty and the violation. ``then`` (a caller's callback) is
+        called after."""
         from sketchmotion.solve import SolveOptions
-        cap = (options or SolveOptions()).max_iterations
+        opt = options or SolveOptions()
         self.progress.value, self.progress.bar_style = 0.0, ""
+        first: dict = {}
 
         def step(info):
-            self.progress.value = min(info["iteration"] / cap, 1.0)
+            v = max(float(info["violation"]), 1e-12)
+            v0 = first.setdefault("violation", max(v, 1e-5))
+            stage = math.log(max(info["mu"], opt.mu0) / opt.mu0) / math.log(opt.mu_max / opt.mu0) if opt.mu_max > opt.mu0 else 1.0
+            fall = math.log(v0 / v) / math.log(v0 / 1e-6)
+            self.progress.value = max(self.progress.value, 0.95 * min(max(0.5 * stage + 0.5 * fall, 0.0), 1.0))
+            self.progress.description = f"viol {v:.0e}"
+            return then(info) if then is not None else None
         return step
 
     def _show_solution(self, sol) -> None:
