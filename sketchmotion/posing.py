@@ -58,15 +58,9 @@ class TransitionEditor:
             # neighbours learned on other skeletons are rescaled to this one (equation 7)
             s = prior.suggest(transition.features, default=known_default_mass_points(motion.character))
             self.fallback = prior_fallback(transition, s)
-            if len(self.fallback) < 2:
+            if not self.fallback:
                 self.suggestion = s
-                for k, pose in enumerate(POSES):
-                    if pose not in self.fallback:
-                        self.targets[k] = s.mass_points[k]
-
-    def suggested(self, pose: str) -> bool:
-        """Whether the prior suggests this pose (else its targets are the sketch's own)."""
-        return self.suggestion is not None and pose not in self.fallback
+                self.targets = s.mass_points.copy()
 
     def _frame(self, k: int) -> np.ndarray:
         x = self.tr.heading[k]
@@ -99,14 +93,14 @@ class TransitionEditor:
     def reset(self, pose: str) -> IKResult:
         """Targets back to the prior's suggestion (the sketch's own mass points without one), re-posed."""
         k = _pose_index(pose)
-        self.targets[k] = (self.suggestion.mass_points if self.suggested(pose) else self.tr.mass_points)[k]
+        self.targets[k] = (self.tr.mass_points if self.suggestion is None else self.suggestion.mass_points)[k]
         return self.apply_suggestion(pose)
 
     def ik_job(self, pose: str) -> IKJob:
         """The IK problem that poses the character to meet the current targets of ``pose``."""
         k = _pose_index(pose)
         ch, init = self.motion.character, None
-        s = self.suggestion if self.suggested(POSES[k]) else None
+        s = self.suggestion
         q_ref = self.motion.q[self.frames[k]]
         pose = None if s is None else (s.takeoff_pose if k == 0 else s.landing_pose)
         if pose is not None and s.skeleton == ch.name:

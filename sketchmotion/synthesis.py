@@ -67,8 +67,8 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
     from .transitions import transitions
     out = {}
     editors = [TransitionEditor(motion, detection, tr, prior) for tr in transitions(motion, detection)]
-    # a pose the prior has nothing similar for keeps the sketch's (no transition term there)
-    requests = [(ed, pose) for ed in editors for pose in POSES if ed.suggested(pose)]
+    # a transition the prior has nothing similar for keeps the sketch's poses (no transition terms)
+    requests = [(ed, pose) for ed in editors if ed.suggestion is not None for pose in POSES]
     for (ed, pose), res in zip(requests, apply_suggestions(requests)):
         out[ed.frames[POSE_INDEX[pose]]] = res.q
     for ed in editors:
@@ -182,11 +182,12 @@ def refine(solution: Solution, keyframes, *, hard: bool = True, options: SolveOp
     """Incremental synthesis (the paper's karate kick): ``solution``'s sketch with ``keyframes``
     added (a Keyframe or a list; values merged into a key already at that frame, the new ones
     winning; a DOF the sketch did not key is held at its sketch values at the keyframes before
-    and after the new key, so the edit is local), solved again enforcing the first pass's constraints (its detected contacts and
-    stages, its transition poses) plus the new keys (``hard``: as constraints, the default;
-    else as the sketch's soft keys), warm-started from the first pass. SketchError for a key
-    outside the sketch or naming a DOF the character lacks; ValueError for a solution without
-    its sketch."""
+    and after the new key, so the edit is local), solved again enforcing the first pass's
+    constraints (its detected contacts and stages, its transition poses) plus the new keys
+    (``hard``: as constraints, the default; else as the sketch's soft keys), warm-started from
+    the first pass, with the default weights and solver options. SketchError for a key outside
+    the sketch or naming a DOF the character lacks; ValueError for a solution without its
+    sketch."""
     from .motion import Keyframe
     if not isinstance(solution, Solution) or solution.sketch is None or solution.detection is None:
         raise ValueError("refine needs a Solution from synthesize (it carries the sketch and its detection)")
@@ -221,7 +222,8 @@ def refine(solution: Solution, keyframes, *, hard: bool = True, options: SolveOp
         merged[f] = Keyframe(f, {**values, **(old.values if old else {})}, old.hard if old else False)
     for k in keys:
         old = merged.get(k.frame)
-        merged[k.frame] = Keyframe(k.frame, {**(old.values if old else {}), **k.values}, hard=hard or bool(old and old.hard))
+        merged[k.frame] = Keyframe(k.frame, {**(old.values if old else {}), **k.values},
+                                   hard=hard or bool(old and old.hard))
     new = Sketch(sk.character, sk.n_frames, sk.fps, tuple(merged.values()), sk.name, sk.parts, sk.character_ref)
     return _synthesize_found(new, new.interpolate(), solution.detection, backend="torch", prior=None, use_prior=False,
                              transition_poses=solution.transition_poses, weights=None, shape="soft", options=options,

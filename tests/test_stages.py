@@ -228,8 +228,8 @@ def test_the_handspring_lands_on_its_hands_and_its_terrain():
 
 def test_every_named_part_gets_its_own_contact_and_clearance():
     """The three-legged creature standing: its third foot planted like the others (its sole's
-    triangle); a kneeling shank's resting face is its lowest line of surface points; hands named
-    as parts get clearance above the floor."""
+    triangle); a shank lying on its back rests on the capsule's line of points one radius
+    behind its axis (its ends and middle); hands named as parts get clearance above the floor."""
     from sketchmotion.character.geometry import face_points, surface_samples
     ch = sm.preset("three-legged")
     sk = sm.Sketch(ch, 20, 30.0, (sm.Keyframe(0, {"pelvis:ty": float(ch.default_q()[1])}),), "stand",
@@ -240,7 +240,9 @@ def test_every_named_part_gets_its_own_contact_and_clearance():
     assert sum(pb.character.body_names[t.body] == "m_foot" for t in pb.equalities if isinstance(t, ContactPoint)) == 3
     assert {"clearance:m_foot", "clearance:l_hand"} <= {t.name for t in pb.inequalities}
     shank = sm.preset("adult-male").body("l_shank")
-    s = surface_samples(shank)
-    down = np.array([0.0, 0.0, 1.0])          # the shank lying on its back side
-    face = face_points(shank, s[np.argmin(s @ -down)], down)
-    assert len(face) >= 2 and np.ptp(face @ down) <= 0.01 and (face @ down).max() <= (s @ down).min() + 0.01
+    cap, = shank.shapes
+    up = np.array([0.0, 0.0, 1.0])            # body frame: +z points away from the floor it lies on
+    a, b = np.asarray(cap.p0), np.asarray(cap.p1)
+    face = face_points(shank, surface_samples(shank).mean(axis=0), up)
+    expected = np.array([a, (a + b) / 2, b]) - cap.radius * up
+    assert sorted(map(tuple, np.round(face, 9))) == sorted(map(tuple, np.round(expected, 9)))

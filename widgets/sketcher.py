@@ -204,10 +204,12 @@ class KeyframeSketcher(View):
         """The stage list of the current sketch (none while nothing touches the floor)."""
         from sketchmotion.retime import stage_durations
         try:
-            det = sketch_contacts(self.sketch)[1]
+            self._detection = sketch_contacts(self.sketch)[1]
         except SketchError:
+            self._detection = None
             self.stage.options = []
             return
+        det = self._detection
         self.stage.options = [(f"{i} {s.kind} ({d:.2f} s)", i) for i, (s, d) in enumerate(zip(det.stages,
                                                                                              stage_durations(det)))]
 
@@ -215,7 +217,9 @@ class KeyframeSketcher(View):
         """Stretch or shrink detected stage ``stage`` of the sketch to ``seconds``, its keys moved
         with it (:func:`sketchmotion.retime.retime_sketch`); SketchError if it cannot be."""
         from sketchmotion.retime import retime_sketch
-        sk = retime_sketch(self.sketch, sketch_contacts(self.sketch)[1], {stage: seconds})
+        if self._detection is None:
+            raise SketchError("no stages to retime: the sketch must touch the floor somewhere")
+        sk = retime_sketch(self.sketch, self._detection, {stage: seconds})   # the stages listed
         self.n_frames = sk.n_frames
         for w in (self.frame, self.play):
             w.max = sk.n_frames - 1
@@ -261,7 +265,7 @@ class KeyframeSketcher(View):
 
     def synthesize(self, **kwargs):
         """:func:`sketchmotion.synthesize` of the current sketch (the progress bar follows the
-        solver's iterations); the result is kept in ``self.solution`` and shown beside the sketch."""
+        solve, :meth:`_progress_step`); the result is kept in ``self.solution`` and shown beside the sketch."""
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
         step = self._progress_step(kwargs.get("options"), kwargs.pop("callback", None))
@@ -286,8 +290,7 @@ class KeyframeSketcher(View):
         """The solver callback that moves the progress bar with the solve itself, not against its
         step cap: half the penalty continuation (log mu from mu0 to mu_max), half the constraint
         violation's fall from the first step's to 1e-6 (log scale), never backwards; its label
-        says the continuation's penalty and the violation. ``then`` (a caller's callback) is
-        called after."""
+        says the violation. ``then`` (a caller's callback) is called after."""
         from sketchmotion.solve import SolveOptions
         opt = options or SolveOptions()
         self.progress.value, self.progress.bar_style = 0.0, ""
@@ -296,7 +299,8 @@ class KeyframeSketcher(View):
         def step(info):
             v = max(float(info["violation"]), 1e-12)
             v0 = first.setdefault("violation", max(v, 1e-5))
-            stage = math.log(max(info["mu"], opt.mu0) / opt.mu0) / math.log(opt.mu_max / opt.mu0) if opt.mu_max > opt.mu0 else 1.0
+            stage = (math.log(max(info["mu"], opt.mu0) / opt.mu0) / math.log(opt.mu_max / opt.mu0)
+                     if opt.mu_max > opt.mu0 else 1.0)
             fall = math.log(v0 / v) / math.log(v0 / 1e-6)
             self.progress.value = max(self.progress.value, 0.95 * min(max(0.5 * stage + 0.5 * fall, 0.0), 1.0))
             self.progress.description = f"viol {v:.0e}"
@@ -366,8 +370,6 @@ class KeyframeSketcher(View):
 
     @handler
     def _retime_clicked(self) -> None:
-        if self.stage.value is None:
-            raise SketchError("no stages: the sketch must touch the floor somewhere")
         k, sec = self.stage.value, self.duration.value
         self.retime(k, sec)
         self.say(f"stage {k} now lasts {sec:.2f} s; the sketch has {self.n_frames} frames")

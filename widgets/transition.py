@@ -69,7 +69,8 @@ class TransitionPoseWidget(View):
         self.undo_button.on_click(lambda _: self._undo_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
         self.widget = W.VBox([W.HBox([self.which, self.pose]), W.HBox([self.point, self.move_button]),
-                              W.HBox(self.delta), W.HBox([self.similarity, self.reset_button, self.accept_button, self.undo_button]),
+                              W.HBox(self.delta),
+                              W.HBox([self.similarity, self.reset_button, self.accept_button, self.undo_button]),
                               self.synth_button, self.info, self.image, self.status, self.result])
         self._refresh()
 
@@ -134,7 +135,7 @@ class TransitionPoseWidget(View):
     def _refresh(self) -> None:
         ed, pose = self.editor, self.pose.value
         res = self.results[(self.which.value, pose)]
-        if ed.suggested(pose):
+        if ed.suggestion is not None:
             src = f"the prior's suggestion (examples {', '.join(map(str, ed.suggestion.neighbours))})"
         else:
             src = f"the sketch's pose ({ed.fallback.get(pose, 'no prior examples')})"

@@ -118,10 +118,10 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
         for c in _positional_contacts(run, bodies[run.body], R, p, samples[run.body], extent[run.body], e_used, n):
             pos_runs.append(_Held(run.body, c.first, c.last, c))
     com_y = com_heights(motion)
-    if keys is not None:
-        keyed = _keyed_holds(keys, R, p, centers, extent, bodies, samples, e_used, n, floor, support_tol, com_y)
-        pos_runs = [h for h in pos_runs if not any(k.body == h.body and k.first <= h.first and h.last <= k.last
-                                                   for k in keyed)] + keyed
+    keyed = [] if keys is None else _keyed_holds(keys, R, p, centers, extent, bodies, samples, e_used, n, floor,
+                                                 support_tol, com_y)
+    pos_runs = [h for h in pos_runs if not any(k.body == h.body and k.first <= h.first and h.last <= k.last
+                                               for k in keyed)] + keyed
 
     # sliding (section 4.2) in order of decreasing restriction; a looser run that holds a chain
     # of short stricter ones replaces them (a slow glide is not a chain of point constraints)
@@ -165,7 +165,7 @@ def detect(motion: Motion, parts: list[str] | None = None, n: int | None = None,
     hold = max(n, int(round(min_hold * motion.fps)))
     low = _lowest(R, p, samples)
     lows = [float(np.median(low[c.first:c.last + 1, parts.index(c.body)])) for c in contacts]
-    keyed_ids = {id(k.contact) for k in keyed} if keys is not None else set()
+    keyed_ids = {id(k.contact) for k in keyed}
     # a keyed hold is where the keys put it (the sketch moves it in between)
     heights = [float(c.world_point[1]) if id(c) in keyed_ids else
                _held_height(c, R, p, samples[parts.index(c.body)], parts.index(c.body), e_used, lo)
@@ -288,7 +288,7 @@ def _with_support(c: Contact, bodies, floor, height, tol, hold, R, p, k, com_y) 
     seg = next(b.segment for b in bodies if b.name == c.body)
     if c.last - c.first + 1 < hold:
         return replace(c, support=False, surface=None)
-    if seg == "hand" and c.category == "positional" and np.median(_grip_heights(c, R, p, k) - com_y[c.frames]) > 0:
+    if seg == "hand" and c.category == "positional" and _above_com(c, R, p, k, com_y):
         return replace(c, support=True, surface=None)
     if seg in ("foot", "toes") and c.category == "positional" and c.shape == "plane" \
             and np.median(R[c.frames, k, 1, 1]) >= LEVEL:
@@ -323,10 +323,12 @@ def _standing_arms_raised(contacts, bodies, T) -> list[Contact]:
             and feet[c.first:c.last + 1].mean() > 0.5 else c for c in contacts]
 
 
-def _grip_heights(c: Contact, R, p, k) -> np.ndarray:
-    """(F,) the height of a contact's body point over its frames."""
+def _above_com(c: Contact, R, p, k, com_y) -> bool:
+    """Whether a contact's body point is above the COM over most of its frames (a grip the body
+    hangs from)."""
     f = slice(c.first, c.last + 1)
-    return (np.einsum("tij,j->ti", R[f, k], np.asarray(c.local_point)) + p[f, k])[:, 1]
+    y = (np.einsum("tij,j->ti", R[f, k], np.asarray(c.local_point)) + p[f, k])[:, 1]
+    return bool(np.median(y - com_y[f]) > 0)
 
 
 def _keyed_holds(keys, R, p, centers, extent, bodies, samples, e, n, floor, tol, com_y) -> list["_Held"]:
@@ -361,7 +363,7 @@ def _keyed_holds(keys, R, p, centers, extent, bodies, samples, e, n, floor, tol,
         if c.last - c.first + 1 < n:
             continue
         on_floor = floor is not None and abs(float(c.world_point[1]) - floor) <= tol
-        if on_floor or np.median(_grip_heights(c, R, p, h.body) - com_y[c.frames]) > 0:
+        if on_floor or _above_com(c, R, p, h.body, com_y):
             out.append(h)
     return out
 

@@ -2,7 +2,7 @@
 box) and bars (lines in world space that hands grip)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -23,12 +23,14 @@ class Plane:
 @dataclass(frozen=True)
 class Bar:
     """A bar gripped over frames ``first..last`` by ``bodies``: the line through ``point`` along
-    ``direction`` (unit; through both grips, or the one grip's own axis)."""
+    ``direction`` (unit; through both hands' longest grips, or the one grip's own axis);
+    ``contacts`` (body, first, last) are the grips on it."""
     point: tuple[float, float, float]
     direction: tuple[float, float, float]
     first: int
     last: int
     bodies: tuple[str, ...]
+    contacts: tuple[tuple[str, int, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -38,7 +40,6 @@ class Environment:
     bars: tuple[Bar, ...]
 
     def to_dict(self) -> dict:
-        from dataclasses import asdict
         return {"floor": self.floor, "planes": [asdict(p) for p in self.planes], "bars": [asdict(b) for b in self.bars]}
 
 
@@ -51,7 +52,8 @@ def environment(detection) -> Environment:
             planes[-1].append(c)
         else:
             planes.append([c])
-    out_planes = tuple(Plane(float(np.mean([c.surface for c in g])), tuple(map(float, np.mean([c.world_point for c in g], axis=0))),
+    out_planes = tuple(Plane(float(np.mean([c.surface for c in g])),
+                             tuple(map(float, np.mean([c.world_point for c in g], axis=0))),
                              tuple((c.body, c.first, c.last) for c in g)) for g in planes)
     bars = []
     for s in detection.stages:
@@ -72,5 +74,5 @@ def environment(detection) -> Environment:
             d = np.asarray(c.world_axis if c.world_axis is not None else (1.0, 0.0, 0.0), float)
         d = d / np.linalg.norm(d)
         bars.append(Bar(tuple(map(float, pts.mean(axis=0))), tuple(map(float, d)), s.first, s.last,
-                        tuple(sorted(by_body))))
+                        tuple(sorted(by_body)), tuple((c.body, c.first, c.last) for c in grips)))
     return Environment(detection.params.get("ground"), out_planes, tuple(bars))

@@ -191,7 +191,8 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     motion = sketch.interpolate()
     ch, fps = motion.character, motion.fps
     if detection is None:
-        detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0, keys=[k.frame for k in sketch.keyframes])
+        detection = detect(motion, parts=list(sketch.parts) or None, ground=0.0,
+                           keys=[k.frame for k in sketch.keyframes])
     bars = _bars(sketch, detection)
     contacts = heel_toe_roll(ch, detection, int(round(roll * fps)))
     lo, hi = ch.dof_bounds()
@@ -232,15 +233,13 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             continue
         b = ch.body_index(c.body)
         body = ch.bodies[b]
-        if (c.body, c.first) in bars:  # a grip: two points on the bar, free to turn about it
-            a = R[c.first, b].T @ np.asarray(bars[(c.body, c.first)].direction)
+        bar = bars.get((c.body, c.first))
+        if bar is not None or c.shape == "line":   # two points on the line, free to turn about it (a grip: the bar)
+            a = R[c.first, b].T @ np.asarray(bar.direction) if bar is not None else np.asarray(c.local_axis)
             pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
         elif c.shape == "plane":      # a sole's triangle; another part's face that rests
             pts = contact_triangle(sole_points(body) if body.segment in ("foot", "toes")
                                    else face_points(body, c.local_point, c.local_axis))
-        elif c.shape == "line":
-            a = np.asarray(c.local_axis)
-            pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
         else:
             pts = np.asarray(c.local_point)[None]
         for k, x in enumerate(pts):
@@ -365,9 +364,7 @@ def _bars(sketch, detection) -> dict:
             raise SketchError(f"sketch {sketch.name!r}: the bar stage over frames {bar.first}..{bar.last} is gripped "
                               f"by {bar.bodies[0]!r} alone; a hanging stage needs both hands on the bar (key both "
                               "hands at one place at the start and the end of the hang)")
-        for c in detection.contacts:
-            if c.support and c.surface is None and c.body in bar.bodies and c.first <= bar.last and c.last >= bar.first:
-                out[(c.body, c.first)] = bar
+        out.update({(body, first): bar for body, first, _ in bar.contacts})
     return out
 
 
@@ -399,16 +396,16 @@ def _sliding_term(ch, c) -> SlidingPoint:
 
 def _sliding_terms(ch, c) -> list:
     """A sliding support as the problem holds it: the body's sole flat on its surface (its
-    contact triangle on the plane y = surface, as a planted foot's) and, on a line, the detected point kept
-    from drifting across it (the horizontal normal's row). Held by one point alone, the sole
+    contact triangle on the plane y = surface, as a planted foot's) and, on a line, the detected
+    point kept from drifting across it (the horizontal normal's row). Held by one point alone, the sole
     could pitch and roll about it, its other points kept up by their clearance rows only: the
     skater's final projection then took 197 steps instead of 6."""
     term = _sliding_term(ch, c)
     b = ch.bodies[term.body]
     sole = contact_triangle(sole_points(b))
     frames = term.frames
-    out = [SlidingPoint(f"sliding:{c.body}:{c.first}:{k}", term.body, tuple(map(float, x)), (0.0, c.surface or 0.0, 0.0),
-                        ((0.0, 1.0, 0.0),), frames) for k, x in enumerate(sole)]
+    out = [SlidingPoint(f"sliding:{c.body}:{c.first}:{k}", term.body, tuple(map(float, x)),
+                        (0.0, c.surface or 0.0, 0.0), ((0.0, 1.0, 0.0),), frames) for k, x in enumerate(sole)]
     if c.shape == "line":
         out.append(replace(term, normals=term.normals[1:]))        # the first normal is the vertical one
     return out
