@@ -7,7 +7,15 @@ OUT    ?= out/demo
 MOCAP  ?= ../shared/mocap
 DEMO_CLIP ?= $(MOCAP)/cmu_01_01_forward_jumps.bvh
 
-.PHONY: setup demo test bench docs lab clean
+.PHONY: setup demo test bench docs lab clean js
+
+# the 3D viewer's JavaScript: three.js from the npm registry (pinned by package-lock.json),
+# bundled by esbuild into one ES module that ships inside the package
+JS_BUNDLE := widgets/static/viewer3d.js
+$(JS_BUNDLE): widgets/js/viewer3d.js widgets/js/package.json widgets/js/package-lock.json
+	cd widgets/js && npm ci --no-audit --no-fund --loglevel=error && npm run --silent build
+
+js: $(JS_BUNDLE)
 
 $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -16,9 +24,9 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
-setup: $(STAMP)
+setup: $(STAMP) $(JS_BUNDLE)
 
-demo: $(STAMP)
+demo: $(STAMP) $(JS_BUNDLE)
 	mkdir -p $(OUT)
 	# the main job: the paper's broad jump from a 3-DOF sketch -> motion.bvh, report.json, momentum.png, poses.png, motion.mp4
 	$(BIN)/sketchmotion synthesize broad-jump -o $(OUT) --render
@@ -30,14 +38,14 @@ demo: $(STAMP)
 	else echo "($(DEMO_CLIP) not found: skipping the mocap part)"; fi
 	@echo "demo written to $(OUT): motion.bvh, report.json, momentum.png, poses.png, motion.mp4 (+ mocap/)"
 
-test: $(STAMP)
+test: $(STAMP) $(JS_BUNDLE)
 	$(BIN)/python -m pytest -q
 
-docs: $(STAMP)
+docs: $(STAMP) $(JS_BUNDLE)
 	# the documentation site from docs/ (warnings are errors): docs/_build/html/index.html
 	$(BIN)/python -m sphinx -E -W --keep-going -b html docs docs/_build/html
 
-lab: $(STAMP)
+lab: $(STAMP) $(JS_BUNDLE)
 	# the notebooks' extras (torch stays pinned), then JupyterLab on the tutorials
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[notebooks]'
 	$(BIN)/jupyter lab tutorials/
@@ -46,4 +54,4 @@ bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done
 
 clean:
-	rm -rf $(VENV) out *.egg-info .pytest_cache .hypothesis docs/_build
+	rm -rf $(VENV) out *.egg-info .pytest_cache .hypothesis docs/_build widgets/js/node_modules widgets/static

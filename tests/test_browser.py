@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from browser_pages import check_viewer_page
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync"]
@@ -26,7 +28,11 @@ playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright i
 pytest.importorskip("jupyterlab", reason="jupyterlab is not installed (test extras)")
 
 CELLS = ['from widgets import KeyframeSketcher\nsketcher = KeyframeSketcher("broad-jump")\nsketcher',
-         'from widgets import TransitionPoseWidget\nposes = TransitionPoseWidget("broad-jump")\nposes']
+         'from widgets import TransitionPoseWidget\nposes = TransitionPoseWidget("broad-jump")\nposes',
+         'from sketchmotion.examples import example_path\nfrom sketchmotion.motion import load_sketch\n'
+         'from sketchmotion.synthesis import sketch_contacts\nfrom widgets import Viewer3D\n'
+         'motion, found = sketch_contacts(load_sketch(example_path("broad-jump")))\n'
+         'Viewer3D(motion, detection=found, stages=[(s.kind, s.first, s.last) for s in found.stages])']
 
 
 def free_port() -> int:
@@ -107,6 +113,7 @@ def test_widgets_round_trip_clicks_in_jupyterlab(lab):
             page.click(".jp-Notebook .jp-Cell .jp-InputArea-editor")
             page.keyboard.press("Shift+Enter")                # runs the first cell, moves to the second
             page.keyboard.press("Shift+Enter")
+            page.keyboard.press("Shift+Enter")                # the 3D viewer
             key = page.locator("button", has_text="Key this value")
             key.wait_for(timeout=180_000)
             img = page.locator(".jupyter-widgets img").first
@@ -128,6 +135,10 @@ def test_widgets_round_trip_clicks_in_jupyterlab(lab):
             page.get_by_text("moved lower_body by [0, 0, 0] cm").wait_for(timeout=60_000)
             page.locator("button", has_text="Reset to suggestion").click()
             page.get_by_text("back to the suggestion").wait_for(timeout=60_000)
+            # the 3D viewer (anywidget in JupyterLab): draws, orbits and plays in the page
+            page.locator(".sm-viewer3d-canvas canvas").scroll_into_view_if_needed(timeout=120_000)
+            got = check_viewer_page(page, "jupyterlab_viewer3d")
+            assert got["colours"] > 50 and got["changed"] > 0.05 and got["rate"] >= 25.0, got
         except Exception:
             page.screenshot(path=str(tmp / "failure.png"))
             print(f"screenshot: {tmp / 'failure.png'}; server log: {tmp / 'lab.log'}")
