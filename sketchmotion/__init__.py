@@ -18,6 +18,7 @@ _LAZY = {
     "motion": ("Keyframe", "Motion", "Sketch", "load_keyframes", "load_sketch", "sketch_from_dict"),
     "synthesis": ("refine", "synthesize"),
     "solve": ("Solution", "SolveOptions", "SolveReport"),
+    "explain": ("unmet_keys",),
 }
 _WHERE = {name: module for module, names in _LAZY.items() for name in names}
 
@@ -42,5 +43,5 @@ def __dir__():
 __all__ = ["PRESETS", "BVHError", "Character", "CharacterError", "CharacterFileError", "Keyframe",
            "Motion", "RenderError", "Sketch", "SketchError", "SketchmotionError", "load_character",
            "load_keyframes", "load_sketch", "preset", "refine", "resolve_character", "save_character",
-           "sketch_from_dict", "synthesize",
+           "sketch_from_dict", "synthesize", "unmet_keys",
            "Solution", "SolveOptions", "SolveReport"]

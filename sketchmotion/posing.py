@@ -7,6 +7,7 @@ pose, which stores the transition in the prior as a user example (one transactio
 """
 from __future__ import annotations
 
+import dataclasses
 import numbers
 
 import numpy as np
@@ -113,6 +114,15 @@ class TransitionEditor:
     def apply_suggestion(self, pose: str) -> IKResult:
         """Pose the character to meet the current targets (the prior's suggestion at first)."""
         return apply_suggestions([(self, pose)])[0]
+
+    def reach(self, pose: str) -> IKResult:
+        """How close the character can come to the current targets of ``pose`` at all: IK with no
+        pull toward the sketch's pose (similarity 0), from the current pose, which it leaves as it
+        is. When this misses too, the targets are out of reach of the limbs, the joint limits
+        and the planted feet; when only the posed result misses, the similarity weight holds it."""
+        k = _pose_index(pose)
+        job = dataclasses.replace(self.ik_job(pose), similarity=0.0, q_init=self.poses[k].copy())
+        return solve_mass_point_ik_batch(self.motion.character, [job])[0]
 
     def move_mass_point(self, pose: str, point: str, delta) -> IKResult:
         """Drag one mass point ('lower_body', 'upper_body', 'arms') by ``delta`` (m, transition

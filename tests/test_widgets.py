@@ -45,6 +45,28 @@ def test_sketcher_sets_and_removes_keys_through_its_controls():
     assert "no pelvis:ty key at frame 40" in s.error and keys_of(s.sketch) == example
 
 
+def test_value_sliders_span_what_each_dof_kind_needs_with_a_numeric_box():
+    """The root's height from the floor to twice its standing height, a horizontal translation
+    2.5 m either side, an Euler angle its joint's limits: under 1 cm (or 0.5 deg) per pixel of
+    the 560 px slider; the box beside it follows the slider and sets it."""
+    s = KeyframeSketcher("broad-jump")
+    ch = s.character
+    zero = ch.default_q()
+    lo, hi = ch.dof_bounds()
+    for dof, (a, b) in {"pelvis:ty": (0.0, 2 * zero[ch.dof_index("pelvis:ty")]), "pelvis:tz": (-2.5, 2.5),
+                        "l_shank:rx": tuple(np.degrees([lo[ch.dof_index("l_shank:rx")], hi[ch.dof_index("l_shank:rx")]]))
+                        }.items():
+        s.dof.value = dof
+        assert (s.value.min, s.value.max) == pytest.approx((a, b)) and (s.value_box.min, s.value_box.max) == (s.value.min, s.value.max)
+        per_px = (b - a) / 560
+        assert per_px <= (0.01 if dof.startswith("pelvis:t") else 0.5), (dof, per_px)
+    s.dof.value = "pelvis:ty"
+    s.value_box.value = 1.234                                   # typed in the box
+    assert s.value.value == pytest.approx(1.234)
+    s.key_button.click()
+    assert s.error is None and keys_of(s.sketch)[s.frame.value]["pelvis:ty"] == pytest.approx(1.234)
+
+
 def test_sketcher_refuses_bad_keys_and_keeps_its_keys():
     s = KeyframeSketcher("broad-jump")
     keys = keys_of(s.sketch)
@@ -95,7 +117,12 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     assert s.error is None and sol.report.status == "converged" and s.progress.value == 1.0
     assert sol.quality()["flight_com_acceleration_error"] <= 1e-3
     v = s.viewer
-    assert s.result.children == (v.widget,) and v.labels[0] == "sketch"
+    (tabs,) = s.result.children
+    assert tabs.titles == ("3D", "frames") and tabs.children[1] is v.widget and v.labels[0] == "sketch"
+    v3 = tabs.children[0]                                       # the 3D viewer: the sketch faded under the result
+    assert [m["label"] for m in v3.motions] == ["sketch", "synthesized (converged)"]
+    assert [m["opacity"] for m in v3.motions] == [0.35, 1.0] and v3.stages == [list(st) for st in sol.problem.stages]
+    assert "keys not met" in s.misses.value and "frame 25 pelvis:tz" in s.misses.value       # soft keys, said so
     first = bytes(v.image.value)
     v.frame.value = 30
     assert bytes(v.image.value).startswith(PNG) and bytes(v.image.value) != bytes(first)
@@ -104,7 +131,7 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     assert v.contacts == sol.detection.contacts and not active(30) and {c.body for c in active(10)} >= {"l_foot", "r_foot"}
     s.poses_button.click()                                      # the transition-pose editor below
     ed = s.poses_editor
-    assert s.error is None and s.result.children == (ed.widget,)
+    assert s.error is None and s.editor_box.children == (ed.widget,) and s.result.children == (tabs,)   # both kept
     assert [e.frames for e in ed.editors] == [(25, 41)] and ed.prior is prior
 
 
@@ -130,7 +157,7 @@ def test_sketcher_retimes_a_stage_and_refines_its_result(prior):
     sol = s.solution
     assert s.error is None and sol is not first and sol.report.status == "converged"
     assert sol.motion.q[33, sol.problem.character.dof_index("r_shank:rx")] == pytest.approx(0.9, abs=1e-6)
-    assert sol.problem.stages == first.problem.stages and s.result.children == (s.viewer.widget,)
+    assert sol.problem.stages == first.problem.stages and s.result.children[0].children[1] is s.viewer.widget
 
 
 def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
@@ -167,9 +194,26 @@ def test_transition_widget_moves_a_mass_point_accepts_and_synthesizes(prior):
     assert w.error is None and ed.similarity == pytest.approx(1e-3)
     w.synth_button.click()
     sol = w.solution
-    assert w.error is None and sol.report.status == "converged"
+    assert w.error is None and sol.report.status == "converged" and w.progress.value == 1.0
+    assert w.result.children[0].titles == ("3D", "frames") and "keys not met" in w.result.children[1].value
     assert set(sol.transition_poses) == set(ed.frames)
     assert np.allclose(sol.transition_poses[ed.frames[0]], ed.poses[0])
+
+
+def test_transition_widget_states_iks_reach_as_it_is(prior):
+    """A target IK meets is reported to the millimetre; one out of reach (the arms 60 cm up,
+    the feet planted) is called out of reach, with the closest IK can come when nothing pulls
+    the pose toward the sketch's, which is no farther than the posed result."""
+    w = TransitionPoseWidget("broad-jump", prior=prior)
+    assert "IK meets them to" in w.info.value
+    for _ in range(2):
+        w.move("arms", [0.0, 30.0, 0.0])
+    res = w.results[(0, "takeoff")]
+    free = w.editor.reach("takeoff")
+    assert res.mass_point_error > 0.01 and free.mass_point_error > 0.01
+    assert free.mass_point_error <= res.mass_point_error + 1e-3
+    assert f"IK gets within {1000 * res.mass_point_error:.0f} mm: the targets are out of reach" in w.info.value
+    assert np.allclose(w.editor.poses[0], res.q)               # reach() left the pose as it was
 
 
 def test_transition_widget_reset_returns_to_the_suggestion(prior):

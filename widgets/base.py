@@ -6,6 +6,8 @@ import functools
 import html
 import struct
 
+import math
+
 import ipywidgets as W
 
 from sketchmotion.errors import SketchmotionError
@@ -55,3 +57,31 @@ def show_png(image: W.Image, data: bytes) -> None:
     to fill the cell, and a stick figure blurs)."""
     image.value = data
     image.width = str(struct.unpack(">I", data[16:20])[0])        # the IHDR chunk's width
+
+
+def solve_progress(bar: W.FloatProgress, options=None, then=None):
+    """The solver callback that moves ``bar`` with the solve itself, not against its step cap:
+    half the penalty continuation (log mu from mu0 to mu_max), half the constraint violation's
+    fall from the first step's to 1e-6 (log scale), never backwards, below 95% until the solve
+    returns; its label says the violation. ``then`` (a caller's callback) is called after."""
+    from sketchmotion.solve import SolveOptions
+    opt = options or SolveOptions()
+    bar.value, bar.bar_style, bar.description = 0.0, "", "solve"
+    first: dict = {}
+
+    def step(info):
+        v = max(float(info["violation"]), 1e-12)
+        v0 = first.setdefault("violation", max(v, 1e-5))
+        stage = (math.log(max(info["mu"], opt.mu0) / opt.mu0) / math.log(opt.mu_max / opt.mu0)
+                 if opt.mu_max > opt.mu0 else 1.0)
+        fall = math.log(v0 / v) / math.log(v0 / 1e-6)
+        bar.value = max(bar.value, 0.95 * min(max(0.5 * stage + 0.5 * fall, 0.0), 1.0))
+        bar.description = f"viol {v:.0e}"
+        return then(info) if then is not None else None
+    return step
+
+
+def solved(bar: W.FloatProgress, report) -> None:
+    """``bar`` full, green when the solve converged, amber otherwise."""
+    bar.value = 1.0
+    bar.bar_style = "success" if report.status == "converged" else "warning"

@@ -24,10 +24,11 @@ from sketchmotion.motion import Keyframe, Motion, Sketch
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 from sketchmotion.synthesis import resolve_sketch, sketch_contacts
 
-from .base import View, handler, show_png
-from .viewer import MotionViewer, solution_viewer
+from .base import View, handler, show_png, solve_progress, solved
+from .viewer import MotionViewer, misses_html, result_tabs, solution_viewer
 
-TRANSLATION_RANGE = 3.0      # m either side of the zero pose for a root translation slider
+TRAVEL_RANGE = 2.5           # m either side of the zero pose for a horizontal root translation
+HEIGHT_RANGE = 2.0           # a vertical root translation from 0 to this times its standing height
 
 
 def scalar_dofs(ch) -> list[str]:
@@ -38,6 +39,24 @@ def scalar_dofs(ch) -> list[str]:
 def _shown(dof: str) -> float:
     """Slider units per DOF unit: degrees for an Euler angle (keyed in radians), metres as they are."""
     return float(np.degrees(1.0)) if dof.split(":")[1].startswith("r") else 1.0
+
+
+def slider_range(ch, dof: str) -> tuple[float, float]:
+    """The value slider's span for ``dof`` in its units (m or deg): an Euler angle within its
+    joint's limits, the root's height from the floor to twice its standing height, a horizontal
+    translation :data:`TRAVEL_RANGE` either side of the zero pose (sub-centimetre steps on a
+    560 px slider; the numeric box beside it takes any value in the span)."""
+    i = ch.dof_index(dof)
+    lo, hi = ch.dof_bounds()
+    zero = ch.default_q()
+    if np.isfinite(lo[i]) and np.isfinite(hi[i]):
+        a, b = lo[i], hi[i]
+    elif dof.endswith(":ty"):
+        a, b = 0.0, HEIGHT_RANGE * max(zero[i], 0.5)
+    else:
+        a, b = zero[i] - TRAVEL_RANGE, zero[i] + TRAVEL_RANGE
+    k = _shown(dof)
+    return float(a) * k, float(b) * k
 
 
 def key_text(dof: str, value) -> str:
@@ -84,15 +103,7 @@ class KeyframeSketcher(View):
         self.poses_editor = None
         self.dofs = scalar_dofs(self.character)
         self.joints = joint_keys(self.character)
-        lo, hi = self.character.dof_bounds()
-        zero = self.character.default_q()
-        self._range = {}
-        for n in self.dofs:
-            i = self.character.dof_index(n)
-            a, b = (lo[i], hi[i]) if np.isfinite(lo[i]) and np.isfinite(hi[i]) else \
-                (zero[i] - TRANSLATION_RANGE, zero[i] + TRANSLATION_RANGE)
-            k = _shown(n)
-            self._range[n] = (float(a) * k, float(b) * k)        # in the slider's units
+        self._range = {n: slider_range(self.character, n) for n in self.dofs}
         self._motion: Motion | None = None
         self._cache: dict[int, bytes] = {}
         self._scale: tuple | None = None           # (axis, limits) of the current sketch's pictures
@@ -103,8 +114,10 @@ class KeyframeSketcher(View):
         W.link((self.play, "value"), (self.frame, "value"))
         first = next((n for n in ("pelvis:ty", "root:ty") if n in self.dofs), self.dofs[0])
         self.dof = W.Dropdown(options=self.dofs + self.joints, value=first, description="DOF")
-        self.value = W.FloatSlider(description="value", readout_format=".3f", step=0.005,
-                                   continuous_update=False, layout=W.Layout(width="420px"))
+        self.value = W.FloatSlider(description="value", readout=False, step=0.005,
+                                   continuous_update=False, layout=W.Layout(width="560px"))
+        self.value_box = W.BoundedFloatText(step=0.005, layout=W.Layout(width="110px"))
+        W.link((self.value, "value"), (self.value_box, "value"))
         self.rotation = [W.FloatSlider(value=0.0, min=-180.0, max=180.0, step=1.0, description=f"r{a} (deg)",
                                        continuous_update=False) for a in "xyz"]
         self.rotation_box = W.HBox(self.rotation)
@@ -122,6 +135,8 @@ class KeyframeSketcher(View):
         self.key_list = W.HTML()
         self.image = W.Image(format="png")
         self.result = W.VBox()
+        self.misses = W.HTML()                 # the keys the last result does not meet, and why
+        self.editor_box = W.VBox()             # the transition-pose editor, below the result it came from
         self.frame.observe(lambda _: self._refresh(), "value")
         self.dof.observe(lambda _: self._refresh(), "value")
         self.key_button.on_click(lambda _: self._key_clicked())
@@ -130,11 +145,12 @@ class KeyframeSketcher(View):
         self.poses_button.on_click(lambda _: self._poses_clicked())
         self.retime_button.on_click(lambda _: self._retime_clicked())
         self.refine_button.on_click(lambda _: self._refine_clicked())
-        self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value]), self.rotation_box,
+        self.widget = W.VBox([W.HBox([self.play, self.frame]), W.HBox([self.dof, self.value, self.value_box]), self.rotation_box,
                               W.HBox([self.key_button, self.remove_button, self.synth_button, self.poses_button,
                                       self.progress]),
                               W.HBox([self.stage, self.duration, self.retime_button, self.refine_button]),
-                              self.key_list, self.image, self.status, self.result])
+                              self.status, self.key_list, self.image, self.result, self.misses, self.editor_box],
+                             layout=W.Layout(max_width="1000px"))
         self._refresh()
         self._stages()
 
@@ -240,7 +256,7 @@ class KeyframeSketcher(View):
         if self.solution.sketch.n_frames != self.n_frames:
             raise SketchError("the sketch was retimed since the last synthesis: synthesize it again first")
         options = kwargs.pop("options", None)
-        step = self._progress_step(options, kwargs.pop("callback", None))
+        step = solve_progress(self.progress, options, kwargs.pop("callback", None))
         with self._solving():
             sol = sm.refine(self.solution, new, progress=False, callback=step, options=options, **kwargs)
         self._show_solution(sol)
@@ -265,10 +281,11 @@ class KeyframeSketcher(View):
 
     def synthesize(self, **kwargs):
         """:func:`sketchmotion.synthesize` of the current sketch (the progress bar follows the
-        solve, :meth:`_progress_step`); the result is kept in ``self.solution`` and shown beside the sketch."""
+        solve, :func:`~widgets.base.solve_progress`); the result is kept in ``self.solution`` and
+        shown below the sketch (3D and frame by frame), with the keys it does not meet and why."""
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
-        step = self._progress_step(kwargs.get("options"), kwargs.pop("callback", None))
+        step = solve_progress(self.progress, kwargs.get("options"), kwargs.pop("callback", None))
         with self._solving():
             sol = sm.synthesize(self.sketch, progress=False, callback=step, **kwargs)
         self._show_solution(sol)
@@ -278,41 +295,21 @@ class KeyframeSketcher(View):
     def _solving(self):
         """The previous result hidden behind a note while a solve runs (it is shown again if the
         solve fails)."""
-        before = self.result.children
+        before, misses = self.result.children, self.misses.value
         self.result.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
+        self.misses.value = ""
         try:
             yield
         except BaseException:
-            self.result.children = before
+            self.result.children, self.misses.value = before, misses
             raise
 
-    def _progress_step(self, options, then=None):
-        """The solver callback that moves the progress bar with the solve itself, not against its
-        step cap: half the penalty continuation (log mu from mu0 to mu_max), half the constraint
-        violation's fall from the first step's to 1e-6 (log scale), never backwards; its label
-        says the violation. ``then`` (a caller's callback) is called after."""
-        from sketchmotion.solve import SolveOptions
-        opt = options or SolveOptions()
-        self.progress.value, self.progress.bar_style = 0.0, ""
-        first: dict = {}
-
-        def step(info):
-            v = max(float(info["violation"]), 1e-12)
-            v0 = first.setdefault("violation", max(v, 1e-5))
-            stage = (math.log(max(info["mu"], opt.mu0) / opt.mu0) / math.log(opt.mu_max / opt.mu0)
-                     if opt.mu_max > opt.mu0 else 1.0)
-            fall = math.log(v0 / v) / math.log(v0 / 1e-6)
-            self.progress.value = max(self.progress.value, 0.95 * min(max(0.5 * stage + 0.5 * fall, 0.0), 1.0))
-            self.progress.description = f"viol {v:.0e}"
-            return then(info) if then is not None else None
-        return step
-
     def _show_solution(self, sol) -> None:
-        self.progress.value = 1.0
-        self.progress.bar_style = "success" if sol.report.status == "converged" else "warning"
+        solved(self.progress, sol.report)
         self.solution = sol
         self.viewer = solution_viewer(self.motion, sol)
-        self.result.children = (self.viewer.widget,)
+        self.result.children = (result_tabs(self.motion, sol, self.viewer),)
+        self.misses.value = misses_html(sol)
 
     def transition_poses(self):
         """A :class:`~widgets.transition.TransitionPoseWidget` of the current sketch (its takeoffs
@@ -320,7 +317,7 @@ class KeyframeSketcher(View):
         edited there."""
         from .transition import TransitionPoseWidget
         self.poses_editor = TransitionPoseWidget(self.sketch, prior=self.prior)
-        self.result.children = (self.poses_editor.widget,)
+        self.editor_box.children = (self.poses_editor.widget,)
         return self.poses_editor
 
     # ----- the controls ------------------------------------------------------------------------
@@ -337,8 +334,10 @@ class KeyframeSketcher(View):
             k = _shown(dof)
             self.value.description = "value (deg)" if k != 1.0 else "value (m)"
             self.value.step = 0.5 if k != 1.0 else 0.005
-            self.value.min, self.value.max = -1e9, 1e9              # widen first: min may not pass max
-            self.value.min, self.value.max = a, b
+            for w in (self.value, self.value_box):
+                w.step = self.value.step
+                w.min, w.max = -1e9, 1e9                            # widen first: min may not pass max
+                w.min, w.max = a, b
             self.value.value = float(np.clip(self.value_at(f, dof) * k, a, b))
         show_png(self.image, self.picture(f))
         rows = [f"<b>{k}</b>: {', '.join(key_text(n, v[n]) for n in sorted(v))}{' (hard)' if k in self.hard else ''}"

@@ -14,10 +14,11 @@ from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, trave
 from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contacts
 from sketchmotion.transitions import transitions
 
-from .base import View, handler, show_png
-from .viewer import MotionViewer, solution_viewer
+from .base import View, handler, show_png, solve_progress, solved
+from .viewer import MotionViewer, misses_html, result_tabs, solution_viewer
 
 POSES = tuple(POSE_INDEX)          # takeoff, landing
+MET = 0.01                         # m: a mass point this close to its target meets it
 
 
 class TransitionPoseWidget(View):
@@ -47,17 +48,20 @@ class TransitionPoseWidget(View):
         self.pose = W.ToggleButtons(options=POSES, value="takeoff")
         self.point = W.Dropdown(options=MASS_POINTS, value="lower_body", description="mass point")
         self.delta = [W.FloatSlider(value=0.0, min=-30.0, max=30.0, step=0.5, description=f"d{a} (cm)",
-                                    continuous_update=False) for a in "xyz"]
-        self.move_button = W.Button(description="Move", icon="arrows")
+                                    continuous_update=False, layout=W.Layout(width="380px")) for a in "xyz"]
+        fit = W.Layout(width="auto")         # a button as wide as its text: nothing truncated
+        self.move_button = W.Button(description="Move", icon="arrows", layout=fit)
         self.similarity = W.FloatLogSlider(value=similarity, base=10, min=-7, max=-1, step=0.25,
                                            description="similarity", continuous_update=False)
-        self.reset_button = W.Button(description="Reset to suggestion", icon="undo")
-        self.accept_button = W.Button(description="Accept into prior", icon="check")
-        self.undo_button = W.Button(description="Undo accept", icon="undo")
+        self.reset_button = W.Button(description="Reset to suggestion", icon="undo", layout=fit)
+        self.accept_button = W.Button(description="Accept into prior", icon="check", layout=fit)
+        self.undo_button = W.Button(description="Undo accept", icon="undo", layout=fit)
         self.accepted: list[int] = []          # ids this widget accepted, for undo
         self.synth_button = W.Button(description="Synthesize with these poses", icon="play",
-                                     button_style="primary")
-        self.info = W.HTML()
+                                     button_style="primary", layout=fit)
+        self.progress = W.FloatProgress(value=0.0, min=0.0, max=1.0, description="solve",
+                                        layout=W.Layout(width="260px"))
+        self.info = W.HTML(layout=W.Layout(width="500px"))
         self.image = W.Image(format="png")
         self.result = W.VBox()
         for w in (self.which, self.pose):
@@ -68,10 +72,15 @@ class TransitionPoseWidget(View):
         self.accept_button.on_click(lambda _: self._accept_clicked())
         self.undo_button.on_click(lambda _: self._undo_clicked())
         self.synth_button.on_click(lambda _: self._synthesize_clicked())
-        self.widget = W.VBox([W.HBox([self.which, self.pose]), W.HBox([self.point, self.move_button]),
-                              W.HBox(self.delta),
-                              W.HBox([self.similarity, self.reset_button, self.accept_button, self.undo_button]),
-                              self.synth_button, self.info, self.image, self.status, self.result])
+        # controls and their feedback (status, IK's report) on the left, the pose on the right:
+        # 1000 px wide, and what a click changes stays in view beside it
+        self.status.layout.width = "500px"
+        controls = W.VBox([self.which, self.pose, W.HBox([self.point, self.move_button]), *self.delta,
+                           W.HBox([self.similarity, self.reset_button]),
+                           W.HBox([self.accept_button, self.undo_button]),
+                           W.HBox([self.synth_button, self.progress]), self.status, self.info],
+                          layout=W.Layout(width="510px"))
+        self.widget = W.VBox([W.HBox([controls, self.image]), self.result], layout=W.Layout(max_width="1000px"))
         self._refresh()
 
     @property
@@ -116,12 +125,34 @@ class TransitionPoseWidget(View):
         return str(self.prior.store.path) if self.prior is not None and self.prior.store is not None else "(no store)"
 
     def synthesize(self, **kwargs):
+        """:func:`sketchmotion.synthesize` with the poses as edited here, the progress bar following
+        the solve; the result shown below (3D and frame by frame) with the keys it misses."""
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
-        self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, **kwargs)
+        step = solve_progress(self.progress, kwargs.get("options"), kwargs.pop("callback", None))
+        self.result.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
+        self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, callback=step,
+                                      **kwargs)
+        solved(self.progress, self.solution.report)
         self.viewer = solution_viewer(self.motion, self.solution)
-        self.result.children = (self.viewer.widget,)
+        self.result.children = (result_tabs(self.motion, self.solution, self.viewer),
+                                W.HTML(misses_html(self.solution)))
         return self.solution
+
+    def reach_text(self, res) -> str:
+        """IK's report as it is: met (within :data:`MET`), held off by the similarity weight, or
+        out of reach (:meth:`~sketchmotion.posing.TransitionEditor.reach`)."""
+        mm = 1000 * res.mass_point_error
+        if res.mass_point_error <= MET:
+            return f"IK meets them to {mm:.1f} mm in {res.iterations} iterations"
+        free = self.editor.reach(self.pose.value)
+        if free.mass_point_error <= MET:
+            return (f"IK gets within {mm:.0f} mm: the similarity weight ({self.editor.similarity:.0e}) holds the pose "
+                    f"near the sketch's; with none IK meets them to {1000 * free.mass_point_error:.1f} mm "
+                    "(lower the similarity to follow the targets)")
+        return (f"IK gets within {mm:.0f} mm: the targets are out of reach (with no pull toward the sketch's pose "
+                f"the closest is {1000 * free.mass_point_error:.0f} mm: the limbs' lengths, the joint limits and "
+                "the planted feet allow no closer; move the targets back)")
 
     def picture(self) -> bytes:
         ed, pose = self.editor, self.pose.value
@@ -129,7 +160,7 @@ class TransitionPoseWidget(View):
         panel = Panel(self.motion.character, ed.poses[k], f"{pose} at frame {ed.frames[k]}",
                       points=ed.world_points(pose), targets=ed.world_points(pose, ed.targets[k]),
                       limits=self._limits)
-        return png(stick_figure([panel], self.axis, width=5.0, height=3.8))
+        return png(stick_figure([panel], self.axis, width=4.6, height=3.8))
 
     # ----- the controls ------------------------------------------------------------------------
     def _refresh(self) -> None:
@@ -139,9 +170,7 @@ class TransitionPoseWidget(View):
             src = f"the prior's suggestion (examples {', '.join(map(str, ed.suggestion.neighbours))})"
         else:
             src = f"the sketch's pose ({ed.fallback.get(pose, 'no prior examples')})"
-        used = ""
-        self.info.value = (f"targets from {src}{used}; IK meets them to {1000 * res.mass_point_error:.1f} mm "
-                           f"in {res.iterations} iterations. Dots: mass points, crosses: targets "
+        self.info.value = (f"targets from {src}; {self.reach_text(res)}. Dots: mass points, crosses: targets "
                            "(green lower body, orange upper body, purple arms).")
         show_png(self.image, self.picture())
 

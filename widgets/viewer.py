@@ -2,6 +2,8 @@
 as stick figures, with a frame slider and Play."""
 from __future__ import annotations
 
+import html
+
 import ipywidgets as W
 
 from sketchmotion.motion import Motion
@@ -69,3 +71,25 @@ def solution_viewer(sketch_motion: Motion, sol) -> MotionViewer:
     """The viewer of a synthesis: the sketch beside the Solution's motion, its stages named."""
     return MotionViewer(sketch_motion, sol.motion, labels=("sketch", f"synthesized ({sol.report.status})"),
                         stages=sol.problem.stages, detection=sol.detection)
+
+
+def result_tabs(sketch_motion: Motion, sol, viewer: MotionViewer) -> W.Widget:
+    """A synthesis shown two ways: the 3D viewer (the sketch faded under the result) and the
+    frame-by-frame stick figures; the stick figures alone where the 3D viewer's JavaScript
+    is not built."""
+    from .viewer3d import BUNDLE, solution_viewer_3d
+    if not BUNDLE.exists():
+        return viewer.widget
+    tabs = W.Tab(children=[solution_viewer_3d(sketch_motion, sol, width=900, height=420), viewer.widget])
+    tabs.titles = ("3D", "frames")
+    return tabs
+
+
+def misses_html(sol) -> str:
+    """The keys a Solution does not meet, and why (:func:`sketchmotion.explain.unmet_keys`)."""
+    from sketchmotion.explain import describe, unmet_keys
+    misses = unmet_keys(sol)
+    if not misses:
+        return "<i>every key met (2 cm, 5 deg)</i>"
+    rows = "".join(f"<li>{html.escape(describe(m))}</li>" for m in misses)
+    return f"<b>keys not met</b> (2 cm, 5 deg):<ul style='margin:2px 0'>{rows}</ul>"
