@@ -7,7 +7,7 @@ OUT    ?= out/demo
 MOCAP  ?= ../shared/mocap
 DEMO_CLIP ?= $(MOCAP)/cmu_01_01_forward_jumps.bvh
 
-.PHONY: setup demo test bench docs lab clean js
+.PHONY: setup demo test bench docs lab app clean js
 
 # the 3D viewer's JavaScript: three.js from the npm registry (pinned by package-lock.json),
 # bundled by esbuild into one ES module that ships inside the package
@@ -49,6 +49,11 @@ lab: $(STAMP) $(JS_BUNDLE)
 	# the notebooks' extras (torch stays pinned), then JupyterLab on the tutorials
 	$(BIN)/python -m pip install -q -c constraints.txt -e '.[notebooks]'
 	$(BIN)/jupyter lab tutorials/
+
+app: $(STAMP) $(JS_BUNDLE)
+	# the sketcher as a web app (Voila: widgets only, code hidden) at http://localhost:8866
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[notebooks]'
+	$(BIN)/voila apps/sketcher.ipynb --no-browser --port=8866
 
 bench: $(STAMP)
 	@for f in benchmarks/*.py; do echo "== $$f"; $(BIN)/python $$f || exit 1; done

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from browser_pages import check_viewer_page
+from browser_pages import SHOTS, check_viewer_page
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -135,13 +135,80 @@ def test_widgets_round_trip_clicks_in_jupyterlab(lab):
             page.get_by_text("moved lower_body by [0, 0, 0] cm").wait_for(timeout=60_000)
             page.locator("button", has_text="Reset to suggestion").click()
             page.get_by_text("back to the suggestion").wait_for(timeout=60_000)
+            # the editor fits 1000 px and no button's text is cut off
+            editor = page.locator(".widget-vbox", has=page.locator("button[title=Move]")).last
+            assert editor.evaluate("e => e.getBoundingClientRect().width") <= 1000
+            cut = editor.locator("button").evaluate_all(
+                "bs => bs.filter(b => b.scrollWidth > b.clientWidth + 1).map(b => b.textContent)")
+            assert cut == [], cut
             # the 3D viewer (anywidget in JupyterLab): draws, orbits and plays in the page
-            page.locator(".sm-viewer3d-canvas canvas").scroll_into_view_if_needed(timeout=120_000)
+            page.locator(".sm-viewer3d-canvas canvas").first.scroll_into_view_if_needed(timeout=120_000)
             got = check_viewer_page(page, "jupyterlab_viewer3d")
             assert got["colours"] > 50 and got["changed"] > 0.05 and got["rate"] >= 25.0, got
+            # Synthesize: the bar moves with the solve, the old result hidden, the new one shown
+            assert page.locator(".sm-viewer3d").count() == 1
+            page.locator("button", has_text="Synthesize").first.click()
+            bars, hidden = set(), False
+            end = time.monotonic() + 240
+            while page.locator(".sm-viewer3d").count() < 2 and time.monotonic() < end:
+                width = page.locator(".widget-hprogress .progress-bar").first.evaluate("e => e.style.width")
+                bars.add(width)
+                hidden = hidden or page.get_by_text("the previous result is hidden").count() > 0
+                time.sleep(0.1)
+            assert page.locator(".sm-viewer3d").count() == 2, "no result after 240 s"
+            moving = sorted(float(w.rstrip("%")) for w in bars if w.endswith("%") and 0 < float(w.rstrip("%")) < 100)
+            assert hidden and len(moving) >= 2, bars
+            page.get_by_text("keys not met").wait_for(timeout=30_000)
+            assert page.get_by_text("the previous result is hidden").count() == 0
+            page.screenshot(path=str(SHOTS / "jupyterlab_sketcher_result.png"), full_page=True)
         except Exception:
             page.screenshot(path=str(tmp / "failure.png"))
             print(f"screenshot: {tmp / 'failure.png'}; server log: {tmp / 'lab.log'}")
             raise
         finally:
             browser.close()
+
+
+APP = Path(__file__).resolve().parents[1] / "apps" / "sketcher.ipynb"
+
+
+def test_the_app_mode_shows_the_sketcher_in_voila(tmp_path):
+    """``make app``'s page: Voila runs apps/sketcher.ipynb and shows one sketcher, no code."""
+    pytest.importorskip("voila", reason="voila is not installed (test extras)")
+    shutil.copy(APP, tmp_path / "sketcher.ipynb")            # its pose store is made beside it
+    port = free_port()
+    env = {**os.environ, "JUPYTER_RUNTIME_DIR": str(tmp_path / "runtime"), "JUPYTER_CONFIG_DIR": str(tmp_path / "config")}
+    log = open(tmp_path / "voila.log", "w")
+    proc = subprocess.Popen([sys.executable, "-m", "voila", "sketcher.ipynb", "--no-browser", f"--port={port}",
+                             "--Voila.ip=127.0.0.1"], stdout=log, stderr=subprocess.STDOUT, env=env, cwd=tmp_path)
+    base = f"http://127.0.0.1:{port}"
+    try:
+        wait_for("the Voila server", lambda: urllib.request.urlopen(base, timeout=5).status == 200, 90, proc)
+        with playwright_api.sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+            page = browser.new_page(viewport={"width": 1100, "height": 1000})
+            try:
+                start = time.monotonic()
+                page.goto(base, timeout=180_000)
+                page.locator("button", has_text="Key this value").wait_for(timeout=180_000)
+                print(f"Voila showed the sketcher {time.monotonic() - start:.1f} s after the page was asked for")
+                assert page.locator("button", has_text="Key this value").count() == 1      # one sketcher
+                assert page.locator(".jupyter-widgets img").count() == 1                 # one picture of it
+                text = page.locator("body").inner_text()
+                assert "SketcherApp(" not in text and "import" not in text               # the code is hidden
+                assert "sketchmotion" in text and "Key this value" in text
+                cut = page.locator("button").evaluate_all(
+                    "bs => bs.filter(b => b.scrollWidth > b.clientWidth + 1).map(b => b.textContent)")
+                assert cut == [], cut                                               # no button's text cut off
+                assert page.locator(".widget-dropdown select").nth(2).evaluate("e => e.value") != ""  # a stage chosen
+                page.screenshot(path=str(SHOTS / "voila_app.png"), full_page=True)
+            finally:
+                browser.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+        log.close()

@@ -29,7 +29,11 @@ def test_tutorial_runs_and_shows_its_figures(path):
     errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
     assert not errors
     if path.stem.endswith("interactive"):
-        assert len(outputs(nb, WIDGET)) >= 3          # the sketcher, its viewer, the pose editor
+        # the sketcher (its result inside it, shown once) and the pose editor; the solve's report
+        # and IK's, printed
+        assert len(outputs(nb, WIDGET)) == 2
+        printed = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+        assert "converged" in printed and ("IK meets them to" in printed or "IK gets within" in printed)
     else:
         assert len(outputs(nb, "image/png")) >= 2     # stick figures and the momentum plot
 

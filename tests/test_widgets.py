@@ -10,6 +10,7 @@ from sketchmotion import SketchError, load_sketch  # noqa: E402
 from sketchmotion.synthesis import resolve_sketch  # noqa: E402
 from sketchmotion.transitions import group_coms  # noqa: E402
 from widgets import KeyframeSketcher, MotionViewer, TransitionPoseWidget  # noqa: E402
+from widgets.app import EMPTY, SketcherApp  # noqa: E402
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -309,3 +310,17 @@ def test_an_own_prior_starts_from_the_seed_and_keeps_its_accepts_to_itself(tmp_p
     assert len(again) == seed and len(own_prior(tmp_path / "mine.sqlite")) == seed
     with pytest.raises(KeyError, match="no example"):
         again.remove(i)
+
+
+def test_the_app_opens_examples_and_empty_sketches(prior):
+    app = SketcherApp("high-bar", prior=prior)
+    assert app.body.children == (app.sketcher.widget,) and app.sketcher.name == "high-bar"
+    assert app.character.disabled                                  # the example names its character
+    app.example.value = EMPTY
+    assert not app.character.disabled
+    app.character.value = "child"
+    app.load_button.click()
+    assert app.error is None and app.sketcher.character.name == "child" and app.sketcher.keys == {}
+    assert app.body.children == (app.sketcher.widget,) and "empty sketch of child" in app.status.value
+    with pytest.raises(ValueError, match="unknown example 'moonwalk'"):
+        SketcherApp("moonwalk")

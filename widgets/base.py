@@ -85,3 +85,4 @@ def solved(bar: W.FloatProgress, report) -> None:
     """``bar`` full, green when the solve converged, amber otherwise."""
     bar.value = 1.0
     bar.bar_style = "success" if report.status == "converged" else "warning"
+    bar.description = report.status

@@ -121,16 +121,18 @@ class KeyframeSketcher(View):
         self.rotation = [W.FloatSlider(value=0.0, min=-180.0, max=180.0, step=1.0, description=f"r{a} (deg)",
                                        continuous_update=False) for a in "xyz"]
         self.rotation_box = W.HBox(self.rotation)
-        self.key_button = W.Button(description="Key this value", icon="key")
-        self.remove_button = W.Button(description="Remove key", icon="trash")
-        self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary")
-        self.poses_button = W.Button(description="Transition poses", icon="user")
+        fit = W.Layout(width="auto")         # a button as wide as its text: nothing truncated
+        self.key_button = W.Button(description="Key this value", icon="key", layout=fit)
+        self.remove_button = W.Button(description="Remove key", icon="trash", layout=fit)
+        self.synth_button = W.Button(description="Synthesize", icon="play", button_style="primary", layout=fit)
+        self.poses_button = W.Button(description="Transition poses", icon="user", layout=fit)
         self.progress = W.FloatProgress(value=0.0, min=0.0, max=1.0, description="solve")
         # section 9's edits: a stage's duration, and a later pass with the keys added since a solve
         self.stage = W.Dropdown(description="stage", layout=W.Layout(width="280px"))
-        self.duration = W.BoundedFloatText(value=0.5, min=1.0 / self.fps, max=60.0, step=0.05, description="seconds")
-        self.retime_button = W.Button(description="Retime stage", icon="clock-o")
-        self.refine_button = W.Button(description="Refine with new keys", icon="plus",
+        self.duration = W.BoundedFloatText(value=0.5, min=1.0 / self.fps, max=60.0, step=0.05, description="seconds",
+                                           layout=W.Layout(width="200px"))
+        self.retime_button = W.Button(description="Retime stage", icon="clock-o", layout=fit)
+        self.refine_button = W.Button(description="Refine with new keys", icon="plus", layout=fit,
                                       tooltip="solve again from the result with the keys added since it, its contacts kept")
         self.key_list = W.HTML()
         self.image = W.Image(format="png")
@@ -226,8 +228,11 @@ class KeyframeSketcher(View):
             self.stage.options = []
             return
         det = self._detection
+        before = self.stage.value
         self.stage.options = [(f"{i} {s.kind} ({d:.2f} s)", i) for i, (s, d) in enumerate(zip(det.stages,
                                                                                              stage_durations(det)))]
+        # new options leave no stage chosen: keep the one chosen before where it still exists
+        self.stage.value = before if before is not None and before < len(det.stages) else 0
 
     def retime(self, stage: int, seconds: float) -> None:
         """Stretch or shrink detected stage ``stage`` of the sketch to ``seconds``, its keys moved
