@@ -12,7 +12,10 @@ import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Circle
 
+from ..character.model import Capsule
 from ..kinematics import forward_kinematics
 
 AXES = {"x": 0, "z": 2}
@@ -48,6 +51,19 @@ def bones(ch, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
             segs.append(np.stack([P[:, i], end], axis=1))
             sides.append(_side(b.name))
     return np.stack(segs, axis=1), sides
+
+
+def heads(ch, q: np.ndarray) -> list[tuple[np.ndarray, float]]:
+    """(world centre (3,), radius) of each head body of pose q (n,): its skull, the widest of
+    its capsules (the neck is the narrow one)."""
+    skulls = {i: max((s for s in b.shapes if isinstance(s, Capsule)), key=lambda s: s.radius)
+              for i, b in enumerate(ch.bodies) if b.segment == "head" and any(isinstance(s, Capsule) for s in b.shapes)}
+    if not skulls:
+        return []
+    with torch.no_grad():
+        fk = forward_kinematics(ch, torch.from_numpy(np.array(np.atleast_2d(q), dtype=np.float64)))
+    return [(fk.R[0, i].numpy() @ (0.5 * (np.asarray(s.p0) + np.asarray(s.p1))) + fk.p[0, i].numpy(), s.radius)
+            for i, s in skulls.items()]
 
 
 def travel_axis(ch, q: np.ndarray) -> str:
@@ -92,18 +108,23 @@ def shared_limits(pairs, axis: str) -> tuple[float, float, float, float]:
     return (boxes[:, 0].min(), boxes[:, 1].max(), boxes[:, 2].min(), boxes[:, 3].max())
 
 
-def draw(ax, panel: Panel, axis: str) -> None:
-    """Draws ``panel`` on a matplotlib Axes, horizontal ``axis`` 'x' or 'z', y up."""
+def draw(ax, panel: Panel, axis: str, legend: bool = True) -> None:
+    """Draws ``panel`` on a matplotlib Axes, horizontal ``axis`` 'x' or 'z', y up: the bones,
+    the head, mass points and targets, contacts, the floor and (``legend``) which colour is
+    which side."""
     s, sides = bones(panel.character, panel.q)
     lines = np.stack([horizontal(s[0], axis), s[0, ..., 1]], axis=-1)          # (S, 2, 2)
     ax.add_collection(LineCollection(lines, colors=[SIDE_COLORS[x] for x in sides], linewidths=2.2,
                                      capstyle="round"))
-    for pts, marker in ((panel.points, "o"), (panel.targets, "x")):
+    for c, r in heads(panel.character, panel.q):
+        ax.add_patch(Circle((float(horizontal(c, axis)), float(c[1])), r, fill=False, lw=2.2, color=SIDE_COLORS["centre"]))
+    # mass points as rings, their targets as crosses drawn over them: a target under its point shows
+    for pts, marker, z in ((panel.points, "o", 5), (panel.targets, "x", 6)):
         if pts is None:
             continue
         for i, p in enumerate(np.atleast_2d(pts)):
-            ax.plot(horizontal(p, axis), p[1], marker, color=POINT_COLORS[i % 3], ms=9 if marker == "o" else 11,
-                    mew=2.5, zorder=5)
+            ax.plot(horizontal(p, axis), p[1], marker, color=POINT_COLORS[i % 3], ms=10 if marker == "o" else 9,
+                    mew=2.0, mfc="none", zorder=z)
     for c in panel.contacts:
         p = np.asarray(c.world_point)
         ax.plot(horizontal(p, axis), p[1], "s", color=CONTACT_COLORS[c.category], ms=6, zorder=4)
@@ -116,6 +137,9 @@ def draw(ax, panel: Panel, axis: str) -> None:
     ax.set_ylabel("y (m)")
     ax.set_title(panel.title, fontsize=10)
     ax.grid(alpha=0.25)
+    if legend:
+        ax.legend(handles=[Line2D([], [], color=SIDE_COLORS[k], lw=2.2, label=k) for k in ("left", "right")],
+                  loc="upper right", fontsize=7, frameon=True, framealpha=0.8)
 
 
 def stick_figure(panels: list[Panel], axis: str | None = None, width: float = 4.0, height: float = 3.6) -> Figure:
@@ -180,7 +204,7 @@ def strip_figure(rows: list[tuple[str, object, np.ndarray]], frames: list[int], 
     for r, (label, ch, q) in enumerate(rows):
         for c, f in enumerate(frames):
             ax = fig.add_subplot(len(rows), len(frames), r * len(frames) + c + 1)
-            draw(ax, Panel(ch, q[f], f"{label}, frame {f}", limits=lim), axis)
+            draw(ax, Panel(ch, q[f], f"{label}, frame {f}", limits=lim), axis, legend=r == 0 and c == 0)
             if c:
                 ax.set_ylabel("")
             ax.set_xlabel("")
