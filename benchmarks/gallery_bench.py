@@ -1,0 +1,53 @@
+"""Every shipped example synthesized with the default options, one table: frames, how long the
+motion plays, solve seconds and their ratio (below 1: the solve is faster than the motion
+plays), iterations, status, and the between-frames figures of its flights read from the rigid
+bodies (L's largest deviation, relative where |L| >= 2 kg m^2/s; the C2-interpolated COM's
+largest distance from the ballistic path, mm). ``--only NAME ...`` picks examples."""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import sketchmotion as sm
+from sketchmotion.examples import example_names
+
+
+def row(name: str) -> dict:
+    sk = sm.load_sketch(sm.examples.example_path(name))
+    t = time.perf_counter()
+    sol = sm.synthesize(sk, progress=False)
+    solve = time.perf_counter() - t
+    b = sol.quality()["between_frames"]
+    plays = sk.n_frames / sk.fps
+    return {"name": name, "character": sk.character.name, "frames": sk.n_frames, "plays": plays, "solve": solve,
+            "ratio": solve / plays, "iterations": sol.report.iterations, "status": sol.report.status,
+            "L": max((f.get("angular_momentum_deviation_read", 0.0) for f in b["flights"]), default=0.0),
+            "com_mm": 1000 * b["flight_smooth_com_off_path"]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--only", nargs="+", help="these examples only")
+    args = ap.parse_args(argv)
+    names = args.only or example_names()
+    unknown = sorted(set(names) - set(example_names()))
+    if unknown:
+        print(f"unknown examples: {', '.join(unknown)}", file=sys.stderr)
+        return 2
+    print(f"{'example':<24} {'character':<12} {'frames':>6} {'plays s':>7} {'solve s':>7} {'solve/plays':>11} "
+          f"{'iters':>5} {'status':<14} {'L dev':>8} {'COM mm':>6}")
+    total = {"plays": 0.0, "solve": 0.0}
+    for name in names:
+        r = row(name)
+        total["plays"] += r["plays"]
+        total["solve"] += r["solve"]
+        print(f"{r['name']:<24} {r['character']:<12} {r['frames']:>6} {r['plays']:>7.2f} {r['solve']:>7.1f} "
+              f"{r['ratio']:>11.2f} {r['iterations']:>5} {r['status']:<14} {r['L']:>8.1e} {r['com_mm']:>6.2f}", flush=True)
+    print(f"{'all':<24} {'':<12} {'':>6} {total['plays']:>7.2f} {total['solve']:>7.1f} "
+          f"{total['solve'] / total['plays']:>11.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
