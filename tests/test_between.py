@@ -10,6 +10,7 @@ from sketchmotion.kinematics.between import (MAX_SUBSTEPS, between_frames, check
                                              segment_rotation, smooth_com)
 from sketchmotion.problem import Problem, SegmentRotation, evaluate
 from sketchmotion.rotations_numpy import quat_multiply
+from physics_checks import assert_physical_between_frames
 
 
 def _spinning(ch, T, fps, rate, axis, v0=(0.0, 0.0, 0.0), c0=(0.0, 1.0, 0.0), g=0.0):
@@ -187,16 +188,7 @@ def test_the_examples_hold_their_physics_between_the_frames(example, preset):
     sol = sm.synthesize(example, character=preset, progress=False)
     assert sol.report.status == "converged", sol.report.message
     qual = sol.quality()
-    b = qual["between_frames"]
-    assert b["flights"] and all("angular_momentum_deviation" in f for f in b["flights"])
-    for f in b["flights"]:
-        if f["angular_momentum_magnitude"] >= 2.0:
-            assert f["angular_momentum_relative"] <= 0.01, f
-        else:
-            assert f["angular_momentum_deviation"] <= 0.02, f
-        assert f["smooth_com_off_path"] <= 3e-3, f
-    r = b["segment_rotation"]
-    assert r["p99_deg_per_30th_s"] <= 40.0 and r["max_deg_per_30th_s"] <= 90.0, r
+    assert_physical_between_frames(qual["between_frames"])
     # the frame-level checks (tests/test_solve.py's tolerances)
     assert qual["flight_com_acceleration_error"] <= 1e-3 and qual["flight_angular_momentum_drift"] <= 1e-4
     assert qual["contact_slide"] <= 1e-3 and qual["penetration"] <= 1e-3

@@ -90,13 +90,18 @@ def lab(tmp_path):
         wait_for("the JupyterLab server", lambda: get_json(f"{base}/api/status"), 90, proc)
         yield base, tmp_path
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+        stop(proc, log)
+
+
+def stop(proc, log) -> None:
+    """Stop a server of ours by its PID (killed if it does not go in 20 s), its log closed."""
+    proc.terminate()
+    try:
+        proc.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+    log.close()
 
 
 def test_widgets_round_trip_clicks_in_jupyterlab(lab):
@@ -205,10 +210,4 @@ def test_the_app_mode_shows_the_sketcher_in_voila(tmp_path):
             finally:
                 browser.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-        log.close()
+        stop(proc, log)

@@ -10,6 +10,8 @@ from scipy.spatial.transform import Rotation
 import sketchmotion as sm
 from sketchmotion.examples import example_names
 
+from physics_checks import assert_physical_between_frames
+
 GALLERY = ("child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump", "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
@@ -48,16 +50,7 @@ def test_a_gallery_example_converges_and_holds_its_physics_between_the_frames(na
     assert sol.report.status == "converged", sol.report.message
     q = sol.quality()
     assert q["flight_com_acceleration_error"] <= 1e-3
-    b = q["between_frames"]
-    assert b["flights"]
-    for f in b["flights"]:
-        if f["angular_momentum_magnitude"] >= 2.0:
-            assert f["angular_momentum_relative"] <= 0.01, f
-        else:
-            assert f["angular_momentum_deviation"] <= 0.02, f
-        assert f["smooth_com_off_path"] <= 3e-3, f
-    r = b["segment_rotation"]
-    assert r["p99_deg_per_30th_s"] <= 40.0 and r["max_deg_per_30th_s"] <= 90.0, r
+    assert_physical_between_frames(q["between_frames"])
 
 
 @pytest.mark.slow
