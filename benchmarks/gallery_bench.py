@@ -2,24 +2,29 @@
 motion plays, solve seconds and their ratio (below 1: the solve is faster than the motion
 plays), iterations, status, and the between-frames figures of its flights read from the rigid
 bodies (L's largest deviation, relative where |L| >= 2 kg m^2/s; the C2-interpolated COM's
-largest distance from the ballistic path, mm). ``--only NAME ...`` picks examples."""
+largest distance from the ballistic path, mm). ``--only NAME ...`` picks examples; ``--pictures
+DIR`` also writes each example's sketch-above-result poses (DIR/<name>.png, docs/gallery's)."""
 from __future__ import annotations
 
 import argparse
 import sys
 import time
+from pathlib import Path
 
 import sketchmotion as sm
 from sketchmotion.examples import example_names
 
 
-def row(name: str) -> dict:
+def row(name: str, pictures: Path | None = None) -> dict:
     sk = sm.load_sketch(sm.examples.example_path(name))
     t = time.perf_counter()
     sol = sm.synthesize(sk, progress=False)
     solve = time.perf_counter() - t
     b = sol.quality()["between_frames"]
     plays = sk.n_frames / sk.fps
+    if pictures is not None:
+        pictures.mkdir(parents=True, exist_ok=True)
+        sol.poses_figure().savefig(pictures / f"{name}.png", dpi=60)
     return {"name": name, "character": sk.character.name, "frames": sk.n_frames, "plays": plays, "solve": solve,
             "ratio": solve / plays, "iterations": sol.report.iterations, "status": sol.report.status,
             "L": max((f.get("angular_momentum_deviation_read", 0.0) for f in b["flights"]), default=0.0),
@@ -29,6 +34,7 @@ def row(name: str) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", help="these examples only")
+    ap.add_argument("--pictures", type=Path, help="write DIR/<example>.png: the sketch above the result")
     args = ap.parse_args(argv)
     names = args.only or example_names()
     unknown = sorted(set(names) - set(example_names()))
@@ -39,7 +45,7 @@ def main(argv=None) -> int:
           f"{'iters':>5} {'status':<14} {'L dev':>8} {'COM mm':>6}")
     total = {"plays": 0.0, "solve": 0.0}
     for name in names:
-        r = row(name)
+        r = row(name, args.pictures)
         total["plays"] += r["plays"]
         total["solve"] += r["solve"]
         print(f"{r['name']:<24} {r['character']:<12} {r['frames']:>6} {r['plays']:>7.2f} {r['solve']:>7.1f} "
