@@ -12,11 +12,11 @@ import time
 from pathlib import Path
 
 import sketchmotion as sm
-from sketchmotion.examples import example_names
+from sketchmotion.examples import example_names, example_path
 
 
 def row(name: str, pictures: Path | None = None) -> dict:
-    sk = sm.load_sketch(sm.examples.example_path(name))
+    sk = sm.load_sketch(example_path(name))
     t = time.perf_counter()
     sol = sm.synthesize(sk, progress=False)
     solve = time.perf_counter() - t

@@ -69,10 +69,9 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
     editors = [TransitionEditor(motion, detection, tr, prior) for tr in transitions(motion, detection)]
     # a transition the prior has nothing similar for keeps the sketch's poses (no transition terms)
     requests = [(ed, pose) for ed in editors if ed.suggestion is not None for pose in POSES]
-    reach: dict[tuple[int, str], float] = {}
-    for (ed, pose), res in zip(requests, apply_suggestions(requests)):
+    posed = dict(zip(requests, apply_suggestions(requests)))
+    for (ed, pose), res in posed.items():
         out[ed.frames[POSE_INDEX[pose]]] = res.q
-        reach[(id(ed), pose)] = round(1000 * res.mass_point_error, 2)
     for ed in editors:
         if used is not None and (ed.suggestion is not None or ed.fallback):
             entry = {"takeoff": ed.frames[0], "landing": ed.frames[1]}
@@ -81,7 +80,7 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
                 # character by equation 7): within its reach when small
                 entry.update(examples=[int(i) for i in ed.suggestion.neighbours],
                              weights=[round(float(w), 4) for w in ed.suggestion.weights],
-                             ik_mm={pose: reach[(id(ed), pose)] for pose in POSES})
+                             ik_mm={pose: round(1000 * posed[(ed, pose)].mass_point_error, 2) for pose in POSES})
             if ed.fallback:
                 entry["fallback"] = {pose: f"the sketch's pose: {why}" for pose, why in ed.fallback.items()}
             used.append(entry)

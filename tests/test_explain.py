@@ -34,14 +34,14 @@ def test_a_peak_the_flight_time_forbids_is_explained_by_the_parabola(high_peak):
     assert f"flight over frames {a}..{b} ({t:.2f} s)" in text and f"{100 * G * t * t / 8:.0f} cm above them" in text
     need = float(text.split("takes a flight of ")[1].split(" s")[0])
     assert need == pytest.approx(math.sqrt(t * t + 8 * m["off"] / G), abs=0.006)
-    # the claim read off the motion itself: its COM in the air falls at g, so the rise above the
-    # chord of the flight's first and last frames is g (t_f)^2 / 8 for their span t_f
+    # the claim read off the motion itself: its COM in the air falls at g, so at each flight
+    # frame it is g (t - t_a)(t_b - t) / 2 above the chord of the flight's first and last frames
+    # (g t_f^2 / 8 at the middle of their span t_f)
     C = com_path(sol.motion.character, sol.motion.q)
-    tf = (b - a) / sol.motion.fps
-    mid = (a + b) // 2 if (b - a) % 2 == 0 else None
-    if mid is not None:
-        chord = 0.5 * (C[a, 1] + C[b, 1])
-        assert C[mid, 1] - chord == pytest.approx(G * tf * tf / 8, abs=2e-3)
+    f = np.arange(a, b + 1)
+    chord = C[a, 1] + (C[b, 1] - C[a, 1]) * (f - a) / (b - a)
+    rise = 0.5 * G * (f - a) * (b - f) / sol.motion.fps ** 2
+    assert np.abs(C[f, 1] - chord - rise).max() < 2e-3
     # ground-stage keys the solver traded away are called soft
     assert all("soft key" in x["reason"] for k, x in misses.items() if k[0] in (25, 41))
 

@@ -118,12 +118,12 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     assert s.error is None and sol.report.status == "converged" and s.progress.value == 1.0
     assert sol.quality()["flight_com_acceleration_error"] <= 1e-3
     v = s.viewer
-    (tabs,) = s.result.children
+    tabs, misses = s.result.children
     assert tabs.titles == ("3D", "frames") and tabs.children[1] is v.widget and v.labels[0] == "sketch"
     v3 = tabs.children[0]                                       # the 3D viewer: the sketch faded under the result
     assert [m["label"] for m in v3.motions] == ["sketch", "synthesized (converged)"]
     assert [m["opacity"] for m in v3.motions] == [0.35, 1.0] and v3.stages == [list(st) for st in sol.problem.stages]
-    assert "keys not met" in s.misses.value and "frame 25 pelvis:tz" in s.misses.value       # soft keys, said so
+    assert "keys not met" in misses.value and "frame 25 pelvis:tz" in misses.value       # soft keys, said so
     first = bytes(v.image.value)
     v.frame.value = 30
     assert bytes(v.image.value).startswith(PNG) and bytes(v.image.value) != bytes(first)
@@ -132,7 +132,7 @@ def test_sketcher_synthesizes_with_progress_and_shows_the_result(prior):
     assert v.contacts == sol.detection.contacts and not active(30) and {c.body for c in active(10)} >= {"l_foot", "r_foot"}
     s.poses_button.click()                                      # the transition-pose editor below
     ed = s.poses_editor
-    assert s.error is None and s.editor_box.children == (ed.widget,) and s.result.children == (tabs,)   # both kept
+    assert s.error is None and s.editor_box.children == (ed.widget,) and s.result.children == (tabs, misses)   # both kept
     assert [e.frames for e in ed.editors] == [(25, 41)] and ed.prior is prior
 
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import functools
 import html
-import struct
-
 import math
+import struct
+from contextlib import contextmanager
 
 import ipywidgets as W
 
@@ -57,6 +57,18 @@ def show_png(image: W.Image, data: bytes) -> None:
     to fill the cell, and a stick figure blurs)."""
     image.value = data
     image.width = str(struct.unpack(">I", data[16:20])[0])        # the IHDR chunk's width
+
+
+@contextmanager
+def solving(box: W.Box):
+    """``box``'s result hidden behind a note while a solve runs, shown again if the solve fails."""
+    before = box.children
+    box.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
+    try:
+        yield
+    except BaseException:
+        box.children = before
+        raise
 
 
 def solve_progress(bar: W.FloatProgress, options=None, then=None):

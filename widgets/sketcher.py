@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-from contextlib import contextmanager
 
 import ipywidgets as W
 import numpy as np
@@ -24,8 +23,8 @@ from sketchmotion.motion import Keyframe, Motion, Sketch
 from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, travel_axis
 from sketchmotion.synthesis import resolve_sketch, sketch_contacts
 
-from .base import View, handler, show_png, solve_progress, solved
-from .viewer import MotionViewer, misses_html, result_tabs, solution_viewer
+from .base import View, handler, show_png, solve_progress, solved, solving
+from .viewer import MotionViewer, result_view, solution_viewer
 
 TRAVEL_RANGE = 2.5           # m either side of the zero pose for a horizontal root translation
 HEIGHT_RANGE = 2.0           # a vertical root translation from 0 to this times its standing height
@@ -137,7 +136,6 @@ class KeyframeSketcher(View):
         self.key_list = W.HTML()
         self.image = W.Image(format="png")
         self.result = W.VBox()
-        self.misses = W.HTML()                 # the keys the last result does not meet, and why
         self.editor_box = W.VBox()             # the transition-pose editor, below the result it came from
         self.frame.observe(lambda _: self._refresh(), "value")
         self.dof.observe(lambda _: self._refresh(), "value")
@@ -151,7 +149,7 @@ class KeyframeSketcher(View):
                               W.HBox([self.key_button, self.remove_button, self.synth_button, self.poses_button,
                                       self.progress]),
                               W.HBox([self.stage, self.duration, self.retime_button, self.refine_button]),
-                              self.status, self.key_list, self.image, self.result, self.misses, self.editor_box],
+                              self.status, self.key_list, self.image, self.result, self.editor_box],
                              layout=W.Layout(max_width="1000px"))
         self._refresh()
         self._stages()
@@ -262,7 +260,7 @@ class KeyframeSketcher(View):
             raise SketchError("the sketch was retimed since the last synthesis: synthesize it again first")
         options = kwargs.pop("options", None)
         step = solve_progress(self.progress, options, kwargs.pop("callback", None))
-        with self._solving():
+        with solving(self.result):
             sol = sm.refine(self.solution, new, progress=False, callback=step, options=options, **kwargs)
         self._show_solution(sol)
         return sol
@@ -291,30 +289,16 @@ class KeyframeSketcher(View):
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
         step = solve_progress(self.progress, kwargs.get("options"), kwargs.pop("callback", None))
-        with self._solving():
+        with solving(self.result):
             sol = sm.synthesize(self.sketch, progress=False, callback=step, **kwargs)
         self._show_solution(sol)
         return sol
-
-    @contextmanager
-    def _solving(self):
-        """The previous result hidden behind a note while a solve runs (it is shown again if the
-        solve fails)."""
-        before, misses = self.result.children, self.misses.value
-        self.result.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
-        self.misses.value = ""
-        try:
-            yield
-        except BaseException:
-            self.result.children, self.misses.value = before, misses
-            raise
 
     def _show_solution(self, sol) -> None:
         solved(self.progress, sol.report)
         self.solution = sol
         self.viewer = solution_viewer(self.motion, sol)
-        self.result.children = (result_tabs(self.motion, sol, self.viewer),)
-        self.misses.value = misses_html(sol)
+        self.result.children = result_view(self.motion, sol, self.viewer)
 
     def transition_poses(self):
         """A :class:`~widgets.transition.TransitionPoseWidget` of the current sketch (its takeoffs

@@ -14,8 +14,8 @@ from sketchmotion.render.stick import Panel, limits_of, png, stick_figure, trave
 from sketchmotion.synthesis import resolve_prior, resolve_sketch, sketch_contacts
 from sketchmotion.transitions import transitions
 
-from .base import View, handler, show_png, solve_progress, solved
-from .viewer import MotionViewer, misses_html, result_tabs, solution_viewer
+from .base import View, handler, show_png, solve_progress, solved, solving
+from .viewer import MotionViewer, result_view, solution_viewer
 
 POSES = tuple(POSE_INDEX)          # takeoff, landing
 MET = 0.01                         # m: a mass point this close to its target meets it
@@ -130,13 +130,12 @@ class TransitionPoseWidget(View):
         import sketchmotion as sm
         kwargs.setdefault("prior", self.prior)
         step = solve_progress(self.progress, kwargs.get("options"), kwargs.pop("callback", None))
-        self.result.children = (W.HTML("<i>solving: the previous result is hidden until this one is done</i>"),)
-        self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, callback=step,
-                                      **kwargs)
+        with solving(self.result):
+            self.solution = sm.synthesize(self.sketch, transition_poses=self.poses(), progress=False, callback=step,
+                                          **kwargs)
         solved(self.progress, self.solution.report)
         self.viewer = solution_viewer(self.motion, self.solution)
-        self.result.children = (result_tabs(self.motion, self.solution, self.viewer),
-                                W.HTML(misses_html(self.solution)))
+        self.result.children = result_view(self.motion, self.solution, self.viewer)
         return self.solution
 
     def reach_text(self, res) -> str:

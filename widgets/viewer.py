@@ -87,9 +87,16 @@ def result_tabs(sketch_motion: Motion, sol, viewer: MotionViewer) -> W.Widget:
 
 def misses_html(sol) -> str:
     """The keys a Solution does not meet, and why (:func:`sketchmotion.explain.unmet_keys`)."""
-    from sketchmotion.explain import describe, unmet_keys
+    from sketchmotion.explain import TOL_DEG, TOL_M, describe, unmet_keys
     misses = unmet_keys(sol)
+    tol = f"{100 * TOL_M:g} cm, {TOL_DEG:g} deg"
     if not misses:
-        return "<i>every key met (2 cm, 5 deg)</i>"
+        return f"<i>every key met ({tol})</i>"
     rows = "".join(f"<li>{html.escape(describe(m))}</li>" for m in misses)
-    return f"<b>keys not met</b> (2 cm, 5 deg):<ul style='margin:2px 0'>{rows}</ul>"
+    return f"<b>keys not met</b> ({tol}):<ul style='margin:2px 0'>{rows}</ul>"
+
+
+def result_view(sketch_motion: Motion, sol, viewer: MotionViewer) -> tuple[W.Widget, W.HTML]:
+    """What a widget's result box shows after a synthesis: :func:`result_tabs` and, below them,
+    the keys not met (:func:`misses_html`)."""
+    return result_tabs(sketch_motion, sol, viewer), W.HTML(misses_html(sol))

@@ -34,13 +34,18 @@ def _side(name: str) -> str:
     return "centre"
 
 
-def bones(ch, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
-    """Segments (T, S, 2, 3) in world coordinates of the poses q (T, n), and each segment's side
-    ('left', 'right', 'centre')."""
+def _world(ch, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each body's world origin (T, B, 3) and rotation (T, B, 3, 3) for poses q (T, n) or (n,)."""
     q = np.array(np.atleast_2d(q), dtype=np.float64)      # a copy: torch wants writable memory
     with torch.no_grad():
         fk = forward_kinematics(ch, torch.from_numpy(q))
-    P, R = fk.p.numpy(), fk.R.numpy()
+    return fk.p.numpy(), fk.R.numpy()
+
+
+def bones(ch, q: np.ndarray, world=None) -> tuple[np.ndarray, list[str]]:
+    """Segments (T, S, 2, 3) in world coordinates of the poses q (T, n), and each segment's side
+    ('left', 'right', 'centre'); ``world``: the poses' :func:`_world`, when already at hand."""
+    P, R = world if world is not None else _world(ch, q)
     segs, sides = [], []
     for i, b in enumerate(ch.bodies):
         if b.parent is not None:
@@ -53,17 +58,15 @@ def bones(ch, q: np.ndarray) -> tuple[np.ndarray, list[str]]:
     return np.stack(segs, axis=1), sides
 
 
-def heads(ch, q: np.ndarray) -> list[tuple[np.ndarray, float]]:
+def heads(ch, q: np.ndarray, world=None) -> list[tuple[np.ndarray, float]]:
     """(world centre (3,), radius) of each head body of pose q (n,): its skull, the widest of
-    its capsules (the neck is the narrow one)."""
+    its capsules (the neck is the narrow one); ``world`` as for :func:`bones`."""
     skulls = {i: max((s for s in b.shapes if isinstance(s, Capsule)), key=lambda s: s.radius)
               for i, b in enumerate(ch.bodies) if b.segment == "head" and any(isinstance(s, Capsule) for s in b.shapes)}
     if not skulls:
         return []
-    with torch.no_grad():
-        fk = forward_kinematics(ch, torch.from_numpy(np.array(np.atleast_2d(q), dtype=np.float64)))
-    return [(fk.R[0, i].numpy() @ (0.5 * (np.asarray(s.p0) + np.asarray(s.p1))) + fk.p[0, i].numpy(), s.radius)
-            for i, s in skulls.items()]
+    P, R = world if world is not None else _world(ch, q)
+    return [(R[0, i] @ (0.5 * (np.asarray(s.p0) + np.asarray(s.p1))) + P[0, i], s.radius) for i, s in skulls.items()]
 
 
 def travel_axis(ch, q: np.ndarray) -> str:
@@ -112,11 +115,12 @@ def draw(ax, panel: Panel, axis: str, legend: bool = True) -> None:
     """Draws ``panel`` on a matplotlib Axes, horizontal ``axis`` 'x' or 'z', y up: the bones,
     the head, mass points and targets, contacts, the floor and (``legend``) which colour is
     which side."""
-    s, sides = bones(panel.character, panel.q)
+    world = _world(panel.character, panel.q)
+    s, sides = bones(panel.character, panel.q, world)
     lines = np.stack([horizontal(s[0], axis), s[0, ..., 1]], axis=-1)          # (S, 2, 2)
     ax.add_collection(LineCollection(lines, colors=[SIDE_COLORS[x] for x in sides], linewidths=2.2,
                                      capstyle="round"))
-    for c, r in heads(panel.character, panel.q):
+    for c, r in heads(panel.character, panel.q, world):
         ax.add_patch(Circle((float(horizontal(c, axis)), float(c[1])), r, fill=False, lw=2.2, color=SIDE_COLORS["centre"]))
     # mass points as rings, their targets as crosses drawn over them: a target under its point shows
     for pts, marker, z in ((panel.points, "o", 5), (panel.targets, "x", 6)):
