@@ -407,6 +407,40 @@ def cmd_synthesize(args) -> int:
     return 0 if r.status == "converged" or not r.violated else 3
 
 
+def _keys(text: str):
+    """argparse type of sketch-from's --keys: 'root' or a number of full-pose keys (>= 2)."""
+    if text == "root":
+        return "root"
+    try:
+        if _positive_int(text) >= 2:
+            return int(text)
+    except argparse.ArgumentTypeError:
+        pass
+    raise argparse.ArgumentTypeError(f"--keys takes 'root' or a number of full-pose keys of at least 2, got {text!r}")
+
+
+def cmd_sketch_from(args) -> int:
+    from .capture.sketch_from import clip_window, sketch_from_clip
+    from .detect import detect
+    from .io.bvh import load_bvh
+
+    if not args.clip.lower().endswith(".bvh"):
+        raise SketchmotionError(f"{args.clip}: sketch-from reads a captured clip (.bvh)")
+    motion = load_bvh(args.clip, scale=args.scale, max_frames=args.max_frames).motion
+    det = detect(motion, ground="auto")
+    if args.frames:
+        r = _frame_range(args.frames, motion.n_frames)
+        frames = (r.start, r.stop - 1)
+    else:
+        frames = clip_window(motion, det, args.flight, args.flights)[:2]
+    sk = sketch_from_clip(motion, det, args.character, args.keys, frames=frames, fps=args.fps)
+    sk.save(args.output)
+    print(f"{args.output}: {sk.n_frames} frames at {sk.fps:g} fps for {sk.character.name} from {args.clip} "
+          f"frames {frames[0]}..{frames[1]}; {len(sk.keyframes)} keys at frames "
+          + ", ".join(str(k.frame) for k in sk.keyframes))
+    return 0
+
+
 def cmd_prior(args) -> int:
     from pose_prior import PoseStore, default_path
 
@@ -571,6 +605,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--first-pass", action="store_true", help="do not run an example's shipped later passes")
     s.add_argument("--quiet", action="store_true")
     s.set_defaults(func=cmd_synthesize)
+
+    s = sub.add_parser("sketch-from", help="the sparse sketch of a captured clip (BVH), on a preset character")
+    s.add_argument("clip", help="a .bvh file")
+    s.add_argument("--keys", type=_keys, default="root",
+                   help="'root' (root translation at each takeoff, peak and landing; the default) or N full-pose keys")
+    s.add_argument("-o", "--output", required=True, help="the sketch file to write (.json)")
+    s.add_argument("--character", default="adult-male", help="the preset (or character file) to sketch for")
+    s.add_argument("--flight", type=int, default=0, help="the first flight to sketch (0: the clip's first free fall)")
+    s.add_argument("--flights", type=int, default=1, help="how many flights from it (a run: 2 or more)")
+    s.add_argument("--frames", help="START:STOP clip frames instead of the window about the flights")
+    s.add_argument("--fps", type=float, default=30.0, help="the sketch's frame rate (30)")
+    s.add_argument("--scale", type=float, help="metres per file unit (default: detected)")
+    s.add_argument("--max-frames", type=int, help="raise the limit on the clip's frames")
+    s.set_defaults(func=cmd_sketch_from)
 
     s = sub.add_parser("examples", help="list the paper's examples (sketch files)")
     s.set_defaults(func=cmd_examples)

@@ -23,7 +23,7 @@ import torch
 from scipy.spatial.transform import Rotation
 
 from .character.model import Character
-from .errors import SketchError
+from .errors import SketchError, SketchmotionError
 from .kinematics import forward_kinematics
 from .rotations_numpy import matrix_to_axes, matrix_to_quat, quat_angle
 from .transitions import facing
@@ -51,6 +51,10 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
         raise ValueError(f"retarget_pose needs a pose of {src.name!r} ({src.n_dofs}) and of {dst.name!r} "
                          f"({dst.n_dofs}), got {np.shape(q_src)} and {q_ref.shape}")
     Rs, _ = _world(src, q_src)
+    if not (stands(src) and stands(dst)):
+        raise SketchmotionError(f"retargeting carries turns away from the zero pose, and the zero pose of "
+                                f"{(dst if stands(src) else src).name!r} does not stand (its bones lie along "
+                                "their local axes, as Bandai Namco's and Character Creator's rigs do)")
     C = _yaw(facing(src, src.default_q()[None])[0], facing(dst, dst.default_q()[None])[0])
     D = _yaw(C @ facing(src, np.asarray(q_src)[None])[0], facing(dst, q_ref[None])[0])
     top = {}                                  # (segment, side) -> the first source body of it
@@ -61,6 +65,16 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
         j = top.get((b.segment, b.side))
         if j is not None:
             wanted[i] = D @ C @ Rs[j] @ C.T
+    q = _pose_from_world(dst, wanted, q_ref)
+    feet = [dst.body_index(n) for n in dst.bodies_of("foot")]
+    if feet and dst.bodies[0].joint.type == "free":
+        q[:3] += _world(dst, q_ref)[1][feet].mean(axis=0) - _world(dst, q)[1][feet].mean(axis=0)
+    return q
+
+
+def _pose_from_world(dst: Character, wanted: dict, q_ref: np.ndarray) -> np.ndarray:
+    """``q_ref`` with each body's joint turned so the body takes its ``wanted`` world rotation
+    (see the module docstring for bodies without one and for the joints' projections)."""
     parents = dst.parents
     R = np.zeros((dst.n_bodies, 3, 3))
     q = q_ref.copy()
@@ -88,10 +102,131 @@ def retarget_pose(src: Character, q_src: np.ndarray, dst: Character, q_ref: np.n
         else:
             local = np.eye(3)
         R[i] = Rp @ local
-    feet = [dst.body_index(n) for n in dst.bodies_of("foot")]
-    if feet and dst.bodies[0].joint.type == "free":
-        q[:3] += _world(dst, q_ref)[1][feet].mean(axis=0) - _world(dst, q)[1][feet].mean(axis=0)
     return q
+
+
+_DOWN = ("thigh", "shank", "upper_arm", "forearm", "hand")     # bones that hang in a standing pose
+_UPRIGHT = ("abdomen", "thorax", "head")                       # bones that rise
+_LEVEL = ("foot", "toes")
+STANDS_DEG = 30.0          # a zero pose whose leg and trunk bones lie this near standing stands
+ARMS = ("upper_arm", "forearm", "hand")    # a T-pose stands too (CMU's zero pose)
+
+
+def _bone(ch: Character, i: int) -> np.ndarray | None:
+    """Body ``i``'s bone in its frame (= the world's in the zero pose): to its first child of
+    another segment (else its first child), else to its first site or its shapes' far end."""
+    kids = [c for c in ch.bodies if c.parent == ch.bodies[i].name]
+    kid = next((c for c in kids if c.segment != ch.bodies[i].segment), kids[0] if kids else None)
+    v = np.asarray(kid.offset if kid is not None else
+                   (ch.bodies[i].sites[0][1] if ch.bodies[i].sites else _far_end(ch.bodies[i])), dtype=float)
+    return v if np.linalg.norm(v) > 1e-6 else None
+
+
+def _far_end(b) -> np.ndarray:
+    from .character.model import Capsule
+    pts = [np.asarray(p) for s in b.shapes for p in ((s.p0, s.p1) if isinstance(s, Capsule) else (s.center,))]
+    return max(pts, key=np.linalg.norm, default=np.zeros(3))
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking direction a onto b; near a half turn (past 170 deg), a half
+    turn about the axis across a nearest x, then the smallest rest (a leg laid along the spine
+    swings down about its hip's lateral axis, so its knee still bends about x)."""
+    a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
+    if a @ b < -0.985:
+        x = np.array([1.0, 0.0, 0.0]) if abs(a[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+        perp = x - a * (a @ x)
+        half = Rotation.from_rotvec(np.pi * perp / np.linalg.norm(perp)).as_matrix()
+        return _turn(half @ a, b) @ half
+    axis = np.cross(a, b)
+    s, c = np.linalg.norm(axis), float(a @ b)
+    if s < 1e-12:
+        return np.eye(3)
+    return Rotation.from_rotvec(axis / s * np.arctan2(s, c)).as_matrix()
+
+
+def stands(ch: Character) -> bool:
+    """Whether ``ch``'s zero pose stands (:func:`standing_rotations` is the identity)."""
+    return bool(np.allclose(standing_rotations(ch), np.eye(3)))
+
+
+def standing_rotations(ch: Character) -> np.ndarray:
+    """(B, 3, 3) the bodies' world rotations in a standing pose of ``ch``: the identity when its
+    zero pose stands (legs' and trunk's bones within :data:`STANDS_DEG` of down and up, the arms
+    as they are: the presets, CMU's T-pose, SFU, DeepMimic); else the root turned so the trunk
+    rises and the hips lie along x, and each body turned the least from its parent's rotation
+    that hangs its limbs, raises its spine and lays its feet and clavicles level (a rig whose
+    zero rotations lay the bones along their local axes: Bandai Namco's, Character Creator's).
+    The standing pose's COM height measures any rig's stance (:mod:`sketchmotion.capture`);
+    each bone's twist about itself is the least turn's, so a knee's hinge axis need not come
+    out along x: retargeting keeps to rigs whose zero pose stands (:func:`stands`)."""
+    B = ch.n_bodies
+    bones = [_bone(ch, i) for i in range(B)]
+    target = {"down": -_UP, "up": _UP}
+
+    def aim(b):           # the trunk's side bodies (a clavicle, a hip bone) lie level
+        return "down" if b.segment in _DOWN else "up" if b.segment in _UPRIGHT and b.side == "center" else None
+    off = [np.degrees(np.arccos(np.clip(v @ target[aim(b)] / np.linalg.norm(v), -1, 1)))
+           for b, v in zip(ch.bodies, bones) if v is not None and aim(b) and b.segment not in ARMS]
+    if not off or max(off) <= STANDS_DEG:
+        return np.tile(np.eye(3), (B, 1, 1))
+    W = np.zeros((B, 3, 3))
+    trunk = next((c for c in ch.bodies if c.parent == ch.bodies[0].name and c.segment in _UPRIGHT), None)
+    up = np.asarray(trunk.offset, float) if trunk is not None else _UP
+    thighs = [ch.body_index(n) for n in ch.bodies_of("thigh")]
+    left = [i for i in thighs if ch.bodies[i].side == "left"]
+    right = [i for i in thighs if ch.bodies[i].side == "right"]
+    W[0] = _turn(up, _UP)
+    if left and right:
+        # the root turned whole: trunk up and the hips' right-to-left direction along x, as the
+        # presets stand, so a straight-limbed zero pose bends its knees about x as they do
+        p = _positions(ch, np.tile(np.eye(3), (B, 1, 1)))
+        W[0] = _onto(p[left[0]] - p[right[0]], up, np.array([1.0, 0.0, 0.0]), _UP)
+    across = np.array([1.0, 0.0, 0.0])
+    for i in range(1, B):
+        b, Wp, v = ch.bodies[i], W[ch.parents[i]], bones[i]
+        W[i] = Wp
+        if v is None:
+            continue
+        d = Wp @ v
+        if aim(b):
+            W[i] = _turn(d, target[aim(b)]) @ Wp
+        elif b.segment in _LEVEL or (b.segment in _UPRIGHT + ("pelvis",) and b.side != "center"):
+            # feet level, and a clavicle or hip bone across the body
+            flat = d - _UP * (d @ _UP)
+            if np.linalg.norm(flat) < 0.3 * np.linalg.norm(d):
+                # along the leg or the spine: a foot points forward (the hips' across direction
+                # crossed with up), a clavicle out to its side
+                flat = np.cross(across, _UP) if b.segment in _LEVEL else across * (1 if b.side == "left" else -1)
+            if np.linalg.norm(flat) > 1e-9:
+                W[i] = _turn(d, flat) @ Wp
+    return W
+
+
+def _onto(a, b, x, y) -> np.ndarray:
+    """The rotation taking direction b onto y and a (made perpendicular to b) onto x."""
+    def frame(u, v):
+        v = v / np.linalg.norm(v)
+        u = u - v * (u @ v)
+        u = u / np.linalg.norm(u)
+        return np.stack([u, v, np.cross(u, v)], axis=1)
+    return frame(x, y) @ frame(a, b).T
+
+
+def _positions(ch: Character, W: np.ndarray) -> np.ndarray:
+    """World positions of the bodies with world rotations ``W`` (the root at the origin)."""
+    p = np.zeros((ch.n_bodies, 3))
+    for i in range(1, ch.n_bodies):
+        p[i] = p[ch.parents[i]] + W[ch.parents[i]] @ np.asarray(ch.bodies[i].offset, float)
+    return p
+
+
+def standing_pose(ch: Character) -> np.ndarray:
+    """The pose (n,) of :func:`standing_rotations`, the root where the default pose has it."""
+    W = standing_rotations(ch)
+    if np.allclose(W, np.eye(3)):
+        return ch.default_q()
+    return _pose_from_world(ch, dict(enumerate(W)), ch.default_q())
 
 
 def retarget_sketch(sketch, character: Character):
