@@ -175,3 +175,18 @@ def test_cli_sketch_from_writes_a_sketch_that_synthesis_reads(tmp_path, capsys):
     assert main(["sketch-from", str(MOCAP / "sfu_0005_2FeetJump001.bvh"), "-o", str(tmp_path / "x.json"),
                  "--flight", "999"]) != 0
     assert "flight" in capsys.readouterr().err and not (tmp_path / "x.json").exists()
+
+
+@needs_mocap
+def test_a_character_creator_rig_reduces_to_its_weighted_joints():
+    """Joints whose subtree weighs under 0.5% of the body follow their parents: the 100-body rig
+    keeps 36 moving bodies (403 DOFs to 147), the same mass, and a COM within 1 cm of the full
+    rig's over the clip (the fingers, eyes and twist helpers straightened)."""
+    from sketchmotion.capture.clip import reduced
+    m = load_bvh(MOCAP / "cmu_05_17_grand_jete_en_tournant_ccrig.bvh").motion
+    ch, cols = reduced(m.character)
+    assert (m.character.n_dofs, ch.n_dofs) == (403, 147) and len(cols) == ch.n_dofs
+    assert ch.total_mass == pytest.approx(m.character.total_mass, rel=1e-12)
+    q = m.q[::10]
+    off = np.linalg.norm(com_path(ch, q[:, cols]) - com_path(m.character, q), axis=1)
+    assert off.max() < 0.01
