@@ -420,14 +420,13 @@ def _keys(text: str):
 
 
 def cmd_sketch_from(args) -> int:
-    from .capture.sketch_from import clip_window, sketch_from_clip
-    from .detect import detect
+    from .capture.sketch_from import clip_detection, clip_window, sketch_from_clip
     from .io.bvh import load_bvh
 
     if not args.clip.lower().endswith(".bvh"):
         raise SketchmotionError(f"{args.clip}: sketch-from reads a captured clip (.bvh)")
     motion = load_bvh(args.clip, scale=args.scale, max_frames=args.max_frames).motion
-    det = detect(motion, ground="auto")
+    det = clip_detection(motion)
     if args.frames:
         r = _frame_range(args.frames, motion.n_frames)
         frames = (r.start, r.stop - 1)

@@ -190,3 +190,54 @@ def test_a_character_creator_rig_reduces_to_its_weighted_joints():
     q = m.q[::10]
     off = np.linalg.norm(com_path(ch, q[:, cols]) - com_path(m.character, q), axis=1)
     assert off.max() < 0.01
+
+
+@needs_mocap
+def test_a_leap_whose_root_stays_low_asks_for_full_pose_keys():
+    """A grand jete's pelvis peaks below standing height (the legs split): root keys alone
+    would give the sketch no flight, and the error says what to do."""
+    m = load_bvh(MOCAP / "cmu_05_17_grand_jete_en_tournant_ccrig.bvh").motion
+    with pytest.raises(SketchmotionError, match=r"cmu_05_17.*peak of its flight.*full-pose keys"):
+        sketch_from_clip(m, detect(m), "adult-male", "root")
+
+
+BVH_NO_LEGS = """HIERARCHY
+ROOT Hips
+{
+  OFFSET 0 100 0
+  CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation
+  JOINT Spine
+  {
+    OFFSET 0 20 0
+    CHANNELS 3 Zrotation Yrotation Xrotation
+    JOINT Head
+    {
+      OFFSET 0 40 0
+      CHANNELS 3 Zrotation Yrotation Xrotation
+      End Site
+      {
+        OFFSET 0 20 0
+      }
+    }
+  }
+}
+MOTION
+Frames: 4
+Frame Time: 0.0333333
+""" + "".join(f"0 {100 + i} 0 0 0 0 0 0 0 0 0 0\n" for i in range(4))
+
+
+def test_clips_without_legs_or_ground_are_refused_by_name(tmp_path):
+    from sketchmotion.motion import Motion
+    path = tmp_path / "torso.bvh"
+    path.write_text(BVH_NO_LEGS)
+    m = load_bvh(path).motion
+    with pytest.raises(SketchmotionError, match=r"'torso'.*thigh, shank, foot.*Hips, Spine, Head"):
+        sketch_from_clip(m, None, "adult-male", "root")
+    # the adult rising 1 m/s from its first frame: nothing is ever still on a floor
+    ch = preset("adult-male")
+    q = np.tile(ch.default_q(), (30, 1))
+    q[:, 1] += np.arange(30) / 30.0
+    rising = Motion(ch, q, 30.0, "rising")
+    with pytest.raises(SketchmotionError, match="'rising': nothing in it rests on a floor"):
+        sketch_from_clip(rising, detect(rising), "adult-male", "root")

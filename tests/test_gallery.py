@@ -12,7 +12,8 @@ from sketchmotion.examples import example_names
 
 from physics_checks import assert_physical_between_frames
 
-GALLERY = ("child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump", "three-legged-turn-jump")
+GALLERY = ("hopscotch", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
+           "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
 
@@ -80,3 +81,30 @@ def test_the_childs_transition_poses_scaled_by_equation_7_stay_within_its_reach(
     (used,) = sol.report.prior_examples
     assert used["examples"] and set(used["ik_mm"]) == {"takeoff", "landing"}
     assert max(used["ik_mm"].values()) <= 10.0, used
+
+
+@pytest.mark.slow
+def test_hopscotch_hops_twice_on_one_foot_then_jumps_on_both_and_turns_half_round():
+    """Two hops on the right foot (only the left knee keyed, bent), a broad jump on both feet, a
+    half-turn jump: the left foot's sole stays at least 2 cm over the floor through the hops'
+    ground stages (the swing margin) and only the right foot holds there; four flights; the
+    last one turns the pelvis 180 +- 10 deg."""
+    import torch
+    from sketchmotion.character.geometry import sole_points
+    from sketchmotion.kinematics import forward_kinematics
+
+    sol = solved("hopscotch")
+    st = [tuple(s) for s in sol.problem.stages]
+    assert [k for k, _, _ in st].count("flight") == 4
+    ch = sol.motion.character
+    with torch.no_grad():
+        fk = forward_kinematics(ch, sol.motion.tensor())
+    i = ch.body_index("l_foot")
+    pts = np.asarray(sole_points(ch.bodies[i]))
+    y = (np.einsum("tij,kj->tki", fk.R.numpy()[:, i], pts)[..., 1] + fk.p.numpy()[:, i, 1][:, None]).min(axis=1)
+    hops = [(a, b) for k, a, b in st[:3] if k != "flight"]
+    assert min(y[a:b + 1].min() for a, b in hops) >= 0.02 - 1e-4
+    one_foot = {c.body for c in sol.detection.contacts if c.support and c.first <= hops[1][1] and c.last >= hops[1][0]}
+    assert one_foot and all(b.startswith("r_") for b in one_foot), one_foot
+    turn = pelvis_yaw(sol)[st[-1][1]] - pelvis_yaw(sol)[st[-3][2]]
+    assert abs(abs(turn) - 180.0) <= 10.0, turn

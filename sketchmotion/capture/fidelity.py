@@ -4,11 +4,10 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-from ..detect import detect
 from ..detect.fall import free_flights_only
 from .clip import resample
 from .measures import FIELDS, com_height_fraction, com_rms, jump_measures
-from .sketch_from import clip_window, sketch_from_clip
+from .sketch_from import clip_detection, clip_window, sketch_from_clip
 
 
 def clip_stages(motion, detection, first: int, last: int) -> list:
@@ -25,7 +24,7 @@ def compare(motion, *, character="adult-male", flight: int = 0, flights: int = 1
     'solution', 'sketch', 'window' (first, last clip frames)}."""
     from ..synthesis import synthesize
 
-    det = detection or detect(motion, ground="auto")
+    det = clip_detection(motion, detection)
     floor = det.params["ground"]
     first, last, _ = clip_window(motion, det, flight, flights)
     sk = sketch_from_clip(motion, det, character, "root", fps=fps, frames=(first, last))

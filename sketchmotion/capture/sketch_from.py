@@ -29,6 +29,29 @@ from .clip import pose_values, resample
 
 TURN_DEG = 15.0            # a window turning less than this keys no heading (a straight jump)
 BEFORE, AFTER = 0.8, 0.6   # s of the clip kept before the first takeoff and after the last landing
+LIFT = 0.02                # m: a root-keyed flight's peak at least this above standing (the legs leave the floor)
+
+
+def clip_detection(motion, detection=None):
+    """``detection`` (default: :func:`~sketchmotion.detect.detect` with the floor found) once the
+    clip is fit to sketch from: SketchmotionError naming the clip when its skeleton has no legs
+    to stand on (no thigh, shank or foot among the joints mapped to de Leva segments) or when
+    nothing in it rests on a floor."""
+    from ..detect import detect
+
+    ch = motion.character
+    missing = [seg for seg in ("thigh", "shank", "foot") if not ch.bodies_of(seg)]
+    if missing:
+        raise SketchmotionError(f"clip {motion.name!r}: no joint of its skeleton maps to {', '.join(missing)} "
+                                f"(joints: {', '.join(ch.body_names[:12])}{' ...' if ch.n_bodies > 12 else ''}), so it "
+                                "has no stance to measure or carry; name the leg joints as CMU, SFU, Bandai or "
+                                "Character Creator do (UpLeg/Thigh, Leg/Knee/Calf, Foot/Ankle)")
+    detection = detection if detection is not None else detect(motion, ground="auto")
+    if detection.params.get("ground") is None or not any(c.support for c in detection.contacts):
+        raise SketchmotionError(f"clip {motion.name!r}: nothing in it rests on a floor (no part held still within "
+                                f"{detection.params.get('e_used', 0.01):g} m of the lowest point), so there is no "
+                                "ground to take off from or to stand on")
+    return detection
 
 
 def standing_com_height(ch) -> float:
@@ -49,7 +72,7 @@ def free_flights(motion, detection) -> list:
     return [s for s in stages if s.kind == "flight" and (s.last - s.first + 1) / motion.fps >= 0.1]
 
 
-def clip_window(motion, detection, flight: int = 0, flights: int = 1) -> tuple[int, int, list]:
+def clip_window(motion, detection=None, flight: int = 0, flights: int = 1) -> tuple[int, int, list]:
     """(first, last, flights): clip frames from :data:`BEFORE` s before flight ``flight``'s
     takeoff to :data:`AFTER` s after the landing of the ``flights``-th flight from it (within the
     clip and the ground stages either side of them), and those flights. SketchmotionError naming the clip when it has too few."""
@@ -67,17 +90,15 @@ def clip_window(motion, detection, flight: int = 0, flights: int = 1) -> tuple[i
     return first, last, chosen
 
 
-def sketch_from_clip(motion, detection, character="adult-male", keys="root", *, frames=None,
+def sketch_from_clip(motion, detection=None, character="adult-male", keys="root", *, frames=None,
                      fps: float = 30.0, flight: int = 0, flights: int = 1) -> Sketch:
     """A sketch of ``motion`` (a captured clip; ``detection`` its contacts, found with the floor
-    at its height) for ``character`` (a preset name or Character); ``keys`` 'root' or a number
+    at its height; default: :func:`clip_detection`) for ``character`` (a preset name or Character); ``keys`` 'root' or a number
     of full-pose keys (see the module docstring). ``frames`` (first, last) sets the window in
     clip frames; by default it is :func:`clip_window` about flights ``flight`` onwards."""
     dst = resolve_character(character)
-    floor = detection.params.get("ground")
-    if floor is None:
-        raise SketchmotionError(f"clip {motion.name!r}: no floor was detected, so there is no stance to "
-                                "carry to the preset (detect with ground='auto')")
+    detection = clip_detection(motion, detection)
+    floor = detection.params["ground"]
     if frames is None:
         first, last, chosen = clip_window(motion, detection, flight, flights)
     else:
@@ -102,6 +123,13 @@ def sketch_from_clip(motion, detection, character="adult-male", keys="root", *, 
             peak = a + 1 + int(np.argmax(y[a + 1:b]))
             marks += [(a, False), (peak, True), (b, False)]
         frames_ = sorted({f: p for f, p in marks if 0 <= f < n}.items())
+        lowest = min((y[f] * scale, f) for f, p in frames_ if p)
+        if lowest[0] < float(dst.default_q()[1]) + LIFT:
+            raise SketchmotionError(
+                f"clip {motion.name!r} frames {first}..{last}: at the peak of its flight (sketch frame {lowest[1]}) the "
+                f"root is {lowest[0]:.3f} m high on {dst.name}, less than {LIFT * 100:.0f} cm above its standing "
+                f"{float(dst.default_q()[1]):.3f} m: the performer's legs make this flight (a leap, a jog), so root keys "
+                "alone give the sketch no flight; use full-pose keys (keys=N, --keys N)")
     else:
         frames_ = [(int(f), False) for f in np.unique(np.linspace(0, n - 1, int(keys)).round())]
     ref = frames_[0][0]
