@@ -12,7 +12,7 @@ from sketchmotion.examples import example_names
 
 from physics_checks import assert_physical_between_frames
 
-GALLERY = ("hopscotch", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
+GALLERY = ("hopscotch", "zig-zag", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
            "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
@@ -108,3 +108,22 @@ def test_hopscotch_hops_twice_on_one_foot_then_jumps_on_both_and_turns_half_roun
     assert one_foot and all(b.startswith("r_") for b in one_foot), one_foot
     turn = pelvis_yaw(sol)[st[-1][1]] - pelvis_yaw(sol)[st[-3][2]]
     assert abs(abs(turn) - 180.0) <= 10.0, turn
+
+
+@pytest.mark.slow
+def test_zig_zag_hops_left_and_right_facing_where_each_hop_goes():
+    """Four two-foot hops keyed 30 degrees left, right, left, right of the first heading: each
+    flight's COM travels that way (its horizontal displacement's angle from +z) and the pelvis
+    lands facing it, within 10 degrees."""
+    from sketchmotion.kinematics.chunked import com_path
+
+    sol = solved("zig-zag")
+    st = [tuple(s) for s in sol.problem.stages]
+    flights = [(a, b) for k, a, b in st if k == "flight"]
+    assert len(flights) == 4
+    com = com_path(sol.motion.character, sol.motion.q)
+    yaw = pelvis_yaw(sol)
+    for (a, b), want in zip(flights, (30.0, -30.0, 30.0, -30.0)):
+        d = com[b + 1] - com[a - 1]
+        assert np.degrees(np.arctan2(d[0], d[2])) == pytest.approx(want, abs=10.0)
+        assert yaw[b + 1] - yaw[0] == pytest.approx(want, abs=10.0)
