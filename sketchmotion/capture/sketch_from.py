@@ -93,8 +93,8 @@ def clip_window(motion, detection=None, flight: int = 0, flights: int = 1) -> tu
 def sketch_from_clip(motion, detection=None, character="adult-male", keys="root", *, frames=None,
                      fps: float = 30.0, flight: int = 0, flights: int = 1) -> Sketch:
     """A sketch of ``motion`` (a captured clip; ``detection`` its contacts, found with the floor
-    at its height; default: :func:`clip_detection`) for ``character`` (a preset name or Character); ``keys`` 'root' or a number
-    of full-pose keys (see the module docstring). ``frames`` (first, last) sets the window in
+    at its height; default: :func:`clip_detection`) for ``character`` (a preset name or
+    Character); ``keys`` 'root' or a number of full-pose keys (see the module docstring). ``frames`` (first, last) sets the window in
     clip frames; by default it is :func:`clip_window` about flights ``flight`` onwards."""
     dst = resolve_character(character)
     detection = clip_detection(motion, detection)
@@ -123,7 +123,7 @@ def sketch_from_clip(motion, detection=None, character="adult-male", keys="root"
             peak = a + 1 + int(np.argmax(y[a + 1:b]))
             marks += [(a, False), (peak, True), (b, False)]
         frames_ = sorted({f: p for f, p in marks if 0 <= f < n}.items())
-        lowest = min((y[f] * scale, f) for f, p in frames_ if p)
+        lowest = min(((y[f] * scale, f) for f, p in frames_ if p), default=(np.inf, -1))
         if lowest[0] < float(dst.default_q()[1]) + LIFT:
             raise SketchmotionError(
                 f"clip {motion.name!r} frames {first}..{last}: at the peak of its flight (sketch frame {lowest[1]}) the "
@@ -133,15 +133,16 @@ def sketch_from_clip(motion, detection=None, character="adult-male", keys="root"
     else:
         frames_ = [(int(f), False) for f in np.unique(np.linspace(0, n - 1, int(keys)).round())]
     ref = frames_[0][0]
-    Y = _yaw(head[ref], facing(dst, dst.default_q()[None])[0])
+    Y = _yaw(head[ref], facing(dst, dst.default_q()[None])[0])   # the clip's heading onto the preset's
     turns = np.degrees(np.arccos(np.clip(head @ head[ref], -1, 1))).max() > TURN_DEG
     stand = float(dst.default_q()[1])
+    forward = facing(dst, dst.default_q()[None])[0]
+    R0 = _world(dst, dst.default_q())[0][0]                  # the preset root's own rotation
     kfs = []
     for f, peak in frames_:
         d = Y @ (root[f] - root[ref])
         pos = np.array([d[0] * scale, root[f, 1] * scale, d[2] * scale])
-        yaw = _yaw(facing(dst, dst.default_q()[None])[0], Y @ head[f])
-        R0 = _world(dst, dst.default_q())[0][0]
+        yaw = _yaw(forward, Y @ head[f])
         quat = tuple(float(x) for x in matrix_to_quat(yaw @ R0))
         if keys == "root":
             if not peak:
