@@ -12,7 +12,7 @@ from sketchmotion.examples import example_names
 
 from physics_checks import assert_physical_between_frames
 
-GALLERY = ("hopscotch", "zig-zag", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
+GALLERY = ("hopscotch", "zig-zag", "split-leap", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
            "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
@@ -127,3 +127,21 @@ def test_zig_zag_hops_left_and_right_facing_where_each_hop_goes():
         d = com[b + 1] - com[a - 1]
         assert np.degrees(np.arctan2(d[0], d[2])) == pytest.approx(want, abs=10.0)
         assert yaw[b + 1] - yaw[0] == pytest.approx(want, abs=10.0)
+
+
+@pytest.mark.slow
+def test_the_split_leap_spreads_the_thighs_at_its_peak_and_lands_them_together():
+    """A Russian split: the thighs keyed 70 degrees out to each side at the peak. Measured from
+    the joint positions (hip to knee), they open at least 120 degrees there (measured 138.9), and
+    stand within 30 of parallel on the ground before takeoff and after landing."""
+    from sketchmotion.transitions import leg_joints
+
+    sol = solved("split-leap")
+    j = leg_joints(sol.motion.character, sol.motion.q)
+    left, right = (j[k]["knee"] - j[k]["hip"] for k in j if k != "neck")
+    spread = np.degrees(np.arccos(np.clip(np.sum(left * right, -1) / np.linalg.norm(left, axis=-1)
+                                          / np.linalg.norm(right, axis=-1), -1, 1)))
+    peak = next(k.frame for k in sol.sketch.keyframes if "l_thigh:quat" in k.values and k.values["l_thigh:quat"][0] < 0.99)
+    assert spread[peak] >= 120.0
+    st = [tuple(s) for s in sol.problem.stages]
+    assert spread[st[0][1]] <= 30.0 and spread[st[-1][2]] <= 30.0
