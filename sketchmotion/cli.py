@@ -440,6 +440,32 @@ def cmd_sketch_from(args) -> int:
     return 0
 
 
+def cmd_clean(args) -> int:
+    from .capture.clean import clean_clip, report_lines
+    from .io.bvh import bvh_to_motion, read_bvh_file, write_bvh_as
+
+    if not args.clip.lower().endswith(".bvh"):
+        raise SketchmotionError(f"{args.clip}: clean reads a captured clip (.bvh)")
+    if not args.output.lower().endswith(".bvh"):
+        raise SketchmotionError(f"-o {args.output}: clean writes a .bvh file")
+    bvh = read_bvh_file(args.clip, args.max_frames)
+    imp = bvh_to_motion(bvh, scale=args.scale)
+    frames = None
+    if args.frames:
+        r = _frame_range(args.frames, imp.motion.n_frames)
+        frames = (r.start, r.stop - 1)
+    out = clean_clip(imp.motion, fps=args.fps, frames=frames, progress=not args.quiet)
+    report = Path(args.report) if args.report else Path(args.output).with_suffix(".json")
+    write_bvh_as(out.motion, bvh, args.output, imp.report.scale)
+    tmp = report.with_name(report.name + ".tmp")
+    tmp.write_text(json.dumps(out.report, indent=1))
+    os.replace(tmp, report)
+    print("\n".join(report_lines(out.report)))
+    print(f"wrote {args.output} ({out.motion.n_frames} frames at {out.motion.fps:g} fps, {imp.report.units}) "
+          f"and {report}", file=sys.stderr)
+    return 0 if all(s == "converged" for s in out.statuses) else 3
+
+
 def cmd_prior(args) -> int:
     from pose_prior import PoseStore, default_path
 
@@ -618,6 +644,17 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--scale", type=float, help="metres per file unit (default: detected)")
     s.add_argument("--max-frames", type=int, help="raise the limit on the clip's frames")
     s.set_defaults(func=cmd_sketch_from)
+
+    s = sub.add_parser("clean", help="a captured clip (BVH) made physical: its contacts held, its flights free falls")
+    s.add_argument("clip", help="a .bvh file")
+    s.add_argument("-o", "--output", required=True, help="the cleaned clip to write (.bvh, the clip's skeleton and unit)")
+    s.add_argument("--report", help="where to write the report (.json; default: the output's name with .json)")
+    s.add_argument("--frames", help="START:STOP clip frames (default: the whole clip)")
+    s.add_argument("--fps", type=float, default=30.0, help="the frame rate to solve and write at (30)")
+    s.add_argument("--scale", type=float, help="metres per file unit (default: detected)")
+    s.add_argument("--max-frames", type=int, help="raise the limit on the clip's frames")
+    s.add_argument("--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=cmd_clean)
 
     s = sub.add_parser("examples", help="list the paper's examples (sketch files)")
     s.set_defaults(func=cmd_examples)

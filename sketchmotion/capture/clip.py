@@ -8,17 +8,13 @@ frames are dense, so a cubic adds nothing but overshoot at a foot's impact); a w
 from __future__ import annotations
 
 import numpy as np
+from scipy.interpolate import interp1d
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import SketchmotionError
+from ..kinematics.fk import tables
 from ..motion import Motion
 from ..rotations_numpy import hemisphere_continuous
-
-
-def quat_columns(ch) -> list[int]:
-    """The first column (w) of every quaternion joint's four DOFs."""
-    return [s + (3 if b.joint.type == "free" else 0) for b, s in zip(ch.bodies, ch.q_start[:-1])
-            if b.joint.type in ("free", "ball")]
 
 
 def resample(motion: Motion, fps: float, first: int = 0, last: int | None = None) -> Motion:
@@ -32,20 +28,11 @@ def resample(motion: Motion, fps: float, first: int = 0, last: int | None = None
     n = int(np.floor((src[-1] - src[0]) * fps + 1e-9)) + 1
     t = src[0] + np.arange(n) / fps
     q = motion.q[first:last + 1]
-    out = np.empty((n, q.shape[1]))
-    for c in range(q.shape[1]):
-        out[:, c] = np.interp(t, src, q[:, c])
-    for s in quat_columns(motion.character):
-        rots = Rotation.from_quat(q[:, s:s + 4], scalar_first=True)
-        out[:, s:s + 4] = hemisphere_continuous(Slerp(src, rots)(t).as_quat(scalar_first=True))
+    out = interp1d(src, q, axis=0, assume_sorted=True)(np.minimum(t, src[-1]))
+    for cols in tables(motion.character).quat_cols.numpy():
+        rots = Rotation.from_quat(q[:, cols], scalar_first=True)
+        out[:, cols] = hemisphere_continuous(Slerp(src, rots)(t).as_quat(scalar_first=True))
     return Motion(motion.character, out, float(fps), motion.name)
-
-
-def lowered(motion: Motion, floor: float) -> Motion:
-    """``motion`` moved down by ``floor`` metres (its floor onto y = 0, where synthesis puts it)."""
-    q = motion.q.copy()
-    q[:, 1] -= floor
-    return Motion(motion.character, q, motion.fps, motion.name)
 
 
 def pose_values(ch, q: np.ndarray, bodies=None) -> dict:

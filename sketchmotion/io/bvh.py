@@ -566,8 +566,9 @@ def _fmt(v) -> str:
     return " ".join(f"{x:.9g}" for x in v)
 
 
-def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
-    """Write a motion of any character as BVH (metres, degrees; atomically).
+def write_bvh(motion: Motion, path: str | os.PathLike, scale: float = 1.0) -> None:
+    """Write a motion of any character as BVH (degrees, lengths in units of ``scale`` metres:
+    1, metres; a clip's :attr:`ImportReport.scale` writes it back in its own unit; atomically).
 
     Joints carry the character's body names and offsets (the same names and local frames as
     :func:`~sketchmotion.io.mjcf.character_to_mjcf`); the root has 6 channels, every other joint 3 rotation channels in
@@ -575,6 +576,8 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
     """
     from ..kinematics import local_rotations
 
+    if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+        raise ValueError(f"scale must be a positive number of metres per unit, got {scale!r}")
     ch = motion.character
     with torch.no_grad():
         Rl, _ = local_rotations(ch, motion.tensor())
@@ -593,14 +596,14 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
         else:
             out.append(ind + f"JOINT {b.name}")
             out.append(ind + "{")
-            out.append(ind + f"  OFFSET {_fmt(b.offset)}")
+            out.append(ind + f"  OFFSET {_fmt(np.asarray(b.offset) / scale)}")
             out.append(ind + "  CHANNELS 3 " + " ".join(f"{a}rotation" for a in b.rotation_order))
         kids = [k for k, c in enumerate(ch.bodies) if c.parent == b.name]
         for k in kids:
             emit(k, depth + 1)
         if not kids:
             tip = np.asarray(b.sites[0][1]) if b.sites else _tip(b)
-            out.extend([ind + "  End Site", ind + "  {", ind + f"    OFFSET {_fmt(tip)}", ind + "  }"])
+            out.extend([ind + "  End Site", ind + "  {", ind + f"    OFFSET {_fmt(tip / scale)}", ind + "  }"])
         out.append(ind + "}")
 
     emit(0, 0)
@@ -613,8 +616,13 @@ def write_bvh(motion: Motion, path: str | os.PathLike) -> None:
             e = np.degrees(matrix_to_euler(Rl[:, idx], order))
         for k, i in enumerate(idx):
             angles[i] = e[:, k]
-    data = np.concatenate([motion.q[:, :3]] + angles, axis=1)
-    out += ["MOTION", f"Frames: {motion.n_frames}", f"Frame Time: {1.0 / motion.fps:.9g}"]
+    data = np.concatenate([motion.q[:, :3] / scale] + angles, axis=1)
+    _write_motion(path, out, data, motion.fps)
+
+
+def _write_motion(path, hierarchy: list[str], data: np.ndarray, fps: float) -> None:
+    """The file of ``hierarchy`` lines and channel rows ``data`` (F, C), atomically."""
+    out = hierarchy + ["MOTION", f"Frames: {len(data)}", f"Frame Time: {1.0 / fps:.9g}"]
     out += [" ".join(f"{x:.9g}" for x in row) for row in data]
     path = Path(path)
     tmp = path.with_name(path.name + ".tmp")
@@ -631,3 +639,59 @@ def _tip(b) -> np.ndarray:
             if np.linalg.norm(c) > np.linalg.norm(best):
                 best = c
     return best
+
+
+def write_bvh_as(motion: Motion, bvh: BVHFile, path: str | os.PathLike, scale: float) -> None:
+    """Write ``motion``, of the character :func:`bvh_to_motion` built from ``bvh``, in that
+    file's own hierarchy (atomically): its joints, channels, rotation orders, OFFSETs and End
+    Sites as the file has them, lengths in its unit (``scale`` metres each, the import report's).
+    A ground-projected root (Bandai's) stays at its OFFSET, unturned, and the pelvis carries the
+    whole root motion, as the reader merges them; other joints' position channels carry their
+    offsets."""
+    from ..kinematics import local_rotations
+
+    ch = motion.character
+    mode = _position_mode(bvh)
+    root = _ground_root(bvh, mode)
+    with torch.no_grad():
+        Rl = local_rotations(ch, motion.tensor())[0].numpy()
+    F = motion.n_frames
+    blocks = []
+    for j, jt in enumerate(bvh.joints):
+        if j < root:                                       # the ground root: still, at its OFFSET
+            R, t = np.broadcast_to(np.eye(3), (F, 3, 3)), np.zeros((F, 3))
+        else:
+            b = ch.body_index(jt.name)
+            R = Rl[:, b]
+            if j == root:
+                t = motion.q[:, :3] / scale - (bvh.joints[0].offset if root else 0.0)
+                t = t - (0.0 if (j and mode == "replace") else jt.offset)
+            else:
+                t = np.broadcast_to(np.asarray(ch.bodies[b].offset) / scale
+                                    - (0.0 if mode == "replace" else jt.offset), (F, 3))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")               # gimbal lock: the continuity choice handles it
+            e = np.degrees(matrix_to_euler(R[:, None], jt.rotation_order))[:, 0] if jt.rotation_order else None
+        for n in jt.channels:
+            axis = "XYZ".index(n[0].upper())
+            if n.endswith("position"):
+                blocks.append(t[:, axis])
+            else:
+                blocks.append(e[:, jt.rotation_order.index(n[0])])
+    out = ["HIERARCHY"]
+
+    def emit(j, depth):
+        jt, ind = bvh.joints[j], "  " * depth
+        out.append(ind + (f"ROOT {jt.name}" if jt.parent < 0 else f"JOINT {jt.name}"))
+        out.extend([ind + "{", ind + f"  OFFSET {_fmt(jt.offset)}",
+                    ind + f"  CHANNELS {len(jt.channels)} " + " ".join(jt.channels)])
+        for k, kid in enumerate(bvh.joints):
+            if kid.parent == j:
+                emit(k, depth + 1)
+        for site in jt.end_sites:
+            out.extend([ind + "  End Site", ind + "  {", ind + f"    OFFSET {_fmt(site)}", ind + "  }"])
+        out.append(ind + "}")
+
+    emit(0, 0)
+    data = np.stack(blocks, axis=1) if blocks else np.zeros((F, 0))
+    _write_motion(path, out, data, motion.fps)

@@ -232,17 +232,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
         if c.category != "positional" or not c.support:
             continue
         b = ch.body_index(c.body)
-        body = ch.bodies[b]
-        bar = bars.get((c.body, c.first))
-        if bar is not None or c.shape == "line":   # two points on the line, free to turn about it (a grip: the bar)
-            a = R[c.first, b].T @ np.asarray(bar.direction) if bar is not None else np.asarray(c.local_axis)
-            pts = np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
-        elif c.shape == "plane":      # a sole's triangle; another part's face that rests
-            pts = contact_triangle(sole_points(body) if body.segment in ("foot", "toes")
-                                   else face_points(body, c.local_point, c.local_axis))
-        else:
-            pts = np.asarray(c.local_point)[None]
-        for k, x in enumerate(pts):
+        for k, x in enumerate(contact_local_points(ch, c, R[c.first, b], bars.get((c.body, c.first)))):
             world = R[c.first, b] @ x + p[c.first, b]
             if c.surface is not None:   # on its surface, not a hair below it (clearance holds too)
                 world[1] = max(world[1], c.surface)
@@ -258,19 +248,7 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     for i, s in enumerate(st):
         frames = tuple(range(s.first, s.last + 1))
         if s.kind == "flight":
-            com = pb.add_param(f"flight{i}.com", 6)
-            pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, com))
-            ends = tuple(k for k in (s.first - 1, s.last) if 0 <= k < T - 1)
-            if ends:
-                pb.equalities.append(FlightMomentum(f"flight_momentum:{i}", ends, s.first, com, scale=M))
-            spans = tuple(range(max(s.first - 1, 0), min(s.last, T - 2) + 1))
-            pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", spans, pb.add_param(f"flight{i}.L", 3),
-                                                       scale=0.1 * M))
-            inner = tuple(f for f in frames if 0 < f < T - 1)
-            if rigid_spin and inner:
-                # a tenth of the angular momentum's unit: its rows are differences of two readings,
-                # small with small gradients, and at 0.1 M the final projection took 21 steps
-                pb.equalities.append(FlightSpin(f"flight_spin:{i}", inner, scale=0.01 * M))
+            add_flight_terms(pb, i, s.first, s.last, rigid_spin)
         elif len(frames) >= 4:
             flight_in = i > 0 and st[i - 1].kind == "flight"
             flight_out = i + 1 < len(st) and st[i + 1].kind == "flight"
@@ -352,6 +330,41 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
                                                    tuple(range(s.first, s.last + 1)), tuple(map(float, centre))))
     pb.initial_params = initial_params(pb, center_of_mass(ch, motion.tensor()).numpy(), mom)
     return pb
+
+
+def contact_local_points(ch, c, R_first: np.ndarray, bar=None) -> np.ndarray:
+    """The body points (k, 3) that hold positional contact ``c``: two points on its line, free
+    to turn about it (a grip: along ``bar``'s direction, ``R_first`` the body's world rotation
+    at the contact's first frame); a sole's triangle or another part's resting face; else its point."""
+    body = ch.body(c.body)
+    if bar is not None or c.shape == "line":
+        a = R_first.T @ np.asarray(bar.direction) if bar is not None else np.asarray(c.local_axis)
+        return np.asarray(c.local_point) + np.outer([-0.04, 0.04], a)
+    if c.shape == "plane":
+        return contact_triangle(sole_points(body) if body.segment in ("foot", "toes")
+                                else face_points(body, c.local_point, c.local_axis))
+    return np.asarray(c.local_point)[None]
+
+
+def add_flight_terms(pb: Problem, i: int, first: int, last: int, rigid_spin: bool = True) -> None:
+    """Flight stage ``i`` over frames ``first..last`` (eq. 8): the COM on a parabola under
+    gravity, C1 with the intervals either side, constant angular momentum over its intervals and,
+    with ``rigid_spin``, read rigidly at each inner frame too (:class:`FlightSpin`)."""
+    M, T = pb.character.total_mass, pb.n_frames
+    frames = tuple(range(first, last + 1))
+    com = pb.add_param(f"flight{i}.com", 6)
+    pb.equalities.append(FlightCOM(f"flight_com:{i}", frames, com))
+    ends = tuple(k for k in (first - 1, last) if 0 <= k < T - 1)
+    if ends:
+        pb.equalities.append(FlightMomentum(f"flight_momentum:{i}", ends, first, com, scale=M))
+    spans = tuple(range(max(first - 1, 0), min(last, T - 2) + 1))
+    pb.equalities.append(FlightAngularMomentum(f"flight_angmom:{i}", spans, pb.add_param(f"flight{i}.L", 3),
+                                               scale=0.1 * M))
+    inner = tuple(f for f in frames if 0 < f < T - 1)
+    if rigid_spin and inner:
+        # a tenth of the angular momentum's unit: its rows are differences of two readings,
+        # small with small gradients, and at 0.1 M the final projection took 21 steps
+        pb.equalities.append(FlightSpin(f"flight_spin:{i}", inner, scale=0.01 * M))
 
 
 def _bars(sketch, detection) -> dict:

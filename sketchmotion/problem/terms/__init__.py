@@ -16,7 +16,7 @@ from .flight import FlightAngularMomentum, FlightCOM, FlightMomentum
 from .ground import CurveEnd, CurveShape, GroundMomentum, curve, curve_basis, curve_shape
 from .joints import BallLimit, QuaternionNorm
 from .keyframe import Keyframe
-from .objectives import DofVelocity, MassDisplacement, Objective, SketchCloseness, StaticBalance
+from .objectives import CorrectionVelocity, DofVelocity, MassDisplacement, Objective, SketchCloseness, StaticBalance
 from .pressure import CenterOfPressure, pressure_rows
 from .problem import Problem
 from .sliding import SlidingPoint, across
@@ -24,7 +24,7 @@ from .spin import COS_FLOOR, SERIES_BELOW, FlightSpin, spin_tables, theta_over_s
 from .turns import SegmentRotation
 
 __all__ = ["COS_FLOOR", "GRAVITY", "KINDS", "SERIES_BELOW", "BallLimit", "CenterOfPressure", "ContactPoint",
-           "CurveEnd", "CurveShape", "DofVelocity", "FlightAngularMomentum", "FlightCOM", "FlightMomentum",
+           "CorrectionVelocity", "CurveEnd", "CurveShape", "DofVelocity", "FlightAngularMomentum", "FlightCOM", "FlightMomentum",
            "FlightSpin", "GroundClearance", "GroundMomentum", "Keyframe", "MassDisplacement", "Objective",
            "Problem", "QuaternionNorm", "SegmentRotation", "SketchCloseness", "SlidingPoint", "StaticBalance", "Term", "curve",
            "curve_basis", "curve_shape", "across", "kind_of", "pressure_rows", "register", "spin_tables", "theta_over_sin",

@@ -104,6 +104,31 @@ class DofVelocity(_DofTerm):
 
 @register
 @dataclass(frozen=True)
+class CorrectionVelocity(DofVelocity):
+    """The squared change between consecutive frames of the DOFs' difference from the sketch's
+    (rad^2 or m^2 per frame pair), times ``weight``: a correction that eases in and out instead
+    of jumping at a constraint's first frame, while the sketch's own speed costs nothing (a
+    capture cleaned: :mod:`sketchmotion.capture.clean`)."""
+    kind = "correction_velocity"
+
+    @classmethod
+    def example(cls, problem, rng):
+        return cls("correction_velocity", 0.7, tuple(range(problem.q_sketch.shape[1])))
+
+    def torch(self, ctx):
+        d = constants(self, lambda: long(self.dofs))
+        e = ctx.q[:, d] - constant(ctx.q_sketch[:, d], ctx.q)
+        return (e[1:] - e[:-1]).reshape(-1)
+
+    def casadi(self, ctx):
+        import casadi as ca
+        d = list(self.dofs)
+        e = ctx.Q[d, :] - ctx.qs[d, :]
+        return ca.vec(e[:, 1:] - e[:, :-1])
+
+
+@register
+@dataclass(frozen=True)
 class SketchCloseness(_DofTerm):
     """The squared difference of the DOFs ``dofs`` from the sketch's at every frame, times
     ``weight``."""
