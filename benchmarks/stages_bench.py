@@ -52,11 +52,12 @@ def contact_figures(sol) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--pictures", type=Path, help="write DIR/<example>.png: the sketch above the result")
+    ap.add_argument("--only", nargs="+", choices=EXAMPLES, help="these examples")
     args = ap.parse_args(argv)
     print(f"{'example':<11} {'frames':>6}  {'stages':<44} {'status':<10} {'iters':>5} {'solve s':>7} {'max viol':>9}  "
           f"flights: L rel dev, COM off path (mm)")
     surfaces = []
-    for name in EXAMPLES:
+    for name in args.only or EXAMPLES:
         t = time.perf_counter()
         sol = sm.synthesize(name, progress=False)
         seconds = time.perf_counter() - t

@@ -115,7 +115,10 @@ class Keyframe:
 
 @dataclass(frozen=True, eq=False)
 class Sketch:
-    """A rough animation: keyframes over ``n_frames`` frames at ``fps``."""
+    """A rough animation: keyframes over ``n_frames`` frames at ``fps``. ``segment_speed``
+    (rad/s; None: none) is the fastest a body may turn between frames that synthesis holds
+    this sketch to unless told otherwise (:func:`~sketchmotion.synthesize`): the skater's fast
+    arm swing at landing otherwise plays 4.96 mm off its ballistic COM path between the frames."""
 
     character: Character
     n_frames: int
@@ -124,6 +127,7 @@ class Sketch:
     name: str = ""
     parts: tuple[str, ...] = ()
     character_ref: str | None = field(default=None, compare=False)
+    segment_speed: float | None = None
 
     def __post_init__(self):
         if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, (int, np.integer)) or self.n_frames < 1:
@@ -144,6 +148,10 @@ class Sketch:
                 raise SketchError(f"parts: unknown body {p!r}; bodies: {', '.join(self.character.body_names)}")
         object.__setattr__(self, "keyframes", kfs)
         object.__setattr__(self, "parts", tuple(self.parts))
+        v = self.segment_speed
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0):
+            raise SketchError(f"segment_speed: the fastest a body may turn, a positive number of rad/s (or absent), "
+                              f"got {v!r}")
 
     def interpolate(self) -> Motion:
         """The dense motion of this sketch (see the module docstring for the rules)."""
@@ -195,6 +203,8 @@ class Sketch:
              "character": char, "fps": self.fps, "frames": int(self.n_frames), "keyframes": kfs}
         if self.parts:
             d["parts"] = list(self.parts)
+        if self.segment_speed is not None:
+            d["segment_speed"] = float(self.segment_speed)
         return d
 
     def save(self, path: str | os.PathLike) -> None:
@@ -325,7 +335,7 @@ def sketch_from_dict(data: Any, base_dir: str | os.PathLike | None = None, sourc
         fail("parts", "expected a list of body names")
     try:
         return Sketch(character, data["frames"], data["fps"], tuple(keyframes), str(data.get("name", "")),
-                      tuple(parts), character_ref=ref)
+                      tuple(parts), character_ref=ref, segment_speed=data.get("segment_speed"))
     except SketchError as e:
         raise SketchError(f"{source}: {e}") from None
 

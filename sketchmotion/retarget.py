@@ -248,7 +248,8 @@ def retarget_sketch(sketch, character: Character):
     keys = tuple(Keyframe(k.frame, {(new[old.index(n)] if n in old else n): (v * scale if n in old else v)
                                     for n, v in k.values.items()}, k.hard) for k in sketch.keyframes)
     try:
-        return Sketch(dst, sketch.n_frames, sketch.fps, keys, sketch.name, sketch.parts)
+        return Sketch(dst, sketch.n_frames, sketch.fps, keys, sketch.name, sketch.parts,
+                      segment_speed=sketch.segment_speed)
     except SketchError as e:                      # a key or part the other character lacks
         raise SketchError(f"sketch {sketch.name or '(unnamed)'!r} for character {dst.name!r}: {e}") from None
 

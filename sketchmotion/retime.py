@@ -66,4 +66,5 @@ def retime_sketch(sketch: Sketch, detection: Detection, durations: dict[int, flo
             raise SketchError(f"sketch {sketch.name!r}: retimed, the keyframes at frames {ka.frame} and {kb.frame} "
                               f"both fall on frame {a}; give their stage more time")
     keys = tuple(Keyframe(min(f, n_frames - 1), k.values, k.hard) for f, k in zip(frames, sketch.keyframes))
-    return Sketch(sketch.character, n_frames, fps, keys, sketch.name, sketch.parts, sketch.character_ref)
+    return Sketch(sketch.character, n_frames, fps, keys, sketch.name, sketch.parts, sketch.character_ref,
+                  sketch.segment_speed)

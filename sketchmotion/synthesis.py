@@ -112,7 +112,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     ``max_frames`` raises the limit on the sketch's frames
     (:data:`~sketchmotion.limits.SKETCH_FRAMES_MAX`; longer than
     :data:`~sketchmotion.limits.SKETCH_FRAMES_WARN` warns with the estimated memory and time).
-    ``segment_speed`` (rad/s) bounds how fast each body turns between frames (off by default;
+    ``segment_speed`` (rad/s) bounds how fast each body turns between frames (default: the
+    sketch's :attr:`~sketchmotion.Sketch.segment_speed`, None in most: no bound;
     :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
     flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
     between-frames figures are in ``Solution.quality()['between_frames']``. ``detection``
@@ -143,7 +144,8 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     return _synthesize_found(sk, motion, found, backend=backend, prior=prior, use_prior=use_prior,
                              transition_poses=transition_poses, weights=weights, shape=shape, options=options,
                              warm_start=warm_start, start=start, progress=progress, callback=callback,
-                             segment_speed=segment_speed, rigid_spin=rigid_spin)
+                             segment_speed=sk.segment_speed if segment_speed is None else segment_speed,
+                             rigid_spin=rigid_spin)
 
 
 def _synthesize_found(sk, motion, found, *, backend, prior, use_prior, transition_poses, weights, shape, options,
@@ -228,11 +230,12 @@ def refine(solution: Solution, keyframes, *, hard: bool = True, options: SolveOp
         old = merged.get(k.frame)
         merged[k.frame] = Keyframe(k.frame, {**(old.values if old else {}), **k.values},
                                    hard=hard or bool(old and old.hard))
-    new = Sketch(sk.character, sk.n_frames, sk.fps, tuple(merged.values()), sk.name, sk.parts, sk.character_ref)
+    new = Sketch(sk.character, sk.n_frames, sk.fps, tuple(merged.values()), sk.name, sk.parts, sk.character_ref,
+                 sk.segment_speed)
     return _synthesize_found(new, new.interpolate(), solution.detection, backend="torch", prior=None, use_prior=False,
                              transition_poses=solution.transition_poses, weights=None, shape="soft", options=options,
                              warm_start=solution, start="sketch", progress=progress, callback=callback,
-                             segment_speed=None, rigid_spin=True, iterate_warm=True)
+                             segment_speed=new.segment_speed, rigid_spin=True, iterate_warm=True)
 
 
 def _weighed(ch):

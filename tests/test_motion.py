@@ -107,6 +107,22 @@ def test_bad_sketch_files(tmp_path):
         sketch_from_dict({"fps": 30, "frames": 3, "character": "dragon"})
     with pytest.raises(SketchError, match="fps"):
         sketch_from_dict({"fps": -3, "frames": 3})
+    for bad in (0, -5.0, "fast", True, float("nan")):
+        with pytest.raises(SketchError, match="segment_speed: .*positive number of rad/s"):
+            sketch_from_dict({"fps": 30, "frames": 3, "segment_speed": bad})
+
+
+def test_a_sketchs_segment_speed_travels_with_it(tmp_path):
+    """Saved, loaded, retargeted and retimed, the sketch keeps the speed synthesis holds it to."""
+    from dataclasses import replace
+
+    from sketchmotion.retarget import retarget_sketch
+    sk = replace(broad_jump_sketch(), segment_speed=20.0)
+    sk.save(tmp_path / "s.json")
+    back = load_sketch(tmp_path / "s.json")
+    assert back.segment_speed == 20.0 and json.loads((tmp_path / "s.json").read_text())["segment_speed"] == 20.0
+    assert retarget_sketch(back, preset("child")).segment_speed == 20.0
+    assert "segment_speed" not in broad_jump_sketch().to_dict()
 
 
 def test_motion_validation():

@@ -13,6 +13,8 @@ from sketchmotion.examples import example_path
 from sketchmotion.kinematics import forward_kinematics
 from sketchmotion.problem import ContactPoint, CurveEnd, SlidingPoint, build_problem
 
+from physics_checks import assert_physical_between_frames
+
 
 @pytest.fixture(scope="module")
 def skating():
@@ -64,6 +66,10 @@ def test_the_skater_glides_on_its_line(skating):
     # the half turn happened in the air: the pelvis faces back after the landing
     w = sol.motion.q[-1, 3:7]
     assert abs(w[0]) < 0.2 and abs(w[2]) > 0.95
+    # physical between the frames too, held to the sketch's 20 rad/s (without it: the COM 4.96 mm
+    # off its ballistic path between frames, segments turning 67 degrees a frame at the 99th percentile)
+    assert skating.segment_speed == 20.0
+    assert_physical_between_frames(sol.quality()["between_frames"])
 
 
 def test_detection_settings_reach_synthesis(skating, tmp_path):

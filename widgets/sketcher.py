@@ -93,7 +93,7 @@ class KeyframeSketcher(View):
         sk = resolve_sketch(sketch) if sketch is not None else Sketch(resolve_character(character), n_frames, fps,
                                                                      name=name)
         self.character, self.n_frames, self.fps = sk.character, sk.n_frames, sk.fps
-        self.name, self.parts, self._ref = sk.name, sk.parts, sk.character_ref
+        self.name, self.parts, self._ref, self._speed = sk.name, sk.parts, sk.character_ref, sk.segment_speed
         self.keys: dict[int, dict] = {k.frame: dict(k.values) for k in sk.keyframes}
         self.hard = {k.frame for k in sk.keyframes if k.hard}
         self.prior = prior
@@ -157,7 +157,7 @@ class KeyframeSketcher(View):
     # ----- the sketch as data ------------------------------------------------------------------
     def _make(self, keys: dict, hard: set) -> Sketch:
         kfs = tuple(Keyframe(f, dict(v), f in hard) for f, v in sorted(keys.items()) if v)
-        return Sketch(self.character, self.n_frames, self.fps, kfs, self.name, self.parts, self._ref)
+        return Sketch(self.character, self.n_frames, self.fps, kfs, self.name, self.parts, self._ref, self._speed)
 
     @property
     def sketch(self) -> Sketch:

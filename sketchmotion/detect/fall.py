@@ -64,7 +64,7 @@ def free_flights_only(detection, tol: float = FREE_FALL_TOL):
     # it: the run of stages around it becomes one
     groups: list[list] = []
     for s in stages:
-        if groups and (s in bad or groups[-1][-1] in bad or (groups[-1][0] in bad and len(groups[-1]) == 1)):
+        if groups and (s in bad or groups[-1][-1] in bad):
             if s.kind == "flight" and s not in bad:
                 groups.append([s])
             else:
