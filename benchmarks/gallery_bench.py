@@ -3,7 +3,8 @@ motion plays, solve seconds and their ratio (below 1: the solve is faster than t
 plays), iterations, status, and the between-frames figures of its flights read from the rigid
 bodies (L's largest deviation, relative where |L| >= 2 kg m^2/s; the C2-interpolated COM's
 largest distance from the ballistic path, mm). ``--only NAME ...`` picks examples; ``--pictures
-DIR`` also writes each example's sketch-above-result poses (DIR/<name>.png, docs/gallery's)."""
+DIR`` also writes each example's sketch-above-result poses (DIR/<name>.png, docs/gallery's) and
+``--animations DIR`` its motion as a small GIF (DIR/<name>.gif: 240x180, every other frame)."""
 from __future__ import annotations
 
 import argparse
@@ -15,7 +16,18 @@ import sketchmotion as sm
 from sketchmotion.examples import example_names, example_path
 
 
-def row(name: str, pictures: Path | None = None) -> dict:
+def animate(sol, path: Path) -> None:
+    """The motion as a 240x180 GIF of every other frame, in real time (each shown frame lasts
+    two frames' time)."""
+    from sketchmotion.render import render_motion, save_frames
+    path.parent.mkdir(parents=True, exist_ok=True)
+    m = sol.motion
+    imgs = render_motion(m, 240, 180, frames=list(range(0, m.n_frames, 2)), progress=False,
+                         environment=sol.detection.environment)
+    save_frames(imgs, path, fps=m.fps / 2)
+
+
+def row(name: str, pictures: Path | None = None, animations: Path | None = None) -> dict:
     sk = sm.load_sketch(example_path(name))
     t = time.perf_counter()
     sol = sm.synthesize(sk, progress=False)
@@ -25,6 +37,8 @@ def row(name: str, pictures: Path | None = None) -> dict:
     if pictures is not None:
         pictures.mkdir(parents=True, exist_ok=True)
         sol.poses_figure().savefig(pictures / f"{name}.png", dpi=60)
+    if animations is not None:
+        animate(sol, animations / f"{name}.gif")
     return {"name": name, "character": sk.character.name, "frames": sk.n_frames, "plays": plays, "solve": solve,
             "ratio": solve / plays, "iterations": sol.report.iterations, "status": sol.report.status,
             "L": max((f.get("angular_momentum_deviation_read", 0.0) for f in b["flights"]), default=0.0),
@@ -35,6 +49,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", help="these examples only")
     ap.add_argument("--pictures", type=Path, help="write DIR/<example>.png: the sketch above the result")
+    ap.add_argument("--animations", type=Path, help="write DIR/<example>.gif: the motion, 240x180")
     args = ap.parse_args(argv)
     names = args.only or example_names()
     unknown = sorted(set(names) - set(example_names()))
@@ -45,7 +60,7 @@ def main(argv=None) -> int:
           f"{'iters':>5} {'status':<14} {'L dev':>8} {'COM mm':>6}")
     total = {"plays": 0.0, "solve": 0.0}
     for name in names:
-        r = row(name, args.pictures)
+        r = row(name, args.pictures, args.animations)
         total["plays"] += r["plays"]
         total["solve"] += r["solve"]
         print(f"{r['name']:<24} {r['character']:<12} {r['frames']:>6} {r['plays']:>7.2f} {r['solve']:>7.1f} "

@@ -400,7 +400,8 @@ def cmd_synthesize(args) -> int:
             from .render import render_motion, save_frames
             from .render.scene import contact_markers
             markers = contact_markers(det) if det is not None else ()
-            imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet)
+            imgs = render_motion(sol.motion, 640, 480, markers=markers, progress=not args.quiet,
+                                 environment=sol.detection.environment)
             save_frames(imgs, run.path("motion.mp4"), fps=sol.motion.fps)
     print(f"wrote {out}: motion.bvh, report.json, momentum.png, poses.png" + (", motion.mp4" if args.render else ""),
           file=sys.stderr)

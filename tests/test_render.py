@@ -108,3 +108,25 @@ def test_stick_figures_choose_the_frames_that_matter_and_draw_the_pose():
     assert any(np.allclose(s[1], p[knee]) for s in segs[0]) and sides.count("left") == sides.count("right")
     assert horizontal(np.array([0.0, 1.0, 2.0]), "z") == pytest.approx(2.0 * np.cos(np.radians(30)))
     assert png(stick_figure([Panel(ch, q, "bent knee")])).startswith(b"\x89PNG")
+
+
+def _box_mask(img):
+    rgb = img.astype(float) / 255       # the environment's grey-brown: red above blue, unlike floor and body
+    return (rgb[..., 0] - rgb[..., 2] > 0.04) & (rgb[..., 0] > 0.2)
+
+
+def test_raised_planes_and_bars_are_drawn():
+    """A box under a plane's contacts and a rod along a bar, where the detection found them."""
+    from sketchmotion.detect.environment import Bar, Environment, Plane
+    from sketchmotion.render.scene import environment_meshes
+    env = Environment(0.0, (Plane(0.3, (0.6, 0.3, 0.0), ()),),
+                      (Bar((0.0, 2.2, 0.0), (1.0, 0.0, 0.0), 0, 5, ("l_hand", "r_hand"), ()),))
+    box, rod = environment_meshes(env)
+    np.testing.assert_allclose(box.bounds[:, 1], [0.0, 0.3], atol=1e-9)
+    np.testing.assert_allclose(rod.bounds[:, 0], [-1.0, 1.0], atol=1e-6)      # 2 m along the bar's x
+    np.testing.assert_allclose(rod.bounds[:, 1], [2.18, 2.22], atol=1e-3)
+    ch = preset("adult-male")
+    m = Motion(ch, np.tile(ch.default_q(), (1, 1)), 30.0)
+    plain = render_motion(m, width=320, height=240, progress=False)[0]
+    shown = render_motion(m, width=320, height=240, progress=False, environment=env)[0]
+    assert _box_mask(shown).mean() > _box_mask(plain).mean() + 0.005

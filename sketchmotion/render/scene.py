@@ -1,4 +1,5 @@
-"""Offscreen frames of a character's motion with pyrender: ground, capsules, COM and contacts."""
+"""Offscreen frames of a character's motion with pyrender: ground, capsules, COM, contacts and
+what the contacts rest on (raised planes as boxes, bars as rods)."""
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
@@ -53,6 +54,31 @@ def body_mesh(body) -> trimesh.Trimesh | None:
     return trimesh.util.concatenate(parts) if parts else None
 
 
+BOX_SIDE = 0.7            # m: a raised plane drawn as a box this wide about its contacts' mean point
+BAR_LENGTH, BAR_RADIUS = 2.0, 0.02
+
+
+def environment_meshes(env) -> list[trimesh.Trimesh]:
+    """Meshes of an :class:`~sketchmotion.detect.environment.Environment`: each raised plane a box
+    from the floor (or y = 0) up to its height under its contacts, each bar a rod along its line."""
+    floor = env.floor if env.floor is not None else 0.0
+    out = []
+    for pl in env.planes:
+        h = pl.height - floor
+        if h > 1e-3:
+            box = trimesh.creation.box(extents=(BOX_SIDE, h, BOX_SIDE))
+            box.apply_translation((pl.point[0], floor + h / 2, pl.point[2]))
+            out.append(box)
+    for b in env.bars:
+        rod = trimesh.creation.cylinder(radius=BAR_RADIUS, height=BAR_LENGTH)      # along z
+        d = np.asarray(b.direction, float)
+        M = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], d)
+        M[:3, 3] = b.point
+        rod.apply_transform(M)
+        out.append(rod)
+    return out
+
+
 def _checker(size: float = 12.0, tile: float = 0.5) -> trimesh.Trimesh:
     n = int(size / tile)
     verts, faces, colors = [], [], []
@@ -95,12 +121,15 @@ class MotionRenderer:
     """Renders poses of one character; reuse it for all frames of a motion."""
 
     def __init__(self, character: Character, width: int = 640, height: int = 480,
-                 show_com: bool = True, camera_pose: np.ndarray | None = None):
+                 show_com: bool = True, camera_pose: np.ndarray | None = None, environment=None):
         pyrender = import_pyrender()
         self.pyrender = pyrender
         self.character = character
         self.scene = pyrender.Scene(bg_color=[0.93, 0.95, 1.0, 1.0], ambient_light=[0.35, 0.35, 0.35])
         self.scene.add(pyrender.Mesh.from_trimesh(_checker(), smooth=False))
+        grey = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.55, 0.5, 0.45, 1.0], roughnessFactor=0.8)
+        for m in environment_meshes(environment) if environment is not None else ():
+            self.scene.add(pyrender.Mesh.from_trimesh(m, material=grey))
         mat = pyrender.MetallicRoughnessMaterial(baseColorFactor=[0.25, 0.45, 0.85, 1.0], metallicFactor=0.1,
                                                  roughnessFactor=0.7)
         self.nodes = []
@@ -165,8 +194,10 @@ class MotionRenderer:
 
 
 def render_motion(motion, width: int = 640, height: int = 480, frames: Iterable[int] | None = None,
-                  show_com: bool = True, markers: Sequence[Marker] = (), progress: bool = True) -> np.ndarray:
-    """Frames (N, H, W, 3) uint8 of a Motion (all frames, or those in ``frames``)."""
+                  show_com: bool = True, markers: Sequence[Marker] = (), progress: bool = True,
+                  environment=None) -> np.ndarray:
+    """Frames (N, H, W, 3) uint8 of a Motion (all frames, or those in ``frames``), with the
+    boxes and bars of ``environment`` (a detection's :attr:`~sketchmotion.detect.Detection.environment`)."""
     from tqdm.auto import tqdm
 
     ch = motion.character
@@ -178,7 +209,7 @@ def render_motion(motion, width: int = 640, height: int = 480, frames: Iterable[
     R, p = fk.R.numpy(), fk.p.numpy()
     cam = framing_camera(np.concatenate([p.reshape(-1, 3), com]))
     out = np.empty((len(idx), height, width, 3), np.uint8)
-    with MotionRenderer(ch, width, height, show_com, cam) as r:
+    with MotionRenderer(ch, width, height, show_com, cam, environment) as r:
         for k, f in enumerate(tqdm(idx, desc="render", unit="frame", disable=not progress)):
             shown = [m for m in markers if m.first <= f <= m.last]
             out[k] = r.render(R[k], p[k], com[k], shown)
