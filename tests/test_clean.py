@@ -147,3 +147,31 @@ def test_a_clip_written_in_its_own_hierarchy_reads_back_the_same_poses(tmp_path,
     _, p0 = world_states(m.character, m.q)
     _, p1 = world_states(back.character, back.q)
     assert np.abs(p1 - p0).max() < 1e-6
+
+
+@needs_mocap
+def test_torch_and_ipopt_clean_a_window_to_the_same_minimum():
+    """The clean problem of one flight of the dash (18 frames: a stance, the flight, the next
+    stance), solved by the torch solver and by IPOPT on the CasADi twin: the same objective to
+    1e-4 relative and the same poses to 2e-3 rad."""
+    from sketchmotion.capture import clean
+    from sketchmotion.capture.clip import reduced
+    from sketchmotion.capture.sketch_from import clip_detection
+    from sketchmotion.detect.fall import free_flights_only
+    from sketchmotion.motion import Motion
+    from sketchmotion.solve import SolveOptions, solve
+    from sketchmotion.solve.casadi_solver import IpoptOptions
+    m = load_bvh(MOCAP / f"{CLIP}.bvh").motion
+    ch, cols = reduced(m.character)
+    cap = Motion(ch, resample(m, 30.0).q[:, cols], 30.0, m.name)
+    det = clip_detection(cap)
+    held = clean.holds(cap, clean.capture_contacts(ch, det, 3))
+    a, b = 12, 29
+    pb = clean.clean_problem(Motion(ch, cap.q[a:b + 1], 30.0, m.name), clean._cut_holds(held, a, b),
+                             clean._cut(list(free_flights_only(det)[0].stages), a, b))
+    assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
+    qt, _, rt, _ = solve(pb, "torch", pb.q_sketch, None, SolveOptions(progress=False))
+    qc, _, rc, _ = solve(pb, "casadi", pb.q_sketch, None, IpoptOptions())
+    assert rt.status == rc.status == "converged"
+    assert rc.objective == pytest.approx(rt.objective, rel=1e-4)
+    assert np.abs(qc - qt).max() < 2e-3
