@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -32,12 +33,11 @@ def line(name: str, r, seconds: float) -> str:
     j = r.report["joints"].values()
     rms = float(np.sqrt(np.mean([v["rms_cm"] ** 2 for v in j])))
     worst = max(v["max_cm"] for v in j)
-    counts = {s: r.statuses.count(s) for s in dict.fromkeys(r.statuses)}
     return (f"{name:<44} {r.motion.n_frames:6d} {len(r.statuses):6d} {seconds:6.1f} "
             f"{b['skate_m'] * 1e3:6.1f}/{a['skate_m'] * 1e3:<6.2f} {b['below_m'] * 1e3:5.1f}/{a['below_m'] * 1e3:<5.2f} "
             f"{b['flight_com_off_path_m'] * 1e3:8.1f}/{a['flight_com_off_path_m'] * 1e3:<8.2f} "
             f"{_falls(b['flight_falls']):>21} {_falls(a['flight_falls']):>13} {rms:8.2f}/{worst:<8.1f}  "
-            + ", ".join(f"{n} {s}" for s, n in counts.items()))
+            + ", ".join(f"{n} {s}" for s, n in Counter(r.statuses).items()))
 
 
 def main(argv=None) -> int:

@@ -456,11 +456,9 @@ def cmd_clean(args) -> int:
         r = _frame_range(args.frames, imp.motion.n_frames)
         frames = (r.start, r.stop - 1)
     out = clean_clip(imp.motion, fps=args.fps, frames=frames, progress=not args.quiet)
-    report = Path(args.report) if args.report else Path(args.output).with_suffix(".json")
+    report = args.report or str(Path(args.output).with_suffix(".json"))
     write_bvh_as(out.motion, bvh, args.output, imp.report.scale)
-    tmp = report.with_name(report.name + ".tmp")
-    tmp.write_text(json.dumps(out.report, indent=1))
-    os.replace(tmp, report)
+    _write_out(report, [json.dumps(out.report, indent=1)])
     print("\n".join(report_lines(out.report)))
     print(f"wrote {args.output} ({out.motion.n_frames} frames at {out.motion.fps:g} fps, {imp.report.units}) "
           f"and {report}", file=sys.stderr)

@@ -126,8 +126,8 @@ def test_clean_refuses_bad_input_and_writes_nothing(tmp_path):
         clean_clip(Motion(ch, q, 30.0, "rising"))
     with pytest.raises(SketchmotionError, match="fps must be"):
         clean_clip(Motion(ch, q, 30.0, "rising"), fps=60.0)
-    assert main(["clean", str(path), "-o", str(tmp_path / "out.bvh"), "--quiet"]) != 0
-    assert main(["clean", str(path), "-o", str(tmp_path / "out.json"), "--quiet"]) != 0
+    assert main(["clean", str(path), "-o", str(tmp_path / "out.bvh"), "--quiet"]) == 2
+    assert main(["clean", str(path), "-o", str(tmp_path / "out.json"), "--quiet"]) == 2
     assert not list(tmp_path.glob("out*"))
 
 
@@ -154,7 +154,7 @@ def test_torch_and_ipopt_clean_a_window_to_the_same_minimum():
     """The clean problem of one flight of the dash (18 frames: a stance, the flight, the next
     stance), solved by the torch solver and by IPOPT on the CasADi twin: the same objective to
     1e-4 relative and the same poses to 2e-3 rad."""
-    from sketchmotion.capture import clean
+    from sketchmotion.capture.clean import holds, window_problem
     from sketchmotion.capture.clip import reduced
     from sketchmotion.capture.sketch_from import clip_detection
     from sketchmotion.detect.fall import free_flights_only
@@ -165,10 +165,8 @@ def test_torch_and_ipopt_clean_a_window_to_the_same_minimum():
     ch, cols = reduced(m.character)
     cap = Motion(ch, resample(m, 30.0).q[:, cols], 30.0, m.name)
     det = clip_detection(cap)
-    held = clean.holds(cap, clean.capture_contacts(ch, det, 3))
-    a, b = 12, 29
-    pb = clean.clean_problem(Motion(ch, cap.q[a:b + 1], 30.0, m.name), clean._cut_holds(held, a, b),
-                             clean._cut(list(free_flights_only(det)[0].stages), a, b))
+    held = holds(cap, capture_contacts(ch, det, 3))
+    pb = window_problem(cap, held, list(free_flights_only(det)[0].stages), 12, 29)
     assert [k for k, _, _ in pb.stages] == ["ground", "flight", "ground"]
     qt, _, rt, _ = solve(pb, "torch", pb.q_sketch, None, SolveOptions(progress=False))
     qc, _, rc, _ = solve(pb, "casadi", pb.q_sketch, None, IpoptOptions())

@@ -24,11 +24,14 @@ captured. The cleaned clip is written on the clip's skeleton and names, in its l
 """
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+import torch
+from tqdm.auto import tqdm
 
-from ..detect.fall import free_flights_only
+from ..detect.fall import com_heights, fitted_fall, free_flights_only
 from ..errors import SketchmotionError
 from ..kinematics import center_of_mass, motion_interval_momentum, tables
 from ..kinematics.between import between_frames
@@ -54,16 +57,19 @@ class Cleaned:
     """The result of :func:`clean_clip`: ``motion`` on the clip's whole skeleton at the solve's
     frame rate; ``reduced`` the solved motion of the reduced character and ``capture`` its
     captured poses; ``contacts`` and ``stages`` what was enforced; ``report`` (see
-    :func:`clean_report`); ``statuses`` the solver's status per window."""
+    :func:`clean_report`); ``solves`` the solver's report per window."""
 
     motion: Motion
     reduced: Motion
     capture: Motion
     contacts: list
     stages: list
-    statuses: list
     solves: list
     report: dict = field(default_factory=dict)
+
+    @property
+    def statuses(self) -> list[str]:
+        return [r.status for r in self.solves]
 
 
 def _legs(ch) -> dict:
@@ -135,22 +141,21 @@ def holds(capture: Motion, contacts) -> list[tuple]:
     holds a stance 4.7 cm below it, and raising that foot for its stance alone made the legs
     jump 8 cm at the stance's first frame. Anchored on the whole clip before it is cut into
     windows, so a contact that spans a cut holds one place."""
-    ch = capture.character
-    R, p = world_states(ch, capture.q)
-    out = []
-    for c in contacts:
-        b = ch.body_index(c.body)
-        pts = contact_local_points(ch, c, R[c.first, b])
-        at = np.einsum("tij,kj->tki", R[c.first:c.last + 1, b], pts) + p[c.first:c.last + 1, b, None]
-        out.append((c, pts, rigid_mean(pts, at)))
-    return out
+    R, p = world_states(capture.character, capture.q)
+    return [(c, pts, rigid_mean(pts, at)) for c in contacts for pts, at in [_contact_path(capture.character, c, R, p)]]
+
+
+def _contact_path(ch, c, R: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(body points (k, 3), their world positions (F, k, 3) over the contact's frames) of contact
+    ``c`` in the motion whose world states are R (T, B, 3, 3), p (T, B, 3)."""
+    b = ch.body_index(c.body)
+    pts = contact_local_points(ch, c, R[c.first, b])
+    return pts, np.einsum("tij,kj->tki", R[c.first:c.last + 1, b], pts) + p[c.first:c.last + 1, b, None]
 
 
 def clean_problem(capture: Motion, held, stages, weights: dict | None = None) -> Problem:
     """The problem of cleaning ``capture`` (frames of the reduced character) with the contacts
     ``held`` (:func:`holds`) and ``stages`` counted in its frames (see the module docstring)."""
-    import torch
-
     w = {**WEIGHTS, **(weights or {})}
     ch, fps, q = capture.character, capture.fps, capture.q
     inf = np.full(ch.n_dofs, np.inf)
@@ -193,10 +198,12 @@ def _cut(items, a: int, b: int) -> list:
     return [replace(x, first=max(x.first, a) - a, last=min(x.last, b) - a) for x in items if x.last >= a and x.first <= b]
 
 
-def _cut_holds(held, a: int, b: int) -> list:
-    """:func:`holds` overlapping frames a..b, their contacts cut to them and counted from a."""
-    return [(replace(c, first=max(c.first, a) - a, last=min(c.last, b) - a), pts, anchor)
-            for c, pts, anchor in held if c.last >= a and c.first <= b]
+def window_problem(capture: Motion, held, stages, a: int, b: int, weights: dict | None = None) -> Problem:
+    """:func:`clean_problem` of frames a..b of ``capture``, with the contacts ``held`` over the
+    whole clip (:func:`holds`) and its ``stages`` cut to the window."""
+    cut = [(c2, pts, anchor) for c, pts, anchor in held for c2 in _cut([c], a, b)]
+    return clean_problem(Motion(capture.character, capture.q[a:b + 1], capture.fps, capture.name), cut,
+                         _cut(stages, a, b), weights)
 
 
 def clean_clip(motion: Motion, *, fps: float = 30.0, frames=None, weights: dict | None = None,
@@ -218,36 +225,22 @@ def clean_clip(motion: Motion, *, fps: float = 30.0, frames=None, weights: dict 
     held = holds(capture, contacts)
     q = capture.q.copy()
     options = options or SolveOptions(progress=False)
-    statuses, reports = [], []
+    reports = []
     spans = windows(capture.n_frames, stages)
-    bar = _progress(len(spans), motion.name) if progress else None
-    for a, b in spans:
-        piece = Motion(ch, capture.q[a:b + 1], fps, motion.name)
-        pb = clean_problem(piece, _cut_holds(held, a, b), _cut(stages, a, b), weights)
-        qa, _, report, _ = solve(pb, "torch", piece.q, None, options)
-        q[a:b + 1] = qa
-        statuses.append(report.status)
+    for a, b in tqdm(spans, desc=f"clean {motion.name}", unit="window", disable=not progress):
+        pb = window_problem(capture, held, stages, a, b, weights)
+        q[a:b + 1], _, report, _ = solve(pb, "torch", pb.q_sketch, None, options)
         reports.append(report)
-        if bar is not None:
-            bar.update(1)
-    if bar is not None:
-        bar.close()
     out_q = full.q.copy()
     out_q[:, cols] = q
-    quat = tables(motion.character).quat_cols.numpy()
-    for c in quat:                             # unit quaternions where the solve left them a hair off
-        out_q[:, c] /= np.linalg.norm(out_q[:, c], axis=1, keepdims=True)
+    quat = tables(motion.character).quat_cols.numpy()      # (J, 4): unit where the solve left them a hair off
+    out_q[:, quat] /= np.linalg.norm(out_q[:, quat], axis=2, keepdims=True)
     cleaned = Motion(motion.character, out_q, fps, f"{motion.name}-clean")
-    result = Cleaned(cleaned, Motion(ch, q, fps, cleaned.name), capture, contacts, stages, statuses, reports)
+    result = Cleaned(cleaned, Motion(ch, q, fps, cleaned.name), capture, contacts, stages, reports)
     result.report = clean_report(full, cleaned, capture, result.reduced, contacts, stages)
     result.report.update(clip=motion.name, frames=[first, last], fps=fps, windows=[list(s) for s in spans],
-                         statuses=statuses)
+                         statuses=result.statuses)
     return result
-
-
-def _progress(n: int, name: str):
-    from tqdm.auto import tqdm
-    return tqdm(total=n, desc=f"clean {name}", unit="window")
 
 
 def joint_displacement(before: Motion, after: Motion) -> dict:
@@ -262,13 +255,10 @@ def joint_displacement(before: Motion, after: Motion) -> dict:
 def contact_figures(motion: Motion, contacts) -> dict:
     """Over ``contacts`` in ``motion``: the largest drift (m) of a contact's points from their mean
     position over the contact ('skate_m') and the deepest a point sinks below its surface ('below_m')."""
-    ch = motion.character
-    R, p = world_states(ch, motion.q)
+    R, p = world_states(motion.character, motion.q)
     skate = below = 0.0
     for c in contacts:
-        b = ch.body_index(c.body)
-        pts = contact_local_points(ch, c, R[c.first, b])
-        at = np.einsum("tij,kj->tki", R[c.first:c.last + 1, b], pts) + p[c.first:c.last + 1, b, None]
+        _, at = _contact_path(motion.character, c, R, p)
         skate = max(skate, float(np.linalg.norm(at - at.mean(axis=0), axis=2).max()))
         if c.surface is not None:
             below = max(below, float((c.surface - at[..., 1]).max()))
@@ -280,8 +270,6 @@ def physics_figures(motion: Motion, contacts, stages) -> dict:
     (:func:`contact_figures`) and, over the flights, the between-frames figures
     (:func:`~sketchmotion.kinematics.between.between_frames`: the smooth COM off its ballistic
     path, m; the rigid angular momentum's deviation from its mean) and each flight's fitted fall."""
-    from ..detect.fall import com_heights, fitted_fall
-
     out = contact_figures(motion, contacts)
     bands = [(s.kind, s.first, s.last) for s in stages]
     b = between_frames(motion.character, motion.q, motion.fps, bands)
@@ -313,7 +301,7 @@ def report_lines(report: dict, joints: int = 8) -> list[str]:
             ("flight angular momentum deviation (rigid reading)", "flight_angular_momentum_deviation", 1.0)]
     out = [f"{report['clip']}: frames {report['frames'][0]}..{report['frames'][1]} at {report['fps']:g} fps, "
            f"{len(report['contacts'])} contacts, {report['flights']} flights, {len(report['windows'])} solves: "
-           + ", ".join(f"{n} {s}" for s, n in _counts(report["statuses"]).items()),
+           + ", ".join(f"{n} {s}" for s, n in Counter(report["statuses"]).items()),
            f"{'':<56} {'before':>9} {'after':>9}"]
     out += [f"{label:<56} {b[k] * f:9.3f} {a[k] * f:9.3f}" for label, k, f in rows]
     falls = lambda x: " ".join(f"{v:.2f}" for v in x if v is not None) or "-"   # noqa: E731
@@ -321,11 +309,4 @@ def report_lines(report: dict, joints: int = 8) -> list[str]:
             f"joints moved most (cm): {'joint':<24} {'RMS':>6} {'max':>6}"]
     top = sorted(report["joints"].items(), key=lambda kv: -kv[1]["max_cm"])[:joints]
     out += [f"{'':<24}{n:<24} {v['rms_cm']:6.2f} {v['max_cm']:6.2f}" for n, v in top]
-    return out
-
-
-def _counts(items) -> dict:
-    out: dict = {}
-    for x in items:
-        out[x] = out.get(x, 0) + 1
     return out

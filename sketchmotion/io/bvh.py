@@ -607,17 +607,23 @@ def write_bvh(motion: Motion, path: str | os.PathLike, scale: float = 1.0) -> No
         out.append(ind + "}")
 
     emit(0, 0)
-    # Euler angles for all bodies sharing a rotation order in one pass over the frames
-    angles = [None] * ch.n_bodies
-    for order in sorted({b.rotation_order for b in ch.bodies}):
-        idx = [i for i, b in enumerate(ch.bodies) if b.rotation_order == order]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")   # gimbal lock is handled by the continuity choice
-            e = np.degrees(matrix_to_euler(Rl[:, idx], order))
-        for k, i in enumerate(idx):
-            angles[i] = e[:, k]
+    angles = _euler_degrees(Rl, [b.rotation_order for b in ch.bodies])
     data = np.concatenate([motion.q[:, :3] / scale] + angles, axis=1)
     _write_motion(path, out, data, motion.fps)
+
+
+def _euler_degrees(R: np.ndarray, orders: list[str]) -> list:
+    """Per rotation ``R[:, i]`` (F, B, 3, 3), its Euler angles (F, 3) in degrees in ``orders[i]``
+    (None where the order is empty), all rotations sharing an order in one pass over the frames."""
+    out: list = [None] * len(orders)
+    for order in sorted(set(orders) - {""}):
+        idx = [i for i, o in enumerate(orders) if o == order]
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")   # gimbal lock is handled by the continuity choice
+            e = np.degrees(matrix_to_euler(R[:, idx], order))
+        for k, i in enumerate(idx):
+            out[i] = e[:, k]
+    return out
 
 
 def _write_motion(path, hierarchy: list[str], data: np.ndarray, fps: float) -> None:
@@ -656,22 +662,21 @@ def write_bvh_as(motion: Motion, bvh: BVHFile, path: str | os.PathLike, scale: f
     with torch.no_grad():
         Rl = local_rotations(ch, motion.tensor())[0].numpy()
     F = motion.n_frames
+    # the ground root (joints before ``root``) still and unturned, every other joint its body's rotation
+    R = np.stack([np.broadcast_to(np.eye(3), (F, 3, 3)) if j < root else Rl[:, ch.body_index(jt.name)]
+                  for j, jt in enumerate(bvh.joints)], axis=1)
+    angles = _euler_degrees(R, [jt.rotation_order for jt in bvh.joints])
     blocks = []
     for j, jt in enumerate(bvh.joints):
-        if j < root:                                       # the ground root: still, at its OFFSET
-            R, t = np.broadcast_to(np.eye(3), (F, 3, 3)), np.zeros((F, 3))
+        if j < root:                                       # at its OFFSET
+            t = np.zeros((F, 3))
+        elif j == root:
+            t = motion.q[:, :3] / scale - (bvh.joints[0].offset if root else 0.0)
+            t = t - (0.0 if (j and mode == "replace") else jt.offset)
         else:
-            b = ch.body_index(jt.name)
-            R = Rl[:, b]
-            if j == root:
-                t = motion.q[:, :3] / scale - (bvh.joints[0].offset if root else 0.0)
-                t = t - (0.0 if (j and mode == "replace") else jt.offset)
-            else:
-                t = np.broadcast_to(np.asarray(ch.bodies[b].offset) / scale
-                                    - (0.0 if mode == "replace" else jt.offset), (F, 3))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")               # gimbal lock: the continuity choice handles it
-            e = np.degrees(matrix_to_euler(R[:, None], jt.rotation_order))[:, 0] if jt.rotation_order else None
+            t = np.broadcast_to(np.asarray(ch.body(jt.name).offset) / scale
+                                - (0.0 if mode == "replace" else jt.offset), (F, 3))
+        e = angles[j]
         for n in jt.channels:
             axis = "XYZ".index(n[0].upper())
             if n.endswith("position"):
