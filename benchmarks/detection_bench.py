@@ -8,7 +8,7 @@ raised to 4x the measured jitter), plus the detection time, and how well the ref
 itself: the lowest F1 of the reference against its variants with the height threshold at 2 or 4 cm
 (3 cm) and the speed threshold at 0.3 or 0.8 m/s (0.5). Where that is low (flights of a few frames,
 a toe that leaves the floor slowly), a frame-level F1 of the detector cannot be read more finely.
-A summary line counts the jump and run clips (issue 3's target set, by name) at F1 >= 0.9 and
+A summary line counts the jump and run clips (the target set, by name) at F1 >= 0.9 and
 gives F1 pooled over all their frames. A second table asks physics where the two disagree: the
 mean vertical acceleration of the COM (tests/flight_reference.py: com_vertical_acceleration, the
 de Leva model on the clip's skeleton, a 0.06 s Savitzky-Golay second derivative) over the frames
@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 MOCAP = ROOT.parent / "shared" / "mocap"
-JUMP_OR_RUN = re.compile(r"jump|jete|run|dash|jog", re.IGNORECASE)    # issue 3's "jump and run clips"
+JUMP_OR_RUN = re.compile(r"jump|jete|run|dash|jog", re.IGNORECASE)    # the "jump and run clips"
 
 from flight_reference import com_vertical_acceleration, count_runs, f1_score, reference_flight  # noqa: E402
 

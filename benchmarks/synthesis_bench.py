@@ -2,7 +2,7 @@
 keyframe, and the growth with motion length (1x, 2x, 4x the broad jump as a sequence of jumps;
 16x with BENCH_16X=1).
 
-Prints one table; targets (issue 4): broad jump < 10 s, warm re-solve < 2 s, time ~ linear in
+Prints one table; targets: broad jump < 10 s, warm re-solve < 2 s, time ~ linear in
 frames. Seconds are the best of three runs (16x: one), since this machine's speed drifts by tens
 of percent within minutes; the spread is printed beside. The physical measures come from the
 kinematics module (Solution.quality)."""

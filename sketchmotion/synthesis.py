@@ -91,7 +91,7 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                transition_poses=None,
                weights: dict | None = None, shape: str = "soft", options: SolveOptions | None = None,
                warm_start: Solution | None = None, start: str = "crouch", progress: bool = True,
-               callback=None, segment_speed=None, rigid_spin: bool = True,
+               callback=None, segment_speed=None, rigid_spin: bool = True, max_reaction: float | None = None,
                max_frames: int | None = None, detection: DetectOptions | None = None,
                stage_durations: dict | None = None) -> Solution:
     """Synthesize a physically plausible motion from ``sketch`` (a Sketch, example name or file).
@@ -115,7 +115,10 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
     ``segment_speed`` (rad/s) bounds how fast each body turns between frames (default: the
     sketch's :attr:`~sketchmotion.Sketch.segment_speed`, None in most: no bound;
     :func:`~sketchmotion.problem.build.segment_rotation_term`); ``rigid_spin=False`` drops the
-    flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). The motion's
+    flights' rigid reading of L (:class:`~sketchmotion.problem.terms.FlightSpin`). ``max_reaction``
+    (body weights; None: no bound) bounds how hard each constrained stage's support pushes
+    between two intervals, soft at ``weights['reaction']`` (0: hard;
+    :class:`~sketchmotion.problem.terms.SupportForce`). The motion's
     between-frames figures are in ``Solution.quality()['between_frames']``. ``detection``
     (:class:`~sketchmotion.detect.DetectOptions`) sets the contact detection: its tolerance
     ``e``, minimal frames ``n`` and ``parts`` (default: the sketch's). ``stage_durations``
@@ -145,11 +148,12 @@ def synthesize(sketch, character=None, *, backend: str = "torch", prior="default
                              transition_poses=transition_poses, weights=weights, shape=shape, options=options,
                              warm_start=warm_start, start=start, progress=progress, callback=callback,
                              segment_speed=sk.segment_speed if segment_speed is None else segment_speed,
-                             rigid_spin=rigid_spin)
+                             rigid_spin=rigid_spin, max_reaction=max_reaction)
 
 
 def _synthesize_found(sk, motion, found, *, backend, prior, use_prior, transition_poses, weights, shape, options,
-                      warm_start, start, progress, callback, segment_speed, rigid_spin, iterate_warm=False):
+                      warm_start, start, progress, callback, segment_speed, rigid_spin, max_reaction=None,
+                      iterate_warm=False):
     """:func:`synthesize` from the sketch's detected contacts ``found`` on: transition poses,
     the problem, the solve. ``iterate_warm``: a warm start runs the solver's whole schedule
     (a new constraint to meet), not one step and the projection (a small edit)."""
@@ -161,7 +165,7 @@ def _synthesize_found(sk, motion, found, *, backend, prior, use_prior, transitio
     elif transition_poses is None and prior is not None and use_prior:
         transition_poses = suggest_transition_poses(motion, found, resolve_prior(prior), used)
     pb = build_problem(sk, found, weights=weights, shape=shape, transition_poses=transition_poses,
-                       segment_speed=segment_speed, rigid_spin=rigid_spin)
+                       segment_speed=segment_speed, rigid_spin=rigid_spin, max_reaction=max_reaction)
     if warm_start is None:
         q0 = crouch_start(pb) if start == "crouch" else with_transition_poses(pb, pb.q_sketch)
         p0 = state = None

@@ -5,10 +5,11 @@ import pytest
 import torch
 
 import sketchmotion as sm
+from sketchmotion.examples import example_path
 from sketchmotion.kinematics import momentum
 from sketchmotion.kinematics.between import (MAX_SUBSTEPS, between_frames, check_substeps, rigid_angular_momentum,
                                              segment_rotation, smooth_com)
-from sketchmotion.problem import Problem, SegmentRotation, evaluate
+from sketchmotion.problem import Problem, SegmentRotation, build_problem, evaluate
 from sketchmotion.rotations_numpy import quat_multiply
 from physics_checks import assert_physical_between_frames
 
@@ -193,3 +194,28 @@ def test_the_examples_hold_their_physics_between_the_frames(example, preset):
     assert qual["flight_com_acceleration_error"] <= 1e-3 and qual["flight_angular_momentum_drift"] <= 1e-4
     assert qual["contact_slide"] <= 1e-3 and qual["penetration"] <= 1e-3
     assert quality(sol.problem, sol.motion.q, 16)["between_frames"]["substeps"] == 16
+
+
+def test_a_bounded_support_pushes_no_harder_than_its_bound():
+    """``max_reaction`` (body weights, hard with weights['reaction'] = 0) bounds the push of each
+    constrained stage's support, read here from the rigid bodies' COM by second differences
+    at every frame: the broad jump lands at 6.9 body weights unbounded; bounded at 5 it
+    converges at 5, and the touch-down's velocity kink shrinks, so the C2-interpolated COM
+    stays nearer the ballistic path (1.69 mm unbounded, 1.18 bounded)."""
+    from sketchmotion.kinematics.chunked import world_states
+    from sketchmotion.kinematics.momentum import GRAVITY
+    sol = sm.synthesize("broad-jump", progress=False, max_reaction=5.0, weights={"reaction": 0.0})
+    assert sol.report.status == "converged", sol.report.message
+    ch = sol.problem.character
+    R, p = world_states(ch, sol.motion.q)
+    C = np.einsum("b,tbi->ti", ch.masses, np.einsum("tbij,bj->tbi", R, ch.coms) + p) / ch.masses.sum()
+    push = (C[2:] - 2 * C[1:-1] + C[:-2]) * sol.motion.fps ** 2 - GRAVITY
+    weights = np.linalg.norm(push, axis=1) / -GRAVITY[1]
+    assert weights.max() <= 5.0 * (1 + 1e-4) and weights.max() > 4.9         # held, and it binds
+    assert sol.quality()["between_frames"]["flight_smooth_com_off_path"] < 1.4e-3
+
+
+@pytest.mark.parametrize("bad", [0.0, -2.0, float("nan"), float("inf"), True, "5"])
+def test_max_reaction_must_be_a_positive_number_of_body_weights(bad):
+    with pytest.raises(ValueError, match="positive number of body weights"):
+        build_problem(sm.load_sketch(example_path("broad-jump")), max_reaction=bad)

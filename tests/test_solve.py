@@ -158,7 +158,7 @@ def twist_jumps():
 
 @pytest.mark.parametrize("example", ["broad_jump", "twist_jumps"])
 def test_the_examples_meet_the_physical_tolerances(example, request):
-    """Issue 4's tolerances on both examples, measured by the kinematics module on the solver's
+    """The physical tolerances on both examples, measured by the kinematics module on the solver's
     output: contacts within 1 mm, every flight's COM second differences equal to g within 1e-3
     m/s^2 and its angular momentum constant to 1e-4 relative (or absolute when tiny), joint
     limits, no penetration beyond 1 mm."""

@@ -179,7 +179,7 @@ def test_the_high_bar_swings_on_its_bar(high_bar):
 
 
 def _assert_flights_physical(sol):
-    """Issue 28's between-frames figures: L constant within 1% read by central differences of
+    """The between-frames figures: L constant within 1% read by central differences of
     the rigid bodies, the C2-interpolated COM within 3 mm of the ballistic path."""
     flights = sol.quality()["between_frames"]["flights"]
     assert flights

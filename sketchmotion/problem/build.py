@@ -17,19 +17,20 @@ from ..errors import SketchError
 from ..motion import Sketch
 from .terms import (GRAVITY, BallLimit, CenterOfPressure, ContactPoint, CurveEnd, CurveShape, DofVelocity, FlightAngularMomentum,
                     FlightCOM, FlightMomentum, FlightSpin, GroundClearance, GroundMomentum, Keyframe, MassDisplacement, Problem,
-                    QuaternionNorm, SegmentRotation, SketchCloseness, SlidingPoint, StaticBalance, across)
+                    QuaternionNorm, SegmentRotation, SketchCloseness, SlidingPoint, StaticBalance, SupportForce, across)
 
 # The objective's weights, per unit of each term: mass displacement per kg m^2 per frame (each
 # frame's pose from the sketch's, section 7), DOF velocity per rad^2 or m^2 per frame pair,
 # closeness to the sketch per rad^2 or m^2 per frame, static balance per m^2, soft keyframes,
 # transition and rest poses per m^2 or rad^2, curve shape per squared momentum unit, the centre
-# of pressure per m^2 outside the soles (off), a body's turn per frame per squared shortfall. How
+# of pressure per m^2 outside the soles (off), a body's turn per frame per squared shortfall, a
+# support's push past max_reaction per squared shortfall (a fraction of the bound's square). How
 # they were chosen: docs/solver-settings.md and docs/benchmarks.md. Momentum residuals carry
 # scales for the solvers: M (kg) for linear momentum, 0.1 M (kg m^2) for angular momentum, so
 # that they read as m/s and about m^2/s like the positional terms' metres.
 DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.5, "sketch": 0.001, "static_balance": 10.0,
                    "keyframe": 100.0, "curve_shape": 1.0, "transition": 10.0, "rest": 3.0, "pressure": 0.0,
-                   "rotation": 100.0}
+                   "rotation": 100.0, "reaction": 100.0}
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
@@ -43,6 +44,8 @@ SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays 
 # between flights they ask the falling body to fall faster for a third of the stage: the twist
 # jumps' middle stage then misses p2 < p1 by 2.6 m/s (shape penalty 17.6 of an objective of 55,
 # not settled in 40 steps; with these knots 0.6 of 27.2, measured with straight steps).
+G = float(-GRAVITY[1])       # m/s^2: a body weight per kilogram (max_reaction's unit)
+
 KNOTS = {(True, True): (0.0, 0.07, 0.93, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
          (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
 
@@ -165,7 +168,7 @@ def _swing_margin(ch, b, contacts, stages, R, p, soles) -> tuple[float, ...]:
 
 def build_problem(sketch: Sketch, detection: Detection | None = None, weights: dict | None = None,
                   roll: float = 0.1, shape: str = "soft", transition_poses: dict | None = None,
-                  segment_speed=None, rigid_spin: bool = True) -> Problem:
+                  segment_speed=None, rigid_spin: bool = True, max_reaction: float | None = None) -> Problem:
     """The problem for a sketch: its interpolated motion, the detected contacts and stages (ground
     at y = 0), hard keyframes, flight parabola + constant angular momentum, ground momentum curves
     with their shape conditions, ground clearance of the soles, and the objective terms.
@@ -183,9 +186,15 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
     between two frames, a penalty of ``weights['rotation']`` per squared radian past it (0: a hard
     bound; :func:`segment_rotation_term`). With ``rigid_spin`` (the default) each flight frame's
     angular momentum read rigidly by central differences equals the flight's L too
-    (:class:`FlightSpin`)."""
+    (:class:`FlightSpin`). ``max_reaction`` (body weights; None, the default: no bound) is the
+    most each constrained stage's support may push between two intervals, a penalty of
+    ``weights['reaction']`` per squared shortfall (0: a hard bound; :class:`SupportForce`)."""
     if shape not in ("hard", "soft"):
         raise ValueError(f"shape must be 'hard' or 'soft', got {shape!r}")
+    if max_reaction is not None and (isinstance(max_reaction, bool) or not isinstance(max_reaction, numbers.Real)
+                                     or not 0 < max_reaction < np.inf):
+        raise ValueError(f"max_reaction is the most a support may push, a positive number of body weights (or None), "
+                         f"got {max_reaction!r}")
     check_weights(weights)
     w = {**DEFAULT_WEIGHTS, **(weights or {})}
     motion = sketch.interpolate()
@@ -257,11 +266,14 @@ def build_problem(sketch: Sketch, detection: Detection | None = None, weights: d
             knots = KNOTS[(flight_in, flight_out)]
             for qty, slope in (("linear", M * GRAVITY), ("angular", np.zeros(3))):
                 name = pb.add_param(f"ground{i}.{qty}", 12)
-                pb.equalities.append(GroundMomentum(
-                    f"ground_{qty}:{i}", intervals, qty, name,
-                    tuple(map(float, slope if flight_in else np.zeros(3))),
-                    tuple(map(float, slope if flight_out else np.zeros(3))),
-                    scale=M if qty == "linear" else 0.1 * M, knots=knots))
+                momentum = GroundMomentum(f"ground_{qty}:{i}", intervals, qty, name,
+                                          tuple(map(float, slope if flight_in else np.zeros(3))),
+                                          tuple(map(float, slope if flight_out else np.zeros(3))),
+                                          scale=M if qty == "linear" else 0.1 * M, knots=knots)
+                pb.equalities.append(momentum)
+                if qty == "linear" and max_reaction is not None:
+                    force = SupportForce(f"support_force:{i}", momentum, M, float(max_reaction) * G, weight=w["reaction"])
+                    (pb.objectives if w["reaction"] > 0 else pb.inequalities).append(force)
                 # the motion's first and last stages on the ground: at rest there where the sketch is
                 for end, at in (("first", i == 0 and rest[0]), ("last", i == len(st) - 1 and rest[1])):
                     if at:
