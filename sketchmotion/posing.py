@@ -167,6 +167,20 @@ PRIOR_STAGES = ("ground",)
 # Scaled-feature distance past which the nearest example is not similar: the seed's examples
 # lie 0.37 (median) and at most 0.98 from their own nearest other.
 FAR = 2.0
+# How far (m) IK may leave a suggestion's mass points with the supports held and the suggestion
+# still stand. On the gallery's two-foot jumps IK meets them to 0.04-5 mm; turns, splits and
+# hops leave 11-60 mm (the supports hold a stance the example's did not have) and still help
+# the solve. A two-foot pose at the running's one-foot landings stays 154 mm off, a pose
+# from a skater's landing 503 mm: what IK makes of those is no longer the example's pose.
+REACH = 0.1
+
+
+def beyond_reach(error: float) -> str | None:
+    """Why a suggested pose that IK met only to ``error`` (m) is not used, or None."""
+    if error <= REACH:
+        return None
+    return (f"the prior's pose is {1000 * error:.0f} mm out of reach with the supports held "
+            f"(usable: within {1000 * REACH:.0f} mm)")
 
 
 def prior_fallback(transition: Transition, suggestion) -> dict[str, str]:

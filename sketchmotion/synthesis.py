@@ -62,8 +62,10 @@ def sketch_contacts(sk: Sketch, options: DetectOptions | None = None) -> tuple[M
 def suggest_transition_poses(motion: Motion, detection, prior, used: list | None = None) -> dict[int, np.ndarray]:
     """Takeoff and landing poses of every transition: the prior's mass points (section 5.1),
     reached by IK with the supporting contacts held; frame -> pose. ``used`` collects, per
-    transition, the prior's examples behind the suggestion (ids, similarity weights)."""
-    from .posing import POSE_INDEX, POSES, TransitionEditor, apply_suggestions
+    transition, the prior's examples behind the suggestion (ids, similarity weights) and, per
+    pose that keeps the sketch's, why (:func:`~sketchmotion.posing.prior_fallback`,
+    :func:`~sketchmotion.posing.beyond_reach`)."""
+    from .posing import POSE_INDEX, POSES, TransitionEditor, apply_suggestions, beyond_reach
     from .transitions import transitions
     out = {}
     editors = [TransitionEditor(motion, detection, tr, prior) for tr in transitions(motion, detection)]
@@ -71,7 +73,11 @@ def suggest_transition_poses(motion: Motion, detection, prior, used: list | None
     requests = [(ed, pose) for ed in editors if ed.suggestion is not None for pose in POSES]
     posed = dict(zip(requests, apply_suggestions(requests)))
     for (ed, pose), res in posed.items():
-        out[ed.frames[POSE_INDEX[pose]]] = res.q
+        why = beyond_reach(res.mass_point_error)
+        if why is None:
+            out[ed.frames[POSE_INDEX[pose]]] = res.q
+        else:                    # a pose the supports cannot take keeps the sketch's there
+            ed.fallback[pose] = why
     for ed in editors:
         if used is not None and (ed.suggestion is not None or ed.fallback):
             entry = {"takeoff": ed.frames[0], "landing": ed.frames[1]}

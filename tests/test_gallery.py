@@ -5,14 +5,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import torch
 from scipy.spatial.transform import Rotation
 
 import sketchmotion as sm
 from sketchmotion.examples import example_names
+from sketchmotion.kinematics import center_of_mass
+from sketchmotion.kinematics.chunked import world_states
 
 from physics_checks import assert_physical_between_frames
 
-GALLERY = ("hopscotch", "zig-zag", "split-leap", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
+GALLERY = ("hopscotch", "zig-zag", "split-leap", "running", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
            "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
@@ -145,3 +148,64 @@ def test_the_split_leap_spreads_the_thighs_at_its_peak_and_lands_them_together()
     assert spread[peak] >= 120.0
     st = [tuple(s) for s in sol.problem.stages]
     assert spread[st[0][1]] <= 30.0 and spread[st[-1][2]] <= 30.0
+
+
+def yaw_momentum_by_part(sol) -> dict[str, np.ndarray]:
+    """Each part's share of the angular momentum about the vertical through the whole-body COM
+    (kg m^2/s) at the inner frames, read rigidly by central differences (each body's inertia
+    and log-map spin, its COM's orbit): 'legs' (thighs to toes), 'arms', 'trunk' (the rest)."""
+    ch, q, fps = sol.motion.character, sol.motion.q, sol.motion.fps
+    R, p = world_states(ch, q)
+    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
+    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
+    h2 = 2.0 / fps
+    w = Rotation.from_matrix(np.einsum("tbij,tbkj->tbik", R[2:], R[:-2]).reshape(-1, 3, 3)).as_rotvec()
+    w = w.reshape(len(q) - 2, ch.n_bodies, 3) / h2
+    Iw = np.einsum("tbij,bjk,tblk->tbil", R[1:-1], ch.inertias, R[1:-1])
+    orbit = np.cross(c[1:-1] - C[1:-1, None], (c[2:] - c[:-2]) / h2 - ((C[2:] - C[:-2]) / h2)[:, None])
+    per = np.einsum("tbij,tbj->tbi", Iw, w)[..., 1] + ch.masses * orbit[..., 1]
+    kind = {b.name: b.segment for b in ch.bodies}
+    part = {"legs": ("thigh", "shank", "foot", "toes"), "arms": ("upper_arm", "forearm", "hand")}
+    out = {k: per[:, [i for i, b in enumerate(ch.bodies) if kind[b.name] in segs]].sum(1) for k, segs in part.items()}
+    out["trunk"] = per.sum(1) - out["legs"] - out["arms"]
+    return out
+
+
+@pytest.mark.slow
+def test_running_begins_and_ends_mid_stride_and_its_arms_counter_the_legs():
+    """Four strides on alternating feet, the upper body not keyed, beginning and ending in mid
+    stance (not at rest). In every flight the arms' angular momentum about the vertical mirrors
+    the legs. (correlation -0.87 measured, under -0.5 asked); the shoulder line's yaw rate runs
+    against the pelvis's (correlation -0.10 measured, negative asked)."""
+    sol = solved("running")
+    st = [tuple(s) for s in sol.problem.stages]
+    assert [k for k, _, _ in st] == ["ground", "flight"] * 4 + ["ground"]
+    # each stance on one foot, alternating: right, left, right, left, right
+    sides = []
+    for k, a, b in st[::2]:
+        held = {c.body[0] for c in sol.detection.contacts if c.support and c.first <= b and c.last >= a}
+        assert len(held) == 1, (a, b, held)
+        sides += held
+    assert sides == ["r", "l", "r", "l", "r"]
+    # moving at both ends: the COM at 2-3 m/s in the first and last intervals
+    com = center_of_mass(sol.motion.character, torch.tensor(sol.motion.q)).numpy()
+    speeds = np.linalg.norm(np.diff(com, axis=0), axis=1) * sol.motion.fps
+    assert 2.0 <= speeds[0] <= 3.0 and 2.0 <= speeds[-1] <= 3.0, (speeds[0], speeds[-1])
+    assert not any(t.name.startswith("at_rest") for t in sol.problem.equalities)
+    # the prior's landings it cannot reach with the support held keep the sketch's pose, and say why
+    far = [(e, pose) for e in sol.report.prior_examples for pose, mm in e.get("ik_mm", {}).items() if mm > 100.0]
+    assert far and all("out of reach" in e["fallback"][pose] and e[pose] not in sol.transition_poses for e, pose in far)
+    L = yaw_momentum_by_part(sol)
+    flight = np.zeros(len(com) - 2, bool)
+    for k, a, b in st:
+        if k == "flight":
+            flight[a - 1:b] = True                    # inner frames a..b (index f - 1)
+    assert np.corrcoef(L["legs"][flight], L["arms"][flight])[0, 1] < -0.5
+    ch, q = sol.motion.character, sol.motion.q
+    p = world_states(ch, q)[1]
+
+    def line_yaw(a, b):
+        d = p[:, ch.body_index(a)] - p[:, ch.body_index(b)]
+        return np.unwrap(np.arctan2(d[:, 0], d[:, 2]))
+    shoulders = np.diff(line_yaw("l_upper_arm", "r_upper_arm"))
+    assert np.corrcoef(shoulders, np.diff(np.radians(pelvis_yaw(sol))))[0, 1] < 0.0
