@@ -15,7 +15,7 @@ from sketchmotion.kinematics.chunked import world_states
 
 from physics_checks import assert_physical_between_frames
 
-GALLERY = ("hopscotch", "zig-zag", "split-leap", "running", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
+GALLERY = ("hopscotch", "zig-zag", "sharp-turns", "split-leap", "running", "child-broad-jump", "stiff-knee-twist-jumps", "three-legged-side-jump",
            "three-legged-turn-jump")
 SOLVED: dict[str, object] = {}
 
@@ -130,6 +130,26 @@ def test_zig_zag_hops_left_and_right_facing_where_each_hop_goes():
         d = com[b + 1] - com[a - 1]
         assert np.degrees(np.arctan2(d[0], d[2])) == pytest.approx(want, abs=10.0)
         assert yaw[b + 1] - yaw[0] == pytest.approx(want, abs=10.0)
+
+
+@pytest.mark.slow
+def test_sharp_turns_turn_a_right_angle_in_each_jump_and_go_the_new_way():
+    """Two jumps, each turning 90 degrees in the air (takeoff facing +z, landing facing +x,
+    then facing -z): each flight turns the pelvis 90 +- 10 degrees (the whole motion 179.6
+    measured) and the second flight's COM travels along the heading the first landed in
+    (+x), within 10 degrees."""
+    from sketchmotion.kinematics.chunked import com_path
+
+    sol = solved("sharp-turns")
+    st = [tuple(s) for s in sol.problem.stages]
+    flights = [(a, b) for k, a, b in st if k == "flight"]
+    assert len(flights) == 2
+    yaw = pelvis_yaw(sol)
+    com = com_path(sol.motion.character, sol.motion.q)
+    for (a, b), want in zip(flights, (0.0, 90.0)):
+        assert yaw[b + 1] - yaw[a - 1] == pytest.approx(90.0, abs=10.0)
+        d = com[b + 1] - com[a - 1]
+        assert np.degrees(np.arctan2(d[0], d[2])) == pytest.approx(want, abs=10.0)
 
 
 @pytest.mark.slow
