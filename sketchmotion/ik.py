@@ -23,6 +23,13 @@ from .kinematics.axes import CoordinateAxes
 from .character.geometry import sole_points
 from .transitions import group_masses
 
+# How far (m) IK may leave a suggestion's mass points with the supports held and the suggestion
+# still stand. On the gallery's two-foot jumps IK meets them to 0.04-5 mm; turns, splits and
+# hops leave 11-60 mm (the supports hold a stance the example's did not have) and still help
+# the solve. A two-foot pose at the running's one-foot landings stays 154 mm off, a pose
+# from a skater's landing 503 mm: what IK makes of those is no longer the example's pose.
+REACH = 0.1
+
 
 # per rad^2 of every DOF's distance from q_ref, beside the mass displacement (IKJob.similarity):
 # a regularization that keeps Levenberg-Marquardt out of the many directions that move the mass

@@ -16,7 +16,7 @@ from pose_prior import Example, PosePrior
 
 from .character.model import Character
 from .detect.result import Detection
-from .ik import IKJob, IKResult, solve_mass_point_ik_batch
+from .ik import REACH, IKJob, IKResult, solve_mass_point_ik_batch
 from .motion import Motion
 from .retarget import retarget_pose
 from .transitions import Transition, group_coms, known_default_mass_points, support_contacts
@@ -167,12 +167,6 @@ PRIOR_STAGES = ("ground",)
 # Scaled-feature distance past which the nearest example is not similar: the seed's examples
 # lie 0.37 (median) and at most 0.98 from their own nearest other.
 FAR = 2.0
-# How far (m) IK may leave a suggestion's mass points with the supports held and the suggestion
-# still stand. On the gallery's two-foot jumps IK meets them to 0.04-5 mm; turns, splits and
-# hops leave 11-60 mm (the supports hold a stance the example's did not have) and still help
-# the solve. A two-foot pose at the running's one-foot landings stays 154 mm off, a pose
-# from a skater's landing 503 mm: what IK makes of those is no longer the example's pose.
-REACH = 0.1
 
 
 def beyond_reach(error: float) -> str | None:
