@@ -202,13 +202,11 @@ def test_a_bounded_support_pushes_no_harder_than_its_bound():
     at every frame: the broad jump lands at 6.9 body weights unbounded; bounded at 5 it
     converges at 5, and the touch-down's velocity kink shrinks, so the C2-interpolated COM
     stays nearer the ballistic path (1.69 mm unbounded, 1.18 bounded)."""
-    from sketchmotion.kinematics.chunked import world_states
+    from sketchmotion.kinematics.chunked import com_path
     from sketchmotion.kinematics.momentum import GRAVITY
     sol = sm.synthesize("broad-jump", progress=False, max_reaction=5.0, weights={"reaction": 0.0})
     assert sol.report.status == "converged", sol.report.message
-    ch = sol.problem.character
-    R, p = world_states(ch, sol.motion.q)
-    C = np.einsum("b,tbi->ti", ch.masses, np.einsum("tbij,bj->tbi", R, ch.coms) + p) / ch.masses.sum()
+    C = com_path(sol.problem.character, sol.motion.q)
     push = (C[2:] - 2 * C[1:-1] + C[:-2]) * sol.motion.fps ** 2 - GRAVITY
     weights = np.linalg.norm(push, axis=1) / -GRAVITY[1]
     assert weights.max() <= 5.0 * (1 + 1e-4) and weights.max() > 4.9         # held, and it binds

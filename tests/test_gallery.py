@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import torch
 from scipy.spatial.transform import Rotation
 
 import sketchmotion as sm
 from sketchmotion.examples import example_names
-from sketchmotion.kinematics import center_of_mass
-from sketchmotion.kinematics.chunked import world_states
+from sketchmotion.kinematics.between import body_angular_momenta
+from sketchmotion.kinematics.chunked import com_path, world_states
 
 from physics_checks import assert_physical_between_frames
 
@@ -172,21 +171,13 @@ def test_the_split_leap_spreads_the_thighs_at_its_peak_and_lands_them_together()
 
 def yaw_momentum_by_part(sol) -> dict[str, np.ndarray]:
     """Each part's share of the angular momentum about the vertical through the whole-body COM
-    (kg m^2/s) at the inner frames, read rigidly by central differences (each body's inertia
-    and log-map spin, its COM's orbit): 'legs' (thighs to toes), 'arms', 'trunk' (the rest)."""
-    ch, q, fps = sol.motion.character, sol.motion.q, sol.motion.fps
-    R, p = world_states(ch, q)
-    c = np.einsum("tbij,bj->tbi", R, ch.coms) + p
-    C = np.einsum("b,tbi->ti", ch.masses, c) / ch.masses.sum()
-    h2 = 2.0 / fps
-    w = Rotation.from_matrix(np.einsum("tbij,tbkj->tbik", R[2:], R[:-2]).reshape(-1, 3, 3)).as_rotvec()
-    w = w.reshape(len(q) - 2, ch.n_bodies, 3) / h2
-    Iw = np.einsum("tbij,bjk,tblk->tbil", R[1:-1], ch.inertias, R[1:-1])
-    orbit = np.cross(c[1:-1] - C[1:-1, None], (c[2:] - c[:-2]) / h2 - ((C[2:] - C[:-2]) / h2)[:, None])
-    per = np.einsum("tbij,tbj->tbi", Iw, w)[..., 1] + ch.masses * orbit[..., 1]
-    kind = {b.name: b.segment for b in ch.bodies}
+    (kg m^2/s) at the inner frames, read rigidly by central differences
+    (:func:`~sketchmotion.kinematics.between.body_angular_momenta`): 'legs' (thighs to toes),
+    'arms', 'trunk' (the rest)."""
+    ch = sol.motion.character
+    per = body_angular_momenta(ch, sol.motion.q, sol.motion.fps)[..., 1]
     part = {"legs": ("thigh", "shank", "foot", "toes"), "arms": ("upper_arm", "forearm", "hand")}
-    out = {k: per[:, [i for i, b in enumerate(ch.bodies) if kind[b.name] in segs]].sum(1) for k, segs in part.items()}
+    out = {k: per[:, [i for i, b in enumerate(ch.bodies) if b.segment in segs]].sum(1) for k, segs in part.items()}
     out["trunk"] = per.sum(1) - out["legs"] - out["arms"]
     return out
 
@@ -208,7 +199,7 @@ def test_running_begins_and_ends_mid_stride_and_its_arms_counter_the_legs():
         sides += held
     assert sides == ["r", "l", "r", "l", "r"]
     # moving at both ends: the COM at 2-3 m/s in the first and last intervals
-    com = center_of_mass(sol.motion.character, torch.tensor(sol.motion.q)).numpy()
+    com = com_path(sol.motion.character, sol.motion.q)
     speeds = np.linalg.norm(np.diff(com, axis=0), axis=1) * sol.motion.fps
     assert 2.0 <= speeds[0] <= 3.0 and 2.0 <= speeds[-1] <= 3.0, (speeds[0], speeds[-1])
     assert not any(t.name.startswith("at_rest") for t in sol.problem.equalities)

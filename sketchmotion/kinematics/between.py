@@ -84,6 +84,12 @@ def rigid_angular_momentum(ch: Character, q, fps: float, states=None) -> np.ndar
     """(T - 2, 3) angular momentum about the whole-body COM at the inner frames 1..T-2 of poses q
     (T, n), kg m^2/s, from central differences of each rigid body's COM (linear velocity) and
     orientation (angular velocity ``log(R_{t+1} R_{t-1}^T) / 2h``, world frame)."""
+    return body_angular_momenta(ch, q, fps, states).sum(1)
+
+
+def body_angular_momenta(ch: Character, q, fps: float, states=None) -> np.ndarray:
+    """(T - 2, B, 3): each body's share of :func:`rigid_angular_momentum` (its spin and its
+    COM's orbit about the whole-body COM)."""
     R, p = world_states(ch, q) if states is None else states
     if len(R) < 3:
         raise ValueError(f"central differences need at least 3 frames, got {len(R)}")
@@ -95,8 +101,8 @@ def rigid_angular_momentum(ch: Character, q, fps: float, states=None) -> np.ndar
     w = Rotation.from_matrix(Mrel.reshape(-1, 3, 3)).as_rotvec().reshape(Mrel.shape[:2] + (3,)) / h2
     Rm = R[1:-1]
     Iw = np.einsum("tbij,bjk,tblk->tbil", Rm, inertia, Rm)       # world inertia about each COM
-    spin = np.einsum("tbij,tbj->ti", Iw, w)
-    orbit = np.einsum("b,tbi->ti", m, np.cross(c[1:-1] - C[1:-1, None], dc - dC[:, None]))
+    spin = np.einsum("tbij,tbj->tbi", Iw, w)
+    orbit = m[:, None] * np.cross(c[1:-1] - C[1:-1, None], dc - dC[:, None])
     return spin + orbit
 
 

@@ -33,6 +33,7 @@ DEFAULT_WEIGHTS = {"mass_displacement": 0.1, "dof_velocity": 0.5, "sketch": 0.00
                    "rotation": 100.0, "reaction": 100.0}
 # the default weights['rest']: a motion begins and ends in the sketch's pose (see build_problem)
 REST_WEIGHT = DEFAULT_WEIGHTS["rest"]
+G = float(-GRAVITY[1])       # m/s^2: a body weight per kilogram (max_reaction's unit)
 SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays this high (_swing_margin)
 
 
@@ -44,8 +45,6 @@ SWING_CLEARANCE = 0.02     # m: a foot the sketch lifts in a ground stage stays 
 # between flights they ask the falling body to fall faster for a third of the stage: the twist
 # jumps' middle stage then misses p2 < p1 by 2.6 m/s (shape penalty 17.6 of an objective of 55,
 # not settled in 40 steps; with these knots 0.6 of 27.2, measured with straight steps).
-G = float(-GRAVITY[1])       # m/s^2: a body weight per kilogram (max_reaction's unit)
-
 KNOTS = {(True, True): (0.0, 0.07, 0.93, 1.0), (False, True): (0.0, 0.6, 0.93, 1.0),
          (True, False): (0.0, 0.07, 0.4, 1.0), (False, False): (0.0, 1 / 3, 2 / 3, 1.0)}
 
